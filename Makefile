@@ -1,0 +1,52 @@
+# Attrition toolchain. Two commands matter: `make demo` and `make test`.
+# Both depend on `make setup`, which is idempotent.
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+PYSTAMP := $(VENV)/.installed
+EXT_BUILD := cfd_dem_cases/liggghts_ext/build
+EXT_STAMP := $(EXT_BUILD)/.built
+export WM_PROJECT_DIR ?= /usr/share/openfoam
+export MPLBACKEND := Agg
+
+.PHONY: setup system python ext test test-fast demo bench validate machine-functions clean
+
+setup: system python ext
+
+system:
+	@bash tools/setup_system.sh
+
+python: $(PYSTAMP)
+$(PYSTAMP): pyproject.toml
+	@test -x $(PY) || python3 -m venv $(VENV)
+	@$(PY) -m pip install -q --upgrade pip
+	@$(PY) -m pip install -q -e '.[dev]'
+	@touch $@
+
+ext: $(EXT_STAMP)
+$(EXT_STAMP): $(wildcard cfd_dem_cases/liggghts_ext/*.txt cfd_dem_cases/liggghts_ext/*.sh cfd_dem_cases/liggghts_ext/src/*)
+	@bash cfd_dem_cases/liggghts_ext/build.sh
+
+test: setup
+	$(PY) -m pytest
+
+test-fast: setup
+	$(PY) -m pytest -m "not slow"
+
+demo: setup
+	$(VENV)/bin/predictor run examples/demo_elbow.toml --out out/demo
+	@echo "demo report: out/demo/report.png (summary: out/demo/summary.json)"
+
+bench: setup
+	$(PY) -m workflows.bench --out bench/results --docs docs
+
+validate: setup
+	$(PY) -m workflows.validate --out docs
+
+RIG ?= gangue_elbow
+CORES ?= 2
+machine-functions: setup
+	$(VENV)/bin/snakemake -s workflows/Snakefile --cores $(CORES) --config rig=$(RIG)
+
+clean:
+	rm -rf out $(EXT_BUILD) .pytest_cache
