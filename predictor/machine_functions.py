@@ -1,0 +1,259 @@
+"""Machine functions: the collision statistics of a conveying system, fitted from CFD-DEM.
+
+For each segment kind (straight, bend) and collision kind (wall, particle) the file gives
+the impact-velocity distribution and the distribution of waiting times between collisions
+of one particle, each parameter as a power law in gas velocity, size and deflection; bends
+also give wall impacts per passage and the particle velocity ratio out/in. Format:
+docs/formats.md section 3 (written by ``fitting fit``).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import special, stats
+
+from .validation import Fields, InputError, check_format_version
+
+SEGMENT_KINDS = ("straight", "bend")
+COLLISION_KINDS = ("wall", "particle")
+IMPACT_FAMILIES = {"lognormal": ("median_mps", "sigma_ln"), "weibull": ("scale_mps", "shape"),
+                   "gamma": ("shape", "scale_mps")}
+WAITING_FAMILIES = {"exponential": ("rate_per_s",), "weibull": ("scale_s", "shape"), "gamma": ("shape", "scale_s")}
+D_REF_M = 1e-3
+THETA_REF_DEG = 90.0
+
+
+@dataclass(frozen=True)
+class PowerLaw:
+    """p = coef (u/1 m/s)^exp_u (d/1 mm)^exp_d (deflection/90 deg)^exp_theta."""
+
+    coef: float
+    exp_u: float = 0.0
+    exp_d: float = 0.0
+    exp_theta: float = 0.0
+    ci95: dict = field(default_factory=dict)
+
+    def __call__(self, u_gas_mps, d_m, deflection_deg=THETA_REF_DEG):
+        u = np.asarray(u_gas_mps, dtype=float)
+        d = np.asarray(d_m, dtype=float)
+        th = np.asarray(deflection_deg, dtype=float)
+        return self.coef * u ** self.exp_u * (d / D_REF_M) ** self.exp_d * (th / THETA_REF_DEG) ** self.exp_theta
+
+    def bound(self, u_gas_mps, d_m, deflection_deg, which: int) -> np.ndarray:
+        """Value with every term at the lower (which=0) or upper (which=1) end of its 95 % interval."""
+        c = self.ci95.get("coef", [self.coef, self.coef])[which]
+        law = PowerLaw(c, *(self.ci95.get(k, [getattr(self, k)] * 2)[which] for k in ("exp_u", "exp_d", "exp_theta")))
+        return law(u_gas_mps, d_m, deflection_deg)
+
+
+@dataclass(frozen=True)
+class DistributionLaw:
+    family: str
+    params: dict  # name -> PowerLaw
+
+    def values(self, u, d, th) -> dict[str, np.ndarray]:
+        return {k: np.maximum(p(u, d, th), 1e-300) for k, p in self.params.items()}
+
+
+@dataclass(frozen=True)
+class CollisionLaws:
+    impact_velocity: DistributionLaw
+    waiting_time: DistributionLaw
+
+
+@dataclass(frozen=True)
+class MachineFunctions:
+    size_classes_m: tuple[float, ...]
+    fitted_range: dict
+    reference_solids_fraction: float
+    laws: dict  # (segment_kind, collision_kind) -> CollisionLaws
+    collisions_per_passage_law: PowerLaw | None
+    velocity_ratio_law: PowerLaw | None
+    provenance: dict
+    groups: list
+    source: str = "<machine functions>"
+
+    @property
+    def synthetic(self) -> bool:
+        return bool(self.provenance.get("synthetic", False))
+
+    def has(self, segment_kind: str, collision_kind: str) -> bool:
+        return (segment_kind, collision_kind) in self.laws
+
+    def _law(self, segment_kind: str, collision_kind: str) -> CollisionLaws:
+        try:
+            return self.laws[(segment_kind, collision_kind)]
+        except KeyError:
+            raise KeyError(f"{self.source}: no machine functions for {segment_kind}/{collision_kind}") from None
+
+    def impact_velocity(self, segment_kind, collision_kind, d_m, u_gas_mps, deflection_deg=THETA_REF_DEG):
+        """Frozen scipy.stats distribution of the normal impact velocity, m/s."""
+        law = self._law(segment_kind, collision_kind).impact_velocity
+        p = law.values(u_gas_mps, d_m, deflection_deg)
+        if law.family == "lognormal":
+            return stats.lognorm(s=p["sigma_ln"], scale=p["median_mps"])
+        if law.family == "weibull":
+            return stats.weibull_min(c=p["shape"], scale=p["scale_mps"])
+        return stats.gamma(a=p["shape"], scale=p["scale_mps"])
+
+    def sample_impact_velocity(self, rng: np.random.Generator, segment_kind, collision_kind, d_m,
+                               u_gas_mps, deflection_deg=THETA_REF_DEG) -> np.ndarray:
+        """Draw normal impact velocities, m/s, one per entry of d_m."""
+        d = np.asarray(d_m, dtype=float)
+        law = self._law(segment_kind, collision_kind).impact_velocity
+        p = {k: np.broadcast_to(v, d.shape) for k, v in law.values(u_gas_mps, d, deflection_deg).items()}
+        if law.family == "lognormal":
+            return p["median_mps"] * np.exp(p["sigma_ln"] * rng.standard_normal(d.shape))
+        if law.family == "weibull":
+            return p["scale_mps"] * rng.weibull(p["shape"])
+        return rng.gamma(p["shape"], p["scale_mps"])
+
+    def waiting_family(self, segment_kind, collision_kind) -> str:
+        return self._law(segment_kind, collision_kind).waiting_time.family
+
+    def collision_rate_per_s(self, segment_kind, collision_kind, d_m, u_gas_mps,
+                             deflection_deg=THETA_REF_DEG) -> np.ndarray:
+        """Mean collision rate of one particle, 1/s (= 1 / mean waiting time)."""
+        law = self._law(segment_kind, collision_kind).waiting_time
+        p = law.values(u_gas_mps, d_m, deflection_deg)
+        if law.family == "exponential":
+            return p["rate_per_s"] * np.ones_like(np.asarray(d_m, dtype=float))
+        if law.family == "weibull":
+            return 1.0 / (p["scale_s"] * special.gamma(1.0 + 1.0 / p["shape"]))
+        return 1.0 / (p["shape"] * p["scale_s"])
+
+    def sample_waiting_time(self, rng: np.random.Generator, segment_kind, collision_kind, d_m,
+                            u_gas_mps, deflection_deg=THETA_REF_DEG) -> np.ndarray:
+        """Draw waiting times between collisions of one particle, s."""
+        d = np.asarray(d_m, dtype=float)
+        law = self._law(segment_kind, collision_kind).waiting_time
+        p = {k: np.broadcast_to(v, d.shape) for k, v in law.values(u_gas_mps, d, deflection_deg).items()}
+        if law.family == "exponential":
+            return rng.exponential(1.0, d.shape) / p["rate_per_s"]
+        if law.family == "weibull":
+            return p["scale_s"] * rng.weibull(p["shape"])
+        return rng.gamma(p["shape"], p["scale_s"])
+
+    def collisions_per_passage(self, d_m, u_gas_mps, deflection_deg) -> np.ndarray | None:
+        """Mean number of wall impacts in one passage of a bend (Poisson mean), or None."""
+        if self.collisions_per_passage_law is None:
+            return None
+        return np.maximum(self.collisions_per_passage_law(u_gas_mps, d_m, deflection_deg), 0.0)
+
+    def velocity_ratio(self, d_m, u_gas_mps, deflection_deg) -> np.ndarray | None:
+        """Particle velocity leaving / entering a bend, clipped to (0.01, 1]."""
+        if self.velocity_ratio_law is None:
+            return None
+        return np.clip(self.velocity_ratio_law(u_gas_mps, d_m, deflection_deg), 0.01, 1.0)
+
+    def out_of_range(self, u_gas_mps=None, d_m=None, deflection_deg=None) -> list[str]:
+        """Messages for each requested condition outside the fitted range (empty if covered)."""
+        msgs = []
+        for key, vals, unit in (("u_gas_mps", u_gas_mps, "m/s"), ("d_m", d_m, "m"),
+                                ("deflection_deg", deflection_deg, "deg")):
+            if vals is None or key not in self.fitted_range:
+                continue
+            lo, hi = self.fitted_range[key]
+            v = np.atleast_1d(np.asarray(vals, dtype=float))
+            if v.size == 0:
+                continue
+            tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
+            if v.min() < lo - tol or v.max() > hi + tol:
+                msgs.append(f"{key} spans [{v.min():.4g}, {v.max():.4g}] {unit}, outside the fitted range "
+                            f"[{lo:.4g}, {hi:.4g}] {unit} of {self.source}")
+        return msgs
+
+
+def _power_law(f: Fields) -> PowerLaw:
+    coef = f.number("coef", lo=0.0, lo_open=True)
+    exps = [f.number(k, lo=-20.0, hi=20.0, default=0.0) for k in ("exp_u", "exp_d", "exp_theta")]
+    ci = f.raw("ci95", default={})
+    if not isinstance(ci, dict):
+        raise f.error("ci95", ci, "must be a table of [low, high] pairs")
+    for k, v in ci.items():
+        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v) and v[0] <= v[1]):
+            raise InputError(f.file, f"{f.name('ci95')}.{k}", v, "must be [low, high] with low <= high")
+    for k in list(f.table):
+        if k not in ("coef", "exp_u", "exp_d", "exp_theta", "ci95"):
+            f.used.add(k)  # extra diagnostics (r2, n) are allowed inside a correlation
+    return PowerLaw(coef, *exps, ci95={k: [float(a), float(b)] for k, (a, b) in ci.items()})
+
+
+def _distribution(f: Fields, families: dict) -> DistributionLaw:
+    family = f.choice("family", tuple(families))
+    p = f.sub("params")
+    params = {}
+    for name in families[family]:
+        params[name] = _power_law(p.sub(name))
+    p.reject_unknown()
+    for k in list(f.table):
+        f.used.add(k)  # diagnostics such as aic, ks, r2
+    return DistributionLaw(family, params)
+
+
+def parse_machine_functions(data: dict, source: str = "<machine functions>") -> MachineFunctions:
+    f = Fields(data, source)
+    check_format_version(f)
+    kind = f.string("kind", default="machine_functions")
+    if kind != "machine_functions":
+        raise f.error("kind", kind, "must be 'machine_functions'")
+    prov = f.raw("provenance", default={})
+    if not isinstance(prov, dict):
+        raise f.error("provenance", prov, "must be a table")
+    edges = f.numbers("size_classes_m", lo=1e-8, hi=1.0, min_len=2, unit="m")
+    fr = f.sub("fitted_range")
+    fitted = {}
+    for key, lo, hi in (("u_gas_mps", 0.0, 400.0), ("d_m", 0.0, 1.0), ("deflection_deg", 0.0, 180.0)):
+        if fr.has(key):
+            v = fr.numbers(key, lo=lo, hi=hi, min_len=2)
+            if len(v) != 2 or v[0] > v[1]:
+                raise fr.error(key, v, "must be [low, high] with low <= high")
+            fitted[key] = (v[0], v[1])
+    fr.reject_unknown()
+    ref_alpha = f.number("reference_solids_fraction", lo=0.0, hi=0.6, lo_open=True)
+    corr = f.sub("correlations")
+    laws = {}
+    cpp = None
+    vr = None
+    for sk in SEGMENT_KINDS:
+        s = corr.sub(sk, required=False)
+        if s is None:
+            continue
+        for ck in COLLISION_KINDS:
+            c = s.sub(ck, required=False)
+            if c is None:
+                continue
+            laws[(sk, ck)] = CollisionLaws(_distribution(c.sub("impact_velocity"), IMPACT_FAMILIES),
+                                           _distribution(c.sub("waiting_time"), WAITING_FAMILIES))
+            if sk == "bend" and ck == "wall" and c.has("collisions_per_passage"):
+                cpp = _power_law(c.sub("collisions_per_passage"))
+            for k in list(c.table):
+                c.used.add(k)
+        if sk == "bend" and s.has("velocity_ratio"):
+            vr = _power_law(s.sub("velocity_ratio"))
+        s.reject_unknown()
+    corr.reject_unknown()
+    if not laws:
+        raise f.error("correlations", None, "must hold at least one segment kind / collision kind")
+    groups = f.raw("groups", default=[])
+    for k in list(f.table):
+        f.used.add(k)  # other top-level diagnostics (skipped_groups, notes)
+    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source)
+
+
+def load_machine_functions(path: str | Path) -> MachineFunctions:
+    """Read and validate a machine-function JSON file (docs/formats.md section 3)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(str(path), "<file>", str(path), "file does not exist") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(str(path), "<syntax>", str(exc), "must be valid JSON") from None
+    except (IsADirectoryError, PermissionError) as exc:
+        raise InputError(str(path), "<file>", str(path), f"cannot be read ({exc.__class__.__name__})") from None
+    return parse_machine_functions(data, str(path))
