@@ -1,0 +1,69 @@
+"""Machine-function loader and samplers."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from predictor.machine_functions import load_machine_functions, parse_machine_functions
+from predictor.validation import InputError
+
+
+@pytest.fixture
+def demo(repo):
+    return json.loads((repo / "data/machine_functions/demo_synthetic.json").read_text())
+
+
+def test_demo_is_marked_synthetic(repo):
+    mf = load_machine_functions(repo / "data/machine_functions/demo_synthetic.json")
+    assert mf.synthetic
+
+
+def test_sampler_matches_distribution(demo):
+    mf = parse_machine_functions(demo)
+    rng = np.random.default_rng(1)
+    d = np.full(200_000, 0.01)
+    v = mf.sample_impact_velocity(rng, "bend", "wall", d, 25.0, 60.0)
+    dist = mf.impact_velocity("bend", "wall", 0.01, 25.0, 60.0)
+    assert np.median(v) == pytest.approx(dist.median(), rel=0.01)
+    assert v.mean() == pytest.approx(dist.mean(), rel=0.01)
+    w = mf.sample_waiting_time(rng, "straight", "wall", d, 25.0)
+    assert 1.0 / w.mean() == pytest.approx(mf.collision_rate_per_s("straight", "wall", 0.01, 25.0), rel=0.01)
+
+
+@pytest.mark.parametrize("family,params", [("weibull", {"scale_s": 0.1, "shape": 1.7}),
+                                           ("gamma", {"shape": 2.5, "scale_s": 0.04})])
+def test_waiting_rate_of_other_families(demo, family, params):
+    demo["correlations"]["straight"]["wall"]["waiting_time"] = {
+        "family": family, "params": {k: {"coef": v} for k, v in params.items()}}
+    mf = parse_machine_functions(demo)
+    rng = np.random.default_rng(2)
+    w = mf.sample_waiting_time(rng, "straight", "wall", np.full(200_000, 0.01), 25.0)
+    assert 1.0 / w.mean() == pytest.approx(float(mf.collision_rate_per_s("straight", "wall", 0.01, 25.0)), rel=0.01)
+
+
+def test_out_of_range_messages(demo):
+    mf = parse_machine_functions(demo, "mf.json")
+    assert mf.out_of_range(25.0, 0.01, 90.0) == []
+    msgs = mf.out_of_range(50.0, 0.02, 90.0)
+    assert len(msgs) == 2 and "u_gas_mps" in msgs[0] and "mf.json" in msgs[0]
+
+
+def test_bad_family_is_an_error(demo):
+    demo["correlations"]["bend"]["wall"]["impact_velocity"]["family"] = "cauchy"
+    with pytest.raises(InputError, match="family"):
+        parse_machine_functions(demo, "mf.json")
+
+
+def test_bad_json_file(tmp_path):
+    p = tmp_path / "mf.json"
+    p.write_text("{not json")
+    with pytest.raises(InputError, match="valid JSON"):
+        load_machine_functions(p)
+
+
+def test_unknown_version(demo):
+    demo["format_version"] = 7
+    with pytest.raises(InputError, match="format_version"):
+        parse_machine_functions(demo)
