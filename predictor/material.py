@@ -82,6 +82,7 @@ class Material:
     wall: Wall
     dem: DemContact
     comminution: Comminution
+    solids_friction_factor: float = 1.0  # multiplier on the solids wall-friction correlation (calibrated)
     source: str = "<material>"
 
     def with_comminution(self, **changes) -> "Material":
@@ -152,6 +153,7 @@ def parse_material(table: dict, source: str = "<material>") -> Material:
     E = f.number("youngs_modulus_Pa", lo=1e5, hi=1.5e12, unit="Pa")
     nu = f.number("poisson_ratio", lo=0.0, hi=0.5, hi_open=True)
     phi = f.number("sphericity", lo=0.1, hi=1.0, default=1.0)
+    sff = f.number("solids_friction_factor", lo=0.0, hi=100.0, default=1.0)
 
     w = f.sub("wall", required=False)
     wall = Wall()
@@ -179,7 +181,7 @@ def parse_material(table: dict, source: str = "<material>") -> Material:
     br = _parse_breakage(c.sub("breakage", required=False))
     c.reject_unknown()
     f.reject_unknown()
-    return Material(name, rho, E, nu, phi, wall, dem, Comminution(model, kal, vp, br), source)
+    return Material(name, rho, E, nu, phi, wall, dem, Comminution(model, kal, vp, br), sff, source)
 
 
 def load_material(path: str | Path) -> Material:

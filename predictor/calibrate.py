@@ -1,0 +1,255 @@
+"""Calibration of comminution parameters and solids friction on measured rig data, and validation.
+
+- Breakage: least squares (scipy.optimize.least_squares) on the relative deviation of the
+  predicted breakage rate from each measured scheme, over log-parameters, with common random
+  numbers (the same seeds for every evaluation) so the objective is smooth enough to
+  difference.
+- Pressure drop: one multiplier on the solids friction correlation, fitted the same way on
+  the measured pressure drops (flow model only, no Monte Carlo).
+- Leave-one-out: every scheme predicted by a calibration that did not see it, the honest
+  figure of merit.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .machine_functions import MachineFunctions
+from .material import Material
+from .rigs import Scheme, read_schemes, scheme_layout
+from .validation import InputError
+
+PARAM_BOUNDS = {
+    "strength_F50_N": (1e-2, 1e6), "strength_shape": (0.3, 30.0), "strength_size_exponent": (0.5, 3.5),
+    "equivalence_prefactor": (1e-3, 10.0), "fatigue_coefficient": (1e-6, 1.0), "t10_max": (0.01, 1.0),
+    "f_mat_kg_per_Jm": (1e-4, 1e3), "x_w_min_Jm_per_kg": (1e-5, 1e2),
+}
+
+
+def predict_scheme(rig: str, s: Scheme, material: Material, mf: MachineFunctions, *, n_particles: int,
+                   seeds: list[int], solids_friction_factor: float = 1.0, breakage: bool = True) -> dict:
+    """Predicted breakage rate (%) and pressure drop (kPa) of one scheme."""
+    from .forecast import OutOfRangeWarning, forecast
+
+    layout = scheme_layout(rig, s)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutOfRangeWarning)
+        fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=breakage,
+                      override_regime=True, solids_friction_factor=solids_friction_factor)
+    r = fc.summary["result"]
+    return {"pred_pbr_pct": 100.0 * r["breakage_rate"]["mean"], "pred_dp_kpa": r["pressure_drop_Pa"] / 1e3,
+            "regime_failures": [c["name"] for c in fc.summary["regime"] if not c["ok"]]}
+
+
+def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_factor: float) -> float:
+    """Pressure drop of one scheme from the 1D flow model alone, kPa."""
+    from . import flow1d
+
+    flow = flow1d.solve_flow(scheme_layout(rig, s), material, solids_friction_factor=solids_friction_factor)
+    return flow.pressure_drop_Pa / 1e3
+
+
+@dataclass
+class Calibration:
+    params: dict
+    solids_friction_factor: float | None
+    residuals: list  # per scheme dicts
+    mean_rel_dev_pbr: float
+    mean_rel_dev_dp: float | None
+    loo: list | None = None
+    loo_mean_rel_dev_pbr: float | None = None
+
+
+def fit_breakage(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str],
+                 *, n_particles: int, seed: int, sff: float = 1.0) -> dict:
+    from scipy.optimize import least_squares
+
+    meas = [s for s in schemes if s.pbr_pct is not None]
+    if not meas:
+        raise InputError("<schemes>", "pbr_pct", None, "calibration needs at least one measured breakage rate")
+    x0 = []
+    for n in names:
+        if n not in PARAM_BOUNDS:
+            raise InputError("<command line>", "--params", n, "known parameters: " + ", ".join(PARAM_BOUNDS))
+        cur = _current(material, n)
+        lo, hi = PARAM_BOUNDS[n]
+        x0.append(math.log(min(max(cur, lo * 1.0001), hi / 1.0001)))
+    lb = [math.log(PARAM_BOUNDS[n][0]) for n in names]
+    ub = [math.log(PARAM_BOUNDS[n][1]) for n in names]
+
+    def residual(x):
+        mat = material.with_comminution(**{n: float(math.exp(v)) for n, v in zip(names, x)})
+        return np.array([(predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed],
+                                         solids_friction_factor=sff)["pred_pbr_pct"] - s.pbr_pct) / s.pbr_pct
+                         for s in meas])
+
+    res = least_squares(residual, np.array(x0), bounds=(lb, ub), diff_step=0.05, xtol=1e-3, ftol=1e-4, max_nfev=60)
+    return {n: float(math.exp(v)) for n, v in zip(names, res.x)}
+
+
+def fit_solids_friction(rig: str, schemes: list[Scheme], material: Material) -> float | None:
+    from scipy.optimize import minimize_scalar
+
+    meas = [s for s in schemes if s.dp_kpa is not None]
+    if not meas:
+        return None
+
+    def cost(logf):
+        f = math.exp(logf)
+        return sum(((predict_dp_kpa(rig, s, material, f) - s.dp_kpa) / s.dp_kpa) ** 2 for s in meas)
+
+    res = minimize_scalar(cost, bounds=(math.log(0.05), math.log(20.0)), method="bounded", options={"xatol": 1e-3})
+    return float(math.exp(res.x))
+
+
+def _current(material: Material, name: str) -> float:
+    c = material.comminution
+    for obj in (c.kalman, c.vogel_peukert, c.breakage):
+        if obj is not None and hasattr(obj, name):
+            return float(getattr(obj, name))
+    raise InputError(material.source, name, None, f"not a parameter of comminution model {c.model!r}")
+
+
+def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
+              n_particles: int = 2000, seed: int = 0, loo: bool = False, progress: bool = False) -> Calibration:
+    sff = fit_solids_friction(rig, schemes, material)
+    params = fit_breakage(rig, schemes, material, mf, names, n_particles=n_particles, seed=seed, sff=sff or 1.0)
+    mat = material.with_comminution(**params)
+    rows = []
+    for s in schemes:
+        p = predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed], solids_friction_factor=sff or 1.0)
+        rows.append(_row(s, p))
+    cal = Calibration(params, sff, rows, _mrd(rows, "pbr"), _mrd(rows, "dp"))
+    if loo:
+        loo_rows = []
+        meas = [s for s in schemes if s.pbr_pct is not None]
+        it = meas
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(meas, desc="leave-one-out", unit="scheme")
+        for s in it:
+            rest = [t for t in schemes if t is not s]
+            sff_i = fit_solids_friction(rig, rest, material)
+            p_i = fit_breakage(rig, rest, material, mf, names, n_particles=n_particles, seed=seed, sff=sff_i or 1.0)
+            pred = predict_scheme(rig, s, material.with_comminution(**p_i), mf, n_particles=n_particles,
+                                  seeds=[seed], solids_friction_factor=sff_i or 1.0)
+            loo_rows.append({**_row(s, pred), "params": p_i, "solids_friction_factor": sff_i})
+        cal.loo = loo_rows
+        cal.loo_mean_rel_dev_pbr = _mrd(loo_rows, "pbr")
+    return cal
+
+
+def _row(s: Scheme, p: dict) -> dict:
+    r = {"scheme": s.scheme, "alpha_deg": s.alpha_deg, "d_lo_mm": s.d_lo_mm, "d_hi_mm": s.d_hi_mm,
+         "va_mps": s.va_mps, "pa_mpa": s.pa_mpa, "pbr_pct": s.pbr_pct, "dp_kpa": s.dp_kpa,
+         "pred_pbr_pct": p["pred_pbr_pct"], "pred_dp_kpa": p["pred_dp_kpa"]}
+    r["dev_pbr_pct"] = None if s.pbr_pct is None else 100.0 * (p["pred_pbr_pct"] - s.pbr_pct) / s.pbr_pct
+    r["dev_dp_pct"] = None if s.dp_kpa is None else 100.0 * (p["pred_dp_kpa"] - s.dp_kpa) / s.dp_kpa
+    return r
+
+
+def _mrd(rows: list[dict], key: str) -> float | None:
+    v = [abs(r[f"dev_{key}_pct"]) for r in rows if r.get(f"dev_{key}_pct") is not None]
+    return float(np.mean(v)) if v else None
+
+
+def write_predictions_csv(path: Path, rows: list[dict]) -> None:
+    cols = ["scheme", "alpha_deg", "d_lo_mm", "d_hi_mm", "va_mps", "pa_mpa", "pbr_pct", "dp_kpa",
+            "pred_pbr_pct", "pred_dp_kpa", "dev_pbr_pct", "dev_dp_pct"]
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k])) for k in cols})
+
+
+def _material_toml(material_path: Path, params: dict, sff: float | None) -> str:
+    """The material file with calibrated values substituted, keeping the user's comments."""
+    import re
+
+    text = Path(material_path).read_text()
+    for name, value in params.items():
+        text, n = re.subn(rf"(?m)^(\s*{re.escape(name)}\s*=\s*)[^#\n]+", lambda m: f"{m.group(1)}{value:.6g}", text)
+        if n == 0:
+            raise InputError(str(material_path), name, None, "parameter to calibrate is not written in the material file")
+    if sff is not None:
+        text, n = re.subn(r"(?m)^(solids_friction_factor\s*=\s*)[^#\n]+", lambda m: f"{m.group(1)}{sff:.6g}", text)
+        if n == 0:
+            text = re.sub(r"(?m)^(sphericity\s*=.*)$", lambda m: f"{m.group(1)}\nsolids_friction_factor = {sff:.6g}", text, count=1)
+    note = f"# calibrated by `predictor calibrate`: {', '.join(f'{k} = {v:.6g}' for k, v in params.items())}"
+    return note + "\n" + text
+
+
+def calibrate_cli(args) -> int:
+    from .machine_functions import load_machine_functions
+    from .material import load_material
+    from .provenance import atomic_output_dir, provenance, write_json_atomic
+
+    schemes = read_schemes(args.schemes)
+    material = load_material(args.material)
+    mf = load_machine_functions(args.machine_functions)
+    names = [n.strip() for n in args.params.split(",") if n.strip()]
+    cal = calibrate(args.rig, schemes, material, mf, names, n_particles=args.particles, seed=args.seed,
+                    loo=args.loo, progress=True)
+    with atomic_output_dir(Path(args.out)) as tmp:
+        write_predictions_csv(tmp / "residuals.csv", cal.residuals)
+        if cal.loo:
+            write_predictions_csv(tmp / "loo.csv", cal.loo)
+        (tmp / "material_calibrated.toml").write_text(_material_toml(Path(args.material), cal.params, cal.solids_friction_factor))
+        write_json_atomic(tmp / "calibration.json", {
+            "format_version": 1, "kind": "calibration", "rig": args.rig, "params": cal.params,
+            "solids_friction_factor": cal.solids_friction_factor, "mean_rel_dev_pbr_pct": cal.mean_rel_dev_pbr,
+            "mean_rel_dev_dp_pct": cal.mean_rel_dev_dp, "loo_mean_rel_dev_pbr_pct": cal.loo_mean_rel_dev_pbr,
+            "residuals": cal.residuals, "loo": cal.loo, "n_particles": args.particles,
+            "provenance": provenance("predictor calibrate", inputs={"schemes": Path(args.schemes),
+                                     "material": Path(args.material), "machine_functions": Path(args.machine_functions)},
+                                     seed=args.seed)})
+    print(f"calibrated {cal.params}; solids friction multiplier {cal.solids_friction_factor}")
+    print(f"mean relative deviation: breakage {cal.mean_rel_dev_pbr:.2f} %, pressure drop "
+          f"{cal.mean_rel_dev_dp if cal.mean_rel_dev_dp is not None else float('nan'):.2f} %")
+    if cal.loo_mean_rel_dev_pbr is not None:
+        print(f"leave-one-out mean relative deviation of breakage: {cal.loo_mean_rel_dev_pbr:.2f} %")
+    print(f"wrote {args.out}/calibration.json, residuals.csv, material_calibrated.toml")
+    return 0
+
+
+RIG_DEFAULTS = {"gangue_elbow": ("data/materials/gangue.toml", "data/machine_functions/gangue_elbow.json")}
+
+
+def validate_cli(args) -> int:
+    from .machine_functions import load_machine_functions
+    from .material import load_material
+    from .provenance import atomic_output_dir
+
+    schemes = read_schemes(args.schemes)
+    root = Path(__file__).resolve().parents[1]
+    dm, dmf = RIG_DEFAULTS.get(args.rig, (None, None))
+    mat_path = Path(args.material) if args.material else (root / dm if dm else None)
+    mf_path = Path(args.machine_functions) if args.machine_functions else (root / dmf if dmf else None)
+    if mat_path is None or mf_path is None:
+        raise InputError("<command line>", "rig", args.rig, "known rigs: " + ", ".join(RIG_DEFAULTS))
+    material = load_material(mat_path)
+    mf = load_machine_functions(mf_path)
+    sff = material.solids_friction_factor
+    rows = []
+    for s in schemes:
+        p = predict_scheme(args.rig, s, material, mf, n_particles=args.particles, seeds=[args.seed, args.seed + 1],
+                           solids_friction_factor=sff)
+        rows.append(_row(s, p))
+    with atomic_output_dir(Path(args.out)) as tmp:
+        write_predictions_csv(tmp / "predictions.csv", rows)
+    mrd_b, mrd_p = _mrd(rows, "pbr"), _mrd(rows, "dp")
+    if mrd_b is not None:
+        print(f"mean relative deviation of breakage rate: {mrd_b:.2f} %")
+    if mrd_p is not None:
+        print(f"mean relative deviation of pressure drop: {mrd_p:.2f} %")
+    print(f"wrote {args.out}/predictions.csv")
+    return 0

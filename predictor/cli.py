@@ -1,0 +1,159 @@
+"""``predictor``: forecast particle attrition along a pneumatic conveying line.
+
+Subcommands: run, check, calibrate, validate. Units are SI everywhere (m, s, kg, Pa, m/s);
+angles in degrees. Exit codes: 0 success, 2 bad input or a case outside the model's
+validity (the message names the file, the field and the allowed range), 1 internal error.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from .provenance import PROJECT_VERSION
+from .validation import EXIT_INPUT_ERROR, InputError
+
+EPILOG = """units: lengths and diameters in m, velocities in m/s, pressures in Pa (absolute),
+mass flows in kg/s, temperatures in K, angles in degrees. File formats: docs/formats.md."""
+
+
+def _inputs(args):
+    from .layout import load_layout
+    from .machine_functions import load_machine_functions
+    from .material import load_material
+
+    layout = load_layout(args.layout)
+    mat_path = Path(args.material) if args.material else layout.material_path
+    if mat_path is None:
+        raise InputError(str(args.layout), "material", None, "give --material or a 'material' key in the layout")
+    mf_path = Path(args.machine_functions) if args.machine_functions else layout.machine_functions_path
+    if mf_path is None:
+        raise InputError(str(args.layout), "machine_functions", None,
+                         "give --machine-functions or a 'machine_functions' key in the layout")
+    return layout, load_material(mat_path), load_machine_functions(mf_path), mat_path, mf_path
+
+
+def cmd_run(args) -> int:
+    from .forecast import OutOfRangeWarning, forecast, write_forecast
+
+    layout, material, mf, mat_path, mf_path = _inputs(args)
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", OutOfRangeWarning)
+        fc = forecast(layout, material, mf, n_particles=args.particles, seeds=seeds,
+                      breakage=not args.no_breakage, strict=args.strict, override_regime=args.override_regime,
+                      progress=not args.quiet, station_spacing_m=args.station_spacing)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    write_forecast(fc, Path(args.out), {"layout": Path(args.layout), "material": mat_path, "machine_functions": mf_path})
+    r = fc.summary["result"]
+    print(f"breakage rate {100 * r['breakage_rate']['mean']:.3f} % +/- {100 * r['breakage_rate']['ci95']:.3f} % (95 % CI, "
+          f"{len(seeds)} seeds x {args.particles} particles); pressure drop {r['pressure_drop_Pa']:.0f} Pa; "
+          f"runtime {fc.summary['cost']['runtime_s']:.2f} s")
+    if mf.synthetic:
+        print("note: machine functions are synthetic: this forecast is illustrative", file=sys.stderr)
+    print(f"wrote {args.out}/summary.json, stations.parquet, report.png")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from .forecast import machine_function_range_messages
+    from . import regime
+
+    layout, material, mf, _, _ = _inputs(args)
+    checks = regime.check_regime(layout, material)
+    for c in checks:
+        print(("ok    " if c.ok else "FAIL  ") + c.message)
+    for m in machine_function_range_messages(layout, mf):
+        print("warn  " + m)
+    if not all(c.ok for c in checks):
+        print("the layout is outside dilute-phase conveying; see the messages above", file=sys.stderr)
+        return EXIT_INPUT_ERROR
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate_cli
+
+    return calibrate_cli(args)
+
+
+def cmd_validate(args) -> int:
+    from .calibrate import validate_cli
+
+    return validate_cli(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="predictor", description=__doc__.split("\n\n")[0], epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"predictor {PROJECT_VERSION}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp):
+        sp.add_argument("layout", help="layout TOML (docs/formats.md section 1)")
+        sp.add_argument("--material", help="material TOML (default: the layout's 'material')")
+        sp.add_argument("--machine-functions", help="machine-function JSON (default: the layout's 'machine_functions')")
+
+    r = sub.add_parser("run", help="forecast the size distribution along the line", epilog=EPILOG)
+    common(r)
+    r.add_argument("--out", required=True, help="output folder (summary.json, stations.parquet, report.png)")
+    r.add_argument("--particles", type=int, default=10000, help="representative particles per seed (default 10000)")
+    r.add_argument("--seed", type=int, default=0, help="first random seed (default 0)")
+    r.add_argument("--seeds", type=int, default=5, help="independent seeds for the 95 %% confidence band (default 5)")
+    r.add_argument("--station-spacing", type=float, default=None, help="extra stations every this many m")
+    r.add_argument("--no-breakage", action="store_true", help="switch breakage off (collision statistics only)")
+    r.add_argument("--strict", action="store_true", help="refuse conditions outside the machine functions' fitted range")
+    r.add_argument("--override-regime", action="store_true",
+                   help="run even when the regime checks say the flow is not dilute phase (results then unreliable)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    c = sub.add_parser("check", help="run only the regime checks (pick-up, saltation, loading, choking)", epilog=EPILOG)
+    common(c)
+    c.set_defaults(func=cmd_check)
+
+    cal = sub.add_parser("calibrate", help="fit comminution parameters to measured breakage rates", epilog=EPILOG)
+    cal.add_argument("rig", help="rig name that turns CSV rows into layouts (gangue_elbow)")
+    cal.add_argument("schemes", help="CSV of schemes with measured breakage rates (and pressure drops)")
+    cal.add_argument("--material", required=True, help="material TOML with starting values")
+    cal.add_argument("--machine-functions", required=True, help="machine-function JSON")
+    cal.add_argument("--params", default="strength_F50_N,strength_shape",
+                     help="comma-separated comminution parameters to fit (default strength_F50_N,strength_shape)")
+    cal.add_argument("--particles", type=int, default=2000, help="representative particles per scheme (default 2000)")
+    cal.add_argument("--seed", type=int, default=0)
+    cal.add_argument("--loo", action="store_true", help="also run leave-one-out cross-validation")
+    cal.add_argument("--out", required=True, help="output folder (calibration.json, material TOML, residuals.csv)")
+    cal.set_defaults(func=cmd_calibrate)
+
+    v = sub.add_parser("validate", help="predict every scheme of a rig CSV and compare with measurements", epilog=EPILOG)
+    v.add_argument("rig", help="rig name (gangue_elbow)")
+    v.add_argument("schemes", help="CSV with the columns of gangue_elbow_calibration.csv (measured columns may be empty)")
+    v.add_argument("--material", default=None, help="material TOML (default: the rig's calibrated material)")
+    v.add_argument("--machine-functions", default=None, help="machine-function JSON (default: the rig's file)")
+    v.add_argument("--particles", type=int, default=4000)
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--out", required=True, help="output folder (predictions.csv)")
+    v.set_defaults(func=cmd_validate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INPUT_ERROR
+    except Exception as exc:  # regime errors carry their own clear message
+        from . import regime
+
+        if isinstance(exc, regime.RegimeError):
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_INPUT_ERROR
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

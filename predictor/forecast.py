@@ -1,0 +1,164 @@
+"""One forecast, end to end: regime checks, 1D flow, ODBA over several seeds, outputs.
+
+This is the edge where files and processes meet the pure physics of flow1d, odba and
+comminution; the CLI (``predictor run``) is a thin wrapper around :func:`forecast`.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .layout import Bend, Layout, layout_to_dict
+from .machine_functions import MachineFunctions
+from .material import Material
+from .validation import InputError
+
+SUMMARY_FORMAT_VERSION = 1
+
+
+class OutOfRangeWarning(UserWarning):
+    """A layout asks for conditions outside the range the machine functions were fitted over."""
+
+
+@dataclass
+class Forecast:
+    summary: dict
+    stations: "object"  # pandas.DataFrame
+    flow: "object"
+    runs: list
+
+
+def machine_function_range_messages(layout: Layout, mf: MachineFunctions, flow=None) -> list[str]:
+    """Conditions of this layout outside the fitted range of the machine functions."""
+    u = [layout.inlet_gas_velocity_mps()]
+    if flow is not None:
+        u = [float(np.min(flow.u_g_mps)), float(np.max(flow.u_g_mps))]
+    defl = [s.deflection_deg for s in layout.segments if isinstance(s, Bend)]
+    e = layout.solids.psd.edges_m
+    return mf.out_of_range(u_gas_mps=u, d_m=[e[0], e[-1]], deflection_deg=defl or None)
+
+
+def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_particles: int = 10000,
+             seeds: list[int] | None = None, breakage: bool = True, strict: bool = False,
+             override_regime: bool = False, progress: bool = False, solids_friction_factor: float | None = None,
+             station_spacing_m: float | None = None) -> Forecast:
+    """Run the predictor on one layout; returns the summary dict, the stations table and the flow."""
+    import pandas as pd
+
+    from . import flow1d, odba, regime
+
+    t0 = time.perf_counter()
+    if solids_friction_factor is None:
+        solids_friction_factor = material.solids_friction_factor
+    seeds = list(seeds if seeds is not None else [0, 1, 2, 3, 4])
+    checks = regime.check_regime(layout, material)
+    regime.enforce(checks, override=override_regime)
+    msgs = machine_function_range_messages(layout, mf)
+    if msgs and strict:
+        raise InputError(mf.source, "fitted_range", "; ".join(msgs),
+                         "--strict refuses conditions outside the fitted range of the machine functions")
+    for m in msgs:
+        warnings.warn(m, OutOfRangeWarning, stacklevel=2)
+
+    vr = None
+    if mf.velocity_ratio_law is not None:
+        vr = lambda d_m, u_gas_mps, deflection_deg: mf.velocity_ratio(d_m, u_gas_mps, deflection_deg)  # noqa: E731
+    t_flow = time.perf_counter()
+    flow = flow1d.solve_flow(layout, material, bend_velocity_ratio=vr, solids_friction_factor=solids_friction_factor)
+    t_flow = time.perf_counter() - t_flow
+
+    t_mc = time.perf_counter()
+    runs = []
+    kw = {}
+    if station_spacing_m is not None:
+        cl = layout.centreline()
+        kw["stations_m"] = np.union1d(np.arange(0.0, cl.length_m, station_spacing_m), cl.s_edges_m)
+    for i, seed in enumerate(seeds):
+        runs.append(odba.run_odba(layout, flow, mf, material, n_particles=n_particles, seed=seed,
+                                  breakage=breakage, progress=progress and i == 0, **kw))
+    t_mc = time.perf_counter() - t_mc
+
+    def band(values):
+        v = np.asarray(values, dtype=float)
+        half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else float("nan")
+        return {"mean": float(v.mean()), "ci95": float(half), "per_seed": [float(x) for x in v]}
+
+    edges = runs[0].psd_edges_m
+    out_psd = np.array([r.outlet_mass_fractions for r in runs])
+    events = int(sum(int(np.sum(r.collisions_total)) for r in runs))
+    result = {
+        "breakage_rate": band([r.breakage_rate for r in runs]),
+        "sieve_loss": band([r.sieve_loss for r in runs]),
+        "pressure_drop_Pa": float(flow.pressure_drop_Pa),
+        "outlet_psd": {"edges_m": [float(x) for x in edges],
+                       "mass_fractions_mean": [float(x) for x in out_psd.mean(axis=0)],
+                       "mass_fractions_ci95": [float(x) for x in (1.96 * out_psd.std(axis=0, ddof=1) / np.sqrt(len(runs))
+                                                                  if len(runs) > 1 else np.full(out_psd.shape[1], np.nan))]},
+        "solids_loading_ratio": float(flow.solids_loading_ratio),
+        "inlet_pressure_Pa": float(flow.P_Pa[0]),
+        "outlet_pressure_Pa": float(flow.P_Pa[-1]),
+        "collisions_per_particle": {k: float(np.mean([r.collisions_per_feed_particle[k] for r in runs]))
+                                    for k in runs[0].collisions_per_feed_particle},
+    }
+    # stations table: mean over seeds
+    st0 = runs[0].stations_frame()
+    num = st0.select_dtypes("number").columns
+    stations = st0.copy()
+    stations[num] = np.mean([r.stations_frame()[num].to_numpy() for r in runs], axis=0)
+    flow_cols = {"P_Pa": flow.P_Pa, "u_g_mps": flow.u_g_mps, "alpha_s": flow.alpha_s}
+    for name, arr in flow_cols.items():
+        stations[name] = np.interp(stations["s_m"].to_numpy(), flow.s_m, arr)
+    for i, d in enumerate(flow.d_class_m):
+        stations[f"u_p_mps_{d * 1e3:.3g}mm"] = np.interp(stations["s_m"].to_numpy(), flow.s_m, flow.u_p_mps[i])
+
+    runtime = time.perf_counter() - t0
+    summary = {
+        "format_version": SUMMARY_FORMAT_VERSION,
+        "kind": "predictor_summary",
+        "layout": layout_to_dict(layout),
+        "material": material.name,
+        "machine_functions": {"file": Path(mf.source).name, "synthetic": mf.synthetic,
+                              "out_of_range": msgs},
+        "regime": [c.to_dict() for c in checks],
+        "settings": {"n_particles": n_particles, "seeds": seeds, "breakage": breakage,
+                     "comminution_model": material.comminution.model,
+                     "solids_friction_factor": solids_friction_factor},
+        "result": result,
+        "cost": {"runtime_s": runtime, "flow_s": t_flow, "monte_carlo_s": t_mc, "collision_events": events,
+                 "events_per_s": events / t_mc if t_mc > 0 else None},
+    }
+    return Forecast(summary, stations, flow, runs)
+
+
+def write_forecast(fc: Forecast, out: Path, inputs: dict[str, Path]) -> None:
+    """Write summary.json, stations.parquet and report.png atomically into ``out``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .provenance import atomic_output_dir, provenance, write_json_atomic
+    from .report import draw_report
+
+    seeds = fc.summary["settings"]["seeds"]
+    fc.summary["provenance"] = provenance("predictor", inputs=inputs, seed=seeds[0] if len(seeds) == 1 else seeds)
+    with atomic_output_dir(out) as tmp:
+        table = pa.Table.from_pandas(fc.stations, preserve_index=False)
+        meta = {"format_version": 1, "units": {c: _unit(c) for c in fc.stations.columns},
+                "provenance": provenance("predictor", inputs=inputs, seed=seeds, deterministic=True)}
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                               b"attrition": json.dumps(meta, sort_keys=True).encode()})
+        pq.write_table(table, tmp / "stations.parquet")
+        write_json_atomic(tmp / "summary.json", fc.summary)
+        draw_report(tmp / "report.png", fc.stations, fc.flow, fc.summary, fc.summary["machine_functions"]["synthetic"])
+
+
+def _unit(col: str) -> str:
+    for suffix, unit in (("_m", "m"), ("_Pa", "Pa"), ("_mps", "m/s"), ("mm", "m/s")):
+        if col.endswith(suffix):
+            return unit
+    return "1"

@@ -1,0 +1,104 @@
+"""Published test rigs described as layouts, so that a row of measurements becomes a layout.
+
+Gangue elbow rig (Zhang, Chen & Ji, Processes 13 (2025) 1408; ../shared/reference/gangue_elbow_rig.md):
+- 50 mm horizontal pipe, 3.0 m (60 D) from the flow meter to the cyclone, one elbow.
+  The elbow position is not published: we place it halfway (1.5 m + elbow + 1.5 m).
+- Bend radius is not published: we assume R/D = 1.5, the common long-radius elbow.
+- "Air pressure" Pa (0.4-1.0 MPa) is read as the gauge pressure in the conveying line at the
+  feed point, so the absolute inlet pressure is Pa + 101325 Pa. Reason: at a fixed air
+  velocity a supply-tank pressure would not change the flow in the line at all, yet the paper
+  finds Pa the strongest factor for the pressure drop; only a line pressure acts on the gas
+  density, and through it on drag and the gas-phase losses. It also keeps the solids loading
+  ratio dilute (about 2-4 instead of 15-25 at atmospheric density).
+- 1 kg/s of gangue, one narrow size class per scheme (d_lo-d_hi mm).
+"""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from .layout import Layout, parse_layout
+from .validation import InputError
+
+P_ATM_PA = 101325.0
+GANGUE_COLUMNS = ("scheme", "alpha_deg", "d_lo_mm", "d_hi_mm", "va_mps", "pa_mpa", "pbr_pct", "dp_kpa")
+GANGUE_BEND_R_OVER_D = 1.5
+GANGUE_D_M = 0.05
+
+
+@dataclass(frozen=True)
+class Scheme:
+    scheme: str
+    alpha_deg: float
+    d_lo_mm: float
+    d_hi_mm: float
+    va_mps: float
+    pa_mpa: float
+    pbr_pct: float | None
+    dp_kpa: float | None
+
+
+def gangue_elbow_layout(alpha_deg: float, d_lo_mm: float, d_hi_mm: float, va_mps: float, pa_mpa: float,
+                        name: str | None = None) -> Layout:
+    """Layout of the gangue elbow rig for one scheme (see module docstring for the assumptions)."""
+    table = {
+        "format_version": 1,
+        "name": name or f"gangue elbow alpha={alpha_deg:g} deg d={d_lo_mm:g}-{d_hi_mm:g} mm va={va_mps:g} m/s Pa={pa_mpa:g} MPa",
+        "pipe": {"diameter_m": GANGUE_D_M, "roughness_m": 1.0e-6},
+        "gas": {"superficial_velocity_mps": va_mps, "pressure_Pa": pa_mpa * 1e6 + P_ATM_PA,
+                "pressure_at": "inlet", "temperature_K": 293.15},
+        "solids": {"mass_flow_kgps": 1.0, "psd": {"edges_m": [d_lo_mm * 1e-3, d_hi_mm * 1e-3], "mass_fractions": [1.0]}},
+        "segments": [
+            {"kind": "straight", "length_m": 1.5, "inclination_deg": 0.0},
+            {"kind": "bend", "elbow_angle_deg": alpha_deg, "radius_over_D": GANGUE_BEND_R_OVER_D, "plane": "horizontal"},
+            {"kind": "straight", "length_m": 1.5},
+        ],
+    }
+    return parse_layout(table, source=table["name"])
+
+
+def read_schemes(path: str | Path) -> list[Scheme]:
+    """Read a CSV with the columns of gangue_elbow_calibration.csv; measured columns may be empty."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        raise InputError(str(path), "<file>", str(path), "file does not exist") from None
+    if not rows:
+        raise InputError(str(path), "<rows>", 0, "needs at least one scheme row")
+    missing = [c for c in GANGUE_COLUMNS if c not in rows[0]]
+    if missing:
+        raise InputError(str(path), missing[0], None, "missing column; needs " + ", ".join(GANGUE_COLUMNS))
+    limits = {"alpha_deg": (0.0, 179.0), "d_lo_mm": (0.01, 24.0), "d_hi_mm": (0.01, 24.0),
+              "va_mps": (1.0, 100.0), "pa_mpa": (0.0, 5.0), "pbr_pct": (0.0, 100.0), "dp_kpa": (0.0, 1000.0)}
+    out = []
+    for i, row in enumerate(rows):
+        vals = {}
+        for col, (lo, hi) in limits.items():
+            raw = (row.get(col) or "").strip()
+            if raw == "" and col in ("pbr_pct", "dp_kpa"):
+                vals[col] = None
+                continue
+            try:
+                v = float(raw)
+            except ValueError:
+                raise InputError(str(path), f"row {i + 2}.{col}", raw, "must be a number") from None
+            if not (lo <= v <= hi) or math.isnan(v):
+                raise InputError(str(path), f"row {i + 2}.{col}", v, f"allowed range [{lo:g}, {hi:g}]")
+            vals[col] = v
+        if vals["d_hi_mm"] <= vals["d_lo_mm"]:
+            raise InputError(str(path), f"row {i + 2}.d_hi_mm", vals["d_hi_mm"], "must exceed d_lo_mm")
+        out.append(Scheme(str(row["scheme"]).strip(), **vals))
+    return out
+
+
+RIGS = {"gangue_elbow": gangue_elbow_layout}
+
+
+def scheme_layout(rig: str, s: Scheme) -> Layout:
+    if rig not in RIGS:
+        raise InputError("<command line>", "rig", rig, "known rigs: " + ", ".join(RIGS))
+    return RIGS[rig](s.alpha_deg, s.d_lo_mm, s.d_hi_mm, s.va_mps, s.pa_mpa, name=f"scheme {s.scheme}")
