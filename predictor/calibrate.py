@@ -36,11 +36,12 @@ PARAM_BOUNDS = {
 def predict_scheme(rig: str, s: Scheme, material: Material, mf: MachineFunctions, *, n_particles: int,
                    seeds: list[int], solids_friction_factor: float = 1.0, breakage: bool = True) -> dict:
     """Predicted breakage rate (%) and pressure drop (kPa) of one scheme."""
-    from .forecast import OutOfRangeWarning, forecast
+    from .forecast import NoisyForecastWarning, OutOfRangeWarning, forecast
 
     layout = scheme_layout(rig, s)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OutOfRangeWarning)
+        warnings.simplefilter("ignore", NoisyForecastWarning)  # single-seed calibration runs have no band
         fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=breakage,
                       override_regime=True, solids_friction_factor=solids_friction_factor)
     r = fc.summary["result"]

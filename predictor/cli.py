@@ -35,12 +35,13 @@ def _inputs(args):
 
 
 def cmd_run(args) -> int:
-    from .forecast import OutOfRangeWarning, forecast, write_forecast
+    from .forecast import NoisyForecastWarning, OutOfRangeWarning, forecast, write_forecast
 
     layout, material, mf, mat_path, mf_path = _inputs(args)
     seeds = list(range(args.seed, args.seed + args.seeds))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", OutOfRangeWarning)
+        warnings.simplefilter("always", NoisyForecastWarning)
         fc = forecast(layout, material, mf, n_particles=args.particles, seeds=seeds,
                       breakage=not args.no_breakage, strict=args.strict, override_regime=args.override_regime,
                       progress=not args.quiet, station_spacing_m=args.station_spacing)

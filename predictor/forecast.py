@@ -26,6 +26,10 @@ class OutOfRangeWarning(UserWarning):
     """A layout asks for conditions outside the range the machine functions were fitted over."""
 
 
+class NoisyForecastWarning(UserWarning):
+    """The Monte Carlo confidence band is wider than the signal: more particles are needed."""
+
+
 @dataclass
 class Forecast:
     summary: dict
@@ -117,6 +121,13 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     for i, d in enumerate(flow.d_class_m):
         stations[f"u_p_mps_{d * 1e3:.3g}mm"] = np.interp(stations["s_m"].to_numpy(), flow.s_m, flow.u_p_mps[i])
 
+    br = result["breakage_rate"]
+    result["resolved"] = bool(np.isfinite(br["ci95"]) and br["ci95"] < 0.5 * max(br["mean"], 1e-300))
+    if not result["resolved"]:
+        warnings.warn(f"the 95 % confidence band of the breakage rate (+/- {100 * br['ci95']:.3g} %) is not "
+                      f"below half its value ({100 * br['mean']:.3g} %): the forecast is Monte Carlo noise; "
+                      f"raise --particles (now {n_particles}) or --seeds (now {len(seeds)})",
+                      NoisyForecastWarning, stacklevel=2)
     runtime = time.perf_counter() - t0
     summary = {
         "format_version": SUMMARY_FORMAT_VERSION,
