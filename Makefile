@@ -9,7 +9,7 @@ EXT_STAMP := $(EXT_BUILD)/.built
 export WM_PROJECT_DIR ?= /usr/share/openfoam
 export MPLBACKEND := Agg
 
-.PHONY: setup system python ext test test-fast demo bench validate machine-functions clean
+.PHONY: setup system python ext test test-fast demo bench validate calibrate machine-functions clean
 
 setup: system python ext
 
@@ -41,7 +41,15 @@ bench: setup
 	$(PY) -m workflows.bench --out bench/results --docs docs
 
 validate: setup
-	$(PY) -m workflows.validate --out docs
+	$(PY) -m workflows.validate --out docs --bench bench/results
+
+# Calibrate the gangue comminution parameters and solids friction on the 12 published schemes,
+# with leave-one-out cross-validation; copy the calibrated material into data/materials/ by hand
+# after reading data/validation/gangue_elbow/calibration/calibration.json.
+calibrate: setup
+	$(VENV)/bin/predictor calibrate gangue_elbow data/validation/gangue_elbow/schemes.csv \
+	  --material data/materials/gangue.toml --machine-functions data/machine_functions/$(RIG).json \
+	  --params strength_F50_N,strength_shape --loo --out data/validation/gangue_elbow/calibration
 
 RIG ?= gangue_elbow
 CORES ?= 2

@@ -1,0 +1,172 @@
+"""`make validate`: run the predictor on every shipped validation set and write docs/validation.md.
+
+For the gangue elbow rig it predicts the 12 published schemes with the calibrated material
+and the rig's machine functions, reports the deviations (and, when `make calibrate` has run,
+the leave-one-out deviations), and reproduces the paper's range analysis from predictor runs
+of a full L16 orthogonal design: which factor matters most for breakage and for pressure drop.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+# Standard L16(4^5) orthogonal array (levels 0-3), first four columns: every pair of factors
+# meets every pair of levels exactly once.
+L16 = np.array([[0, 0, 0, 0], [0, 1, 1, 1], [0, 2, 2, 2], [0, 3, 3, 3],
+                [1, 0, 1, 2], [1, 1, 0, 3], [1, 2, 3, 0], [1, 3, 2, 1],
+                [2, 0, 2, 3], [2, 1, 3, 2], [2, 2, 0, 1], [2, 3, 1, 0],
+                [3, 0, 3, 1], [3, 1, 2, 0], [3, 2, 1, 3], [3, 3, 0, 2]])
+GANGUE_LEVELS = {"alpha_deg": [90.0, 120.0, 135.0, 150.0],
+                 "d_mm": [(7.0, 9.0), (9.0, 11.0), (11.0, 13.0), (13.0, 15.0)],
+                 "va_mps": [20.0, 25.0, 30.0, 35.0], "pa_mpa": [0.4, 0.6, 0.8, 1.0]}
+
+
+def range_analysis(rows: list[dict], response: str) -> dict:
+    """Taguchi range analysis: mean response per level of each factor, range R = max - min."""
+    out = {}
+    for f in ("alpha_deg", "d_lo_mm", "va_mps", "pa_mpa"):
+        levels = sorted({r[f] for r in rows})
+        means = [float(np.mean([r[response] for r in rows if r[f] == lv])) for lv in levels]
+        out[f] = {"levels": levels, "means": means, "range": max(means) - min(means)}
+    order = sorted(out, key=lambda k: -out[k]["range"])
+    return {"factors": out, "ranking": order}
+
+
+def gangue_l16(material, mf, n_particles: int, seed: int) -> list[dict]:
+    from predictor.calibrate import predict_scheme
+    from predictor.rigs import Scheme
+
+    rows = []
+    for i, (a, d, v, p) in enumerate(L16):
+        s = Scheme(f"L{i + 1}", GANGUE_LEVELS["alpha_deg"][a], *GANGUE_LEVELS["d_mm"][d],
+                   GANGUE_LEVELS["va_mps"][v], GANGUE_LEVELS["pa_mpa"][p], None, None)
+        pred = predict_scheme("gangue_elbow", s, material, mf, n_particles=n_particles, seeds=[seed, seed + 1],
+                              solids_friction_factor=material.solids_friction_factor)
+        rows.append({"scheme": s.scheme, "alpha_deg": s.alpha_deg, "d_lo_mm": s.d_lo_mm, "va_mps": s.va_mps,
+                     "pa_mpa": s.pa_mpa, **{k: pred[k] for k in ("pred_pbr_pct", "pred_dp_kpa")}})
+    return rows
+
+
+def parity_plot(path: Path, rows: list[dict], loo: list[dict] | None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), constrained_layout=True)
+    for ax, key, unit in ((axes[0], "pbr", "breakage rate (%)"), (axes[1], "dp", "pressure drop (kPa)")):
+        meas = np.array([r[f"{key}_pct" if key == "pbr" else "dp_kpa"] for r in rows], dtype=float)
+        pred = np.array([r[f"pred_{key}_pct" if key == "pbr" else "pred_dp_kpa"] for r in rows], dtype=float)
+        ax.plot(meas, pred, "o", label="calibrated on all 12")
+        if loo and key == "pbr":
+            m2 = np.array([r["pbr_pct"] for r in loo], dtype=float)
+            p2 = np.array([r["pred_pbr_pct"] for r in loo], dtype=float)
+            ax.plot(m2, p2, "x", color="C3", label="leave-one-out")
+        lim = [0, 1.15 * np.nanmax(np.r_[meas, pred])]
+        ax.plot(lim, lim, "k-", lw=0.8)
+        for f in (0.95, 1.05) if key == "pbr" else (0.9, 1.1):
+            ax.plot(lim, [f * lim[0], f * lim[1]], "k:", lw=0.6)
+        ax.set_xlim(lim)
+        ax.set_ylim(lim)
+        ax.set_xlabel(f"measured {unit}")
+        ax.set_ylabel(f"predicted {unit}")
+        ax.legend()
+    fig.suptitle("Gangue elbow rig (Zhang, Chen & Ji 2025): predictor against the 12 published schemes")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(REPO / "docs"))
+    ap.add_argument("--bench", default=str(REPO / "bench/results"))
+    ap.add_argument("--particles", type=int, default=4000)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+
+    from predictor.calibrate import _mrd, _row, predict_scheme
+    from predictor.machine_functions import load_machine_functions
+    from predictor.material import load_material
+    from predictor.provenance import provenance, write_json_atomic
+    from predictor.rigs import read_schemes
+
+    t0 = time.perf_counter()
+    val = REPO / "data/validation/gangue_elbow"
+    mat_path = REPO / "data/materials/gangue.toml"
+    mf_path = REPO / "data/machine_functions/gangue_elbow.json"
+    if not mf_path.exists():
+        mf_path = REPO / "data/machine_functions/demo_synthetic.json"
+    material, mf = load_material(mat_path), load_machine_functions(mf_path)
+    schemes = read_schemes(val / "schemes.csv")
+    rows = [_row(s, predict_scheme("gangue_elbow", s, material, mf, n_particles=a.particles, seeds=[a.seed, a.seed + 1],
+                                   solids_friction_factor=material.solids_friction_factor)) for s in schemes]
+    cal_file = val / "calibration" / "calibration.json"
+    cal = json.loads(cal_file.read_text()) if cal_file.exists() else None
+    loo = cal.get("loo") if cal else None
+    l16 = gangue_l16(material, mf, a.particles, a.seed)
+    ra_b, ra_p = range_analysis(l16, "pred_pbr_pct"), range_analysis(l16, "pred_dp_kpa")
+
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    parity_plot(out / "validation_gangue.png", rows, loo)
+    result = {"format_version": 1, "kind": "validation", "set": "gangue_elbow", "machine_functions": mf_path.name,
+              "machine_functions_synthetic": mf.synthetic, "material": mat_path.name,
+              "n_particles": a.particles, "rows": rows,
+              "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
+              "loo_mean_rel_dev_pbr_pct": cal.get("loo_mean_rel_dev_pbr_pct") if cal else None,
+              "range_analysis": {"breakage": ra_b, "pressure_drop": ra_p}, "l16": l16,
+              "runtime_s": time.perf_counter() - t0,
+              "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
+                                       "material": mat_path, "machine_functions": mf_path}, seed=a.seed)}
+    write_json_atomic(Path(a.bench) / "validation.json", result)
+    (out / "validation.md").write_text(render_markdown(result, cal))
+    print(f"breakage MRD {result['mean_rel_dev_pbr_pct']:.2f} %, pressure drop MRD {result['mean_rel_dev_dp_pct']:.2f} %; "
+          f"wrote {out / 'validation.md'}")
+    return 0
+
+
+def render_markdown(r: dict, cal: dict | None) -> str:
+    names = {"alpha_deg": "elbow angle", "d_lo_mm": "particle size", "va_mps": "air velocity", "pa_mpa": "air pressure"}
+    lines = ["# Validation", "", "Generated by `make validate` (workflows/validate.py); do not edit by hand.", "",
+             "## Gangue elbow rig (Zhang, Chen & Ji 2025)", "",
+             f"Machine functions: `{r['machine_functions']}`"
+             + (" (**synthetic**: illustrative, not fitted)" if r["machine_functions_synthetic"] else " (fitted from CFD-DEM)")
+             + f"; material `{r['material']}`; {r['n_particles']} particles x 2 seeds per scheme.", "",
+             "Assumptions (bend radius, air pressure): `data/validation/gangue_elbow/README.md`.", "",
+             "| scheme | alpha (deg) | d (mm) | va (m/s) | Pa (MPa) | P_br meas (%) | P_br pred (%) | dev (%) | dP meas (kPa) | dP pred (kPa) | dev (%) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for x in r["rows"]:
+        lines.append(f"| {x['scheme']} | {x['alpha_deg']:g} | {x['d_lo_mm']:g}-{x['d_hi_mm']:g} | {x['va_mps']:g} | {x['pa_mpa']:g} | "
+                     f"{x['pbr_pct']:.2f} | {x['pred_pbr_pct']:.2f} | {x['dev_pbr_pct']:+.1f} | {x['dp_kpa']:.2f} | "
+                     f"{x['pred_dp_kpa']:.2f} | {x['dev_dp_pct']:+.1f} |")
+    lines += ["", f"Mean relative deviation: breakage rate **{r['mean_rel_dev_pbr_pct']:.2f} %**, pressure drop "
+              f"**{r['mean_rel_dev_dp_pct']:.2f} %** (aims: 5 % on unseen schemes, 10 %).", ""]
+    if cal:
+        lines += [f"Calibration (`make calibrate`): parameters {cal['params']}, solids friction multiplier "
+                  f"{cal['solids_friction_factor']:.4g}.",
+                  f"Leave-one-out cross-validated mean relative deviation of the breakage rate (each scheme predicted by a "
+                  f"calibration that did not see it): **{cal['loo_mean_rel_dev_pbr_pct']:.2f} %**." if cal.get("loo_mean_rel_dev_pbr_pct") is not None else
+                  "Leave-one-out: not run.", ""]
+    else:
+        lines += ["Calibration: not run yet (`make calibrate`).", ""]
+    lines += ["![parity](validation_gangue.png)", "", "## Range analysis (predictor runs of a full L16 design)", "",
+              "| factor | range of mean P_br (%) | range of mean dP (kPa) |", "|---|---|---|"]
+    for f in ("alpha_deg", "d_lo_mm", "va_mps", "pa_mpa"):
+        lines.append(f"| {names[f]} | {r['range_analysis']['breakage']['factors'][f]['range']:.2f} | "
+                     f"{r['range_analysis']['pressure_drop']['factors'][f]['range']:.2f} |")
+    rb = " > ".join(names[k] for k in r["range_analysis"]["breakage"]["ranking"])
+    rp = " > ".join(names[k] for k in r["range_analysis"]["pressure_drop"]["ranking"])
+    lines += ["", f"Predicted ranking for breakage: {rb}. Paper: air velocity > elbow angle > particle size, air pressure small.",
+              f"Predicted ranking for pressure drop: {rp}. Paper: air pressure largest.", ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
