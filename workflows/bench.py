@@ -1,0 +1,241 @@
+"""`make bench`: every stage's cost and error, measured side by side in one run on this machine.
+
+Writes bench/results/{predictor,fitting,gas,cfd_dem,speed_accuracy}.json and draws
+docs/speed_accuracy.png (runtime against accuracy, a product feature) and
+docs/predictor_scaling.png. A part whose stage cannot run here is recorded as skipped with
+the reason, never silently left out.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+import traceback
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def machine() -> dict:
+    import os
+
+    cpu = "unknown"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+
+
+def _timed_forecast(layout, material, mf, n, seeds, breakage=True):
+    from predictor.forecast import NoisyForecastWarning, OutOfRangeWarning, forecast
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutOfRangeWarning)
+        warnings.simplefilter("ignore", NoisyForecastWarning)
+        t = time.perf_counter()
+        fc = forecast(layout, material, mf, n_particles=n, seeds=seeds, breakage=breakage, override_regime=True)
+        return fc, time.perf_counter() - t
+
+
+def bench_predictor(quick: bool = False) -> dict:
+    """1 km line with 20 bends at 10,000 particles; lengths 10 m-10 km; N 1e3-1e5; MC error against N."""
+    from predictor.layout import load_layout, parse_layout
+    from predictor.machine_functions import load_machine_functions
+    from predictor.material import load_material
+    import tomllib
+
+    material = load_material(REPO / "data/materials/gangue.toml")
+    mf = load_machine_functions(REPO / "data/machine_functions/demo_synthetic.json")
+    lay_path = REPO / "examples/long_line_1km.toml"
+    layout = load_layout(lay_path)
+    _timed_forecast(layout, material, mf, 1000, [0])  # warm-up (imports, caches)
+    fc, t1 = _timed_forecast(layout, material, mf, 10000, [0])
+    res = {"long_line_1km": {"particles": 10000, "runtime_s": t1, "flow_s": fc.summary["cost"]["flow_s"],
+                             "monte_carlo_s": fc.summary["cost"]["monte_carlo_s"],
+                             "collision_events": fc.summary["cost"]["collision_events"],
+                             "events_per_s": fc.summary["cost"]["events_per_s"],
+                             "breakage_rate": fc.summary["result"]["breakage_rate"]["mean"]},
+           "targets": {"long_line_1km_runtime_s": 1.0, "events_per_s": 5e7}}
+
+    # line length: scale the 1 km layout's straights
+    table = tomllib.loads(lay_path.read_text())
+    lengths = [10.0, 100.0, 1000.0] if quick else [10.0, 100.0, 1000.0, 10000.0]
+    rows = []
+    base_len = layout.centreline().length_m
+    for L in lengths:
+        t = json.loads(json.dumps(table))
+        t.pop("material"), t.pop("machine_functions")
+        k = L / base_len
+        for s in t["segments"]:
+            if s["kind"] == "straight":
+                s["length_m"] = max(s["length_m"] * k, 0.05)
+            else:
+                s["radius_over_D"] = max(1.0, s["radius_over_D"] * min(k, 1.0))
+        lay = parse_layout(t, f"scaled to {L:g} m")
+        fc, dt = _timed_forecast(lay, material, mf, 10000, [0])
+        rows.append({"length_m": lay.centreline().length_m, "runtime_s": dt,
+                     "monte_carlo_s": fc.summary["cost"]["monte_carlo_s"], "events": fc.summary["cost"]["collision_events"]})
+    res["length_scaling"] = rows
+
+    # particle count: runtime and Monte Carlo error (spread over seeds) on the 1 km line
+    ns = [100, 1000, 10000] if quick else [100, 300, 1000, 3000, 10000, 30000, 100000]
+    n_seeds = 4 if quick else 8
+    rows = []
+    for n in ns:
+        fc, dt = _timed_forecast(layout, material, mf, n, list(range(n_seeds)))
+        per = np.array(fc.summary["result"]["breakage_rate"]["per_seed"])
+        rows.append({"particles": n, "runtime_per_seed_s": dt / n_seeds, "breakage_rate_mean": float(per.mean()),
+                     "mc_error_abs": float(per.std(ddof=1)), "seeds": n_seeds})
+    res["particle_scaling"] = rows
+    if len(rows) >= 3:
+        x = np.log([r["particles"] for r in rows])
+        y = np.log([max(r["mc_error_abs"], 1e-300) for r in rows])
+        res["mc_error_slope"] = float(np.polyfit(x, y, 1)[0])  # -0.5 expected
+        yt = np.log([r["runtime_per_seed_s"] for r in rows[-3:]])
+        res["runtime_slope_large_n"] = float(np.polyfit(x[-3:], yt, 1)[0])  # 1 expected (linear in N)
+    return res
+
+
+def draw_charts(results: dict, docs: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = results["machine"]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
+    p = results.get("predictor", {})
+    ax = axes[0]
+    if "particle_scaling" in p:
+        rs = p["particle_scaling"]
+        ax.loglog([r["runtime_per_seed_s"] for r in rs], [100 * r["mc_error_abs"] for r in rs], "o-")
+        for r in rs:
+            ax.annotate(f"N={r['particles']:g}", (r["runtime_per_seed_s"], 100 * r["mc_error_abs"]), fontsize=7)
+        ax.set_xlabel("runtime per seed (s)")
+        ax.set_ylabel("Monte Carlo error of breakage rate (% points, 1 sd)")
+        ax.set_title("predictor, 1 km line, 20 bends")
+    ax = axes[1]
+    c = results.get("cfd_dem_resolution", {})
+    if c.get("points"):
+        pts = c["points"]
+        ax.loglog([q["runtime_s"] for q in pts], [max(q["error"], 1e-6) for q in pts], "s-", color="C1")
+        for q in pts:
+            ax.annotate(q["label"], (q["runtime_s"], max(q["error"], 1e-6)), fontsize=7)
+        ax.set_xlabel("CFD-DEM runtime (s)")
+        ax.set_ylabel(c.get("error_label", "relative error against finest"))
+        ax.set_title("CFD-DEM resolution (finest = reference)")
+    else:
+        ax.text(0.5, 0.5, "CFD-DEM resolution sweep: " + c.get("skipped", "not run"), ha="center", va="center",
+                wrap=True, fontsize=8, transform=ax.transAxes)
+    ax = axes[2]
+    v = results.get("predictor_vs_cfd_dem", {})
+    if v.get("classes"):
+        cl = v["classes"]
+        xs = np.arange(len(cl))
+        ax.bar(xs - 0.2, [q["cfd_dem_mean_vn_mps"] for q in cl], 0.4, label=f"CFD-DEM ({v['cfd_dem_runtime_s']:.0f} s)")
+        ax.bar(xs + 0.2, [q["predictor_mean_vn_mps"] for q in cl], 0.4, label=f"predictor ({v['predictor_runtime_s']:.2f} s)")
+        ax.set_xticks(xs, [q["label"] for q in cl], fontsize=7)
+        ax.set_ylabel("mean wall impact velocity (m/s)")
+        ax.legend(fontsize=7)
+        ax.set_title("unseen layout: predictor against CFD-DEM")
+    else:
+        ax.text(0.5, 0.5, "predictor vs CFD-DEM: " + v.get("skipped", "not run"), ha="center", va="center",
+                wrap=True, fontsize=8, transform=ax.transAxes)
+    fig.suptitle(f"Speed against accuracy - measured in one run on {m['cpu']} ({m['cores']} cores)", fontsize=10)
+    fig.savefig(docs / "speed_accuracy.png", dpi=110)
+    plt.close(fig)
+
+    if "length_scaling" in p:
+        fig, ax = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+        ls = p["length_scaling"]
+        ax[0].loglog([r["length_m"] for r in ls], [r["runtime_s"] for r in ls], "o-")
+        ax[0].set_xlabel("line length (m)")
+        ax[0].set_ylabel("runtime, 10,000 particles (s)")
+        ps = p["particle_scaling"]
+        ax[1].loglog([r["particles"] for r in ps], [r["runtime_per_seed_s"] for r in ps], "o-")
+        ax[1].set_xlabel("representative particles N")
+        ax[1].set_ylabel("runtime per seed (s)")
+        fig.suptitle(f"predictor cost scaling on {m['cpu']}", fontsize=10)
+        fig.savefig(docs / "predictor_scaling.png", dpi=110)
+        plt.close(fig)
+
+
+def _run_part(name: str, fn, results: dict, out: Path) -> None:
+    from predictor.provenance import provenance, write_json_atomic
+
+    print(f"bench: {name} ...", flush=True)
+    t = time.perf_counter()
+    try:
+        r = fn()
+    except Exception as exc:  # a stage that cannot run here is recorded, not hidden
+        r = {"skipped": f"{exc.__class__.__name__}: {exc}", "traceback": traceback.format_exc(limit=3)}
+    r["bench_wall_s"] = time.perf_counter() - t
+    results[name] = r
+    if name in ("predictor", "fitting", "gas", "cfd_dem"):
+        write_json_atomic(out / f"{name}.json", {"format_version": 1, "machine": results["machine"], **r,
+                                                  "provenance": provenance(f"bench.{name}")})
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(REPO / "bench/results"))
+    ap.add_argument("--docs", default=str(REPO / "docs"))
+    ap.add_argument("--quick", action="store_true", help="smaller sweeps (a few minutes)")
+    ap.add_argument("--only", default=None, help="comma-separated parts: predictor,fitting,gas,cfd_dem,speed_accuracy")
+    a = ap.parse_args(argv)
+    out, docs = Path(a.out), Path(a.docs)
+    out.mkdir(parents=True, exist_ok=True)
+    docs.mkdir(parents=True, exist_ok=True)
+    only = set(a.only.split(",")) if a.only else None
+    results = {"machine": machine()}
+
+    parts = {"predictor": lambda: bench_predictor(a.quick)}
+    try:
+        from fitting.bench import bench_fitting
+
+        parts["fitting"] = lambda: bench_fitting(quick=a.quick)
+    except ImportError as exc:
+        results["fitting"] = {"skipped": str(exc)}
+    try:
+        from cfd_dem_cases.bench_gas import bench_gas
+
+        parts["gas"] = lambda: bench_gas(quick=a.quick)
+    except ImportError as exc:
+        results["gas"] = {"skipped": str(exc)}
+    try:
+        from cfd_dem_cases.bench_dem import bench_cfd_dem, bench_resolution, bench_unseen_layout
+
+        parts["cfd_dem"] = lambda: bench_cfd_dem(quick=a.quick)
+        parts["cfd_dem_resolution"] = lambda: bench_resolution(quick=a.quick)
+        parts["predictor_vs_cfd_dem"] = lambda: bench_unseen_layout(quick=a.quick)
+    except ImportError as exc:
+        for k in ("cfd_dem", "cfd_dem_resolution", "predictor_vs_cfd_dem"):
+            results[k] = {"skipped": str(exc)}
+    for name, fn in parts.items():
+        if only is None or name in only:
+            _run_part(name, fn, results, out)
+
+    from predictor.provenance import provenance, write_json_atomic
+
+    sa = {"format_version": 1, "machine": results["machine"],
+          "predictor": {k: results.get("predictor", {}).get(k) for k in ("particle_scaling", "mc_error_slope")},
+          "cfd_dem_resolution": results.get("cfd_dem_resolution"),
+          "predictor_vs_cfd_dem": results.get("predictor_vs_cfd_dem"),
+          "provenance": provenance("bench.speed_accuracy")}
+    write_json_atomic(out / "speed_accuracy.json", sa)
+    draw_charts(results, docs)
+    print(f"bench: wrote {out}/*.json and {docs}/speed_accuracy.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
