@@ -50,9 +50,10 @@ class GasNumerics:
     dp_window_iterations: int = 40          # pressure-drop stationarity window
     dp_rel_tolerance: float = 1e-3          # max relative change of the window mean between windows
     min_iterations: int = 80
-    relax_p: float = 0.3
-    relax_U: float = 0.7
-    relax_k_epsilon: float = 0.7
+    consistent: bool = True                 # SIMPLEC (then p is not under-relaxed)
+    relax_p: float = 0.3                    # used only when consistent = false
+    relax_U: float = 0.9
+    relax_k_epsilon: float = 0.9
     n_procs: int = 1
 
 
@@ -173,6 +174,7 @@ _GAS_SPEC = {
     "dp_window_iterations": ("int", dict(lo=5, hi=10000)),
     "dp_rel_tolerance": ("num", dict(lo=1e-8, hi=0.5)),
     "min_iterations": ("int", dict(lo=0, hi=100000)),
+    "consistent": ("bool", {}),
     "relax_p": ("num", dict(lo=0.01, hi=1.0)),
     "relax_U": ("num", dict(lo=0.01, hi=1.0)),
     "relax_k_epsilon": ("num", dict(lo=0.01, hi=1.0)),
