@@ -1,0 +1,658 @@
+"""Monte Carlo one-dimensional breakage algorithm (ODBA) of Uzi, Kalman & Levy, as reconstructed.
+
+A representative mass of discrete particles marches along the line through the steady 1D flow
+(:mod:`predictor.flow1d`); collision times and impact velocities come from the machine
+functions (:mod:`predictor.machine_functions`), and every impact goes through the comminution
+model (:mod:`predictor.comminution`). Reconstruction: ``../shared/reference/model_reference.md``
+section 1.2 ([S]: the paper's exact steps are not public). The choices made here:
+
+Feed. ``n_particles`` particles from the inlet PSD: the number per class is proportional to
+``w_i / <d^3>_i`` (largest-remainder rounding), where ``<d^3>_i`` is the mean of d^3 for sizes
+uniform in log d over the class; inside a class the sizes are stratified uniform in log d. Each
+particle gets its strength (kalman) or breakability (vogel_peukert) at its own size.
+
+Entities. A tracked entity is a parcel of ``count`` identical particles (1 for feed particles).
+A breakage event turns a parcel into one parcel per fragment kind of the t10-tn function
+(count = parent count x fragments of that kind) plus the residual fragment; the particles of a
+parcel share their path afterwards (perfectly correlated: means are unbiased, the variance
+over seeds is somewhat larger than for independent fragments). Fragments inherit the position
+and the cumulative collision counters of the parent, and get a fresh strength/breakability at
+their own size (fatigue and accumulated energy are reset). Fragments smaller than
+``min_fragment_d_m`` go to the fines bucket: they keep their mass and size (and appear in every
+downstream PSD) but are not broken again, have no collisions and are not collision partners.
+Mass is conserved to machine precision (the residual fragment takes parent minus the rest).
+
+Marching. The line is cut into chunks at every station (segment ends, and the requested
+stations). Chunk by chunk, all particles in the chunk are processed in vectorised rounds:
+each draws its next event; those whose event lies beyond the chunk end move to the end;
+the others collide. Cost is linear in the number of particles and in the line length.
+
+Collision times. Wall and particle collisions are competing risks with separate clocks,
+drawn from the waiting-time machine functions at the local superficial gas velocity (straights;
+bends use the bend-inlet gas velocity, the condition the bend correlations are fitted at).
+Exponential waits are redrawn at every chunk start (memoryless, so exact), and after any event
+of that kind. Non-exponential (Weibull, gamma) waits keep the elapsed time since the last
+collision of that kind: inside a segment the drawn clock is kept; on entering a new segment
+the residual is drawn from the new segment's distribution conditioned on exceeding the
+elapsed time. The particle-particle rate is scaled by the local solids volume fraction,
+``rate = rate_mf * alpha_s(s) / mf.reference_solids_fraction`` (waiting times divided by that
+factor): binary collision rate proportional to the partner number density (formats.md sec. 3).
+
+Time to position. For a ladder of sizes spanning the flow's size classes, a table of residence
+time tau(s) = int ds/u_p(d, s) (and its inverse) is built per segment on a uniform grid from
+``FlowSolution.particle_velocity``; a particle uses the ladder rung nearest to its size in
+log d. Particle velocities below 0.05 m/s are floored there so the pick-up point has a finite
+residence time.
+
+Bends. If the machine functions give ``collisions_per_passage``, a particle entering a bend
+draws Poisson(mean) wall impacts placed uniformly along the bend (sampled as successive
+order statistics, which lets pp collisions interleave); a fragment born inside a bend draws
+Poisson(mean x remaining bend fraction). Otherwise wall impacts use the waiting times.
+
+Impacts. Normal impact velocities from the machine functions. For a particle-particle impact
+a partner diameter is drawn from the particles in the chunk at its start (number-weighted by
+parcel count, fines excluded; ``partner_weighting="mass"`` weights by mass instead); only the
+focal particle is tested (the partner's own collisions are counted from its side).
+
+Outputs per station: mass per size class on ``psd_edges_m`` (the layout's class edges with a
+fines bin from 0 to the lowest edge, unless given), real particle number, tracked entities,
+mass-weighted mean cumulative wall / particle collisions per particle lineage, and the
+impacts (count-weighted) and their mean velocity since the previous station. At the outlet:
+``breakage_rate`` = 1 - mass of never-broken feed particles / feed mass, ``sieve_loss`` = mass
+fraction below the lowest feed edge, and the outlet PSD.
+
+Deterministic: one ``numpy.random.default_rng(seed)`` drives everything in a fixed order.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import special
+
+from .comminution import ComminutionModel, comminution_model, sphere_mass_kg
+from .layout import Bend, Layout
+
+_U_P_FLOOR_MPS = 0.05
+_GRID_DS_M = 0.02
+_GRID_MIN, _GRID_MAX = 33, 2049
+_MAX_ROUNDS = 10_000_000
+
+
+# --------------------------------------------------------------------------- feed
+def feed_sample(rng: np.random.Generator, edges_m, mass_fractions, n_particles: int) -> np.ndarray:
+    """Feed diameters: n_i ~ w_i/<d^3>_i (largest remainder), stratified uniform in log d per class."""
+    e = np.asarray(edges_m, dtype=float)
+    w = np.asarray(mass_fractions, dtype=float)
+    a, b = e[:-1], e[1:]
+    mean_d3 = (b ** 3 - a ** 3) / (3.0 * np.log(b / a))  # <d^3> for d uniform in log d on [a, b]
+    share = w / mean_d3
+    share = share / share.sum() * n_particles
+    n_i = np.floor(share).astype(np.int64)
+    rest = n_particles - int(n_i.sum())
+    if rest > 0:
+        order = np.argsort(-(share - n_i), kind="stable")
+        n_i[order[:rest]] += 1
+    parts = []
+    for i in range(len(w)):
+        if n_i[i] == 0:
+            continue
+        u = (np.arange(n_i[i]) + rng.random(n_i[i])) / n_i[i]
+        parts.append(np.exp(np.log(a[i]) + u * np.log(b[i] / a[i])))
+    return np.concatenate(parts) if parts else np.empty(0)
+
+
+# --------------------------------------------------------------------------- residence-time tables
+class ResidenceTable:
+    """tau(s) = int_0^s ds'/u_p(d_row, s') per size rung, uniform grid per segment, and its inverse."""
+
+    def __init__(self, flow, s_edges_m: np.ndarray):
+        dc = np.asarray(flow.d_class_m, dtype=float)
+        if dc.size <= 1:
+            rows = dc.copy()
+        else:
+            rows = np.geomspace(dc.min(), dc.max(), min(32, 4 * (dc.size - 1) + 1))
+        self.d_rows = rows
+        self.log_rows = np.log(rows)
+        self.s0 = s_edges_m[:-1].astype(float)
+        self.s1 = s_edges_m[1:].astype(float)
+        L = self.s1 - self.s0
+        self.npts = np.clip(np.ceil(L / _GRID_DS_M).astype(np.int64) + 1, _GRID_MIN, _GRID_MAX)
+        self.off = np.concatenate([[0], np.cumsum(self.npts)[:-1]])
+        self.ds = L / (self.npts - 1)
+        total = int(self.npts.sum())
+        R = rows.size
+        self.total = total
+        self.F = np.empty((R, total))
+        self.Sinv = np.empty((R, total))
+        self.T0 = np.empty((R, L.size))
+        self.DT = np.empty((R, L.size))
+        tau0 = np.zeros(R)
+        for k in range(L.size):
+            s = np.linspace(self.s0[k], self.s1[k], self.npts[k])
+            eps = 1e-9 * L[k]
+            s_eval = np.clip(s, self.s0[k] + eps, self.s1[k] - eps)  # inside the segment (jumps at ends)
+            tau = np.empty((R, s.size))
+            for r in range(R):
+                up = np.maximum(np.asarray(flow.particle_velocity(np.full(s.size, rows[r]), s_eval), float),
+                                _U_P_FLOOR_MPS)
+                inc = 0.5 * (1.0 / up[1:] + 1.0 / up[:-1]) * np.diff(s)
+                tau[r] = tau0[r] + np.concatenate([[0.0], np.cumsum(inc)])
+            sl = slice(self.off[k], self.off[k] + self.npts[k])
+            self.F[:, sl] = tau
+            for r in range(R):
+                tg = np.linspace(tau[r, 0], tau[r, -1], self.npts[k])
+                self.Sinv[r, sl] = np.interp(tg, tau[r], s)
+                self.T0[r, k] = tau[r, 0]
+                self.DT[r, k] = (tau[r, -1] - tau[r, 0]) / (self.npts[k] - 1)
+            tau0 = tau[:, -1].copy()
+        self.Fflat = self.F.ravel()
+        self.Sflat = self.Sinv.ravel()
+
+    def row(self, d_m) -> np.ndarray:
+        if self.d_rows.size == 1:
+            return np.zeros(np.size(d_m), dtype=np.int64)
+        x = (np.log(np.asarray(d_m, float)) - self.log_rows[0]) / (self.log_rows[1] - self.log_rows[0])
+        return np.clip(np.rint(x), 0, self.d_rows.size - 1).astype(np.int64)
+
+    def tau(self, row, k: int, s_m) -> np.ndarray:
+        """Residence time at s (segment k) for particles on rungs ``row``."""
+        x = (np.asarray(s_m, float) - self.s0[k]) / self.ds[k]
+        n = self.npts[k]
+        i = np.clip(np.floor(x), 0, n - 2).astype(np.int64)
+        f = np.clip(x - i, 0.0, 1.0)
+        g = row * self.total + self.off[k] + i
+        return self.Fflat[g] * (1.0 - f) + self.Fflat[g + 1] * f
+
+    def position(self, row, k: int, t_s) -> np.ndarray:
+        """Inverse of :meth:`tau` inside segment k."""
+        y = (np.asarray(t_s, float) - self.T0[row, k]) / self.DT[row, k]
+        n = self.npts[k]
+        i = np.clip(np.floor(y), 0, n - 2).astype(np.int64)
+        f = np.clip(y - i, 0.0, 1.0)
+        g = row * self.total + self.off[k] + i
+        return self.Sflat[g] * (1.0 - f) + self.Sflat[g + 1] * f
+
+
+# --------------------------------------------------------------------------- population
+_FIELDS_F = ("d", "m", "cnt", "s", "tc", "tb", "tw", "tp", "lw", "lp", "cw", "cp")
+_FIELDS_I = ("row", "wl")
+_FIELDS_B = ("alive", "fines", "nb")
+
+
+class _Population:
+    """Struct of arrays with amortised growth. ``st`` is the comminution state (n, 2)."""
+
+    def __init__(self, cap: int):
+        cap = max(cap, 16)
+        self.n = 0
+        for f in _FIELDS_F:
+            setattr(self, f, np.zeros(cap))
+        for f in _FIELDS_I:
+            setattr(self, f, np.zeros(cap, dtype=np.int64))
+        for f in _FIELDS_B:
+            setattr(self, f, np.zeros(cap, dtype=bool))
+        self.st = np.zeros((cap, 2))
+
+    def _grow(self, need: int) -> None:
+        cap = self.d.size
+        if need <= cap:
+            return
+        new = max(need, 2 * cap)
+        for f in _FIELDS_F + _FIELDS_I + _FIELDS_B:
+            a = getattr(self, f)
+            b = np.zeros(new, dtype=a.dtype)
+            b[:self.n] = a[:self.n]
+            setattr(self, f, b)
+        st = np.zeros((new, 2))
+        st[:self.n] = self.st[:self.n]
+        self.st = st
+
+    def add(self, k: int, **vals) -> np.ndarray:
+        """Append k entities; returns their indices. Unnamed fields start at 0/False."""
+        self._grow(self.n + k)
+        idx = np.arange(self.n, self.n + k)
+        for name, v in vals.items():
+            getattr(self, name)[idx] = v
+        self.n += k
+        return idx
+
+    def compact(self) -> None:
+        keep = np.flatnonzero(self.alive[:self.n])
+        if keep.size == self.n:
+            return
+        for f in _FIELDS_F + _FIELDS_I + _FIELDS_B:
+            a = getattr(self, f)
+            a[:keep.size] = a[keep]
+        self.st[:keep.size] = self.st[keep]
+        self.n = keep.size
+
+
+# --------------------------------------------------------------------------- result
+@dataclass
+class OdbaResult:
+    """Per-station and outlet results of one Monte Carlo run (arrays over stations S, PSD bins B)."""
+
+    stations_m: np.ndarray
+    station_segment: np.ndarray          # (S,) segment index the station ends (or lies in)
+    psd_edges_m: np.ndarray              # (B+1,)
+    psd_mass_kg: np.ndarray              # (S, B)
+    n_particles: np.ndarray              # (S,) real particle number (parcel counts summed)
+    n_entities: np.ndarray               # (S,) tracked entities (parcels)
+    collisions_wall_mean: np.ndarray     # (S,) mass-weighted mean cumulative wall collisions per lineage
+    collisions_particle_mean: np.ndarray
+    impacts_wall: np.ndarray             # (S,) real impacts since the previous station
+    impacts_particle: np.ndarray
+    mean_impact_velocity_wall_mps: np.ndarray      # (S,) NaN where no impact
+    mean_impact_velocity_particle_mps: np.ndarray
+    collisions_total: np.ndarray         # (S,) int: simulated collision events since the previous station
+    breakage_events: np.ndarray          # (S,) int: simulated breakage events since the previous station
+    feed_mass_kg: float
+    outlet_mass_kg: float
+    never_broken_mass_kg: float
+    breakage_rate: float
+    sieve_loss: float
+    mass_balance_rel_error: float
+    n_feed: int
+    seed: int
+    model: str
+    perf: dict = field(default_factory=dict)  # timing: not part of to_dict() (not deterministic)
+
+    @property
+    def psd_mass_fractions(self) -> np.ndarray:
+        tot = self.psd_mass_kg.sum(axis=1, keepdims=True)
+        return self.psd_mass_kg / np.where(tot > 0, tot, 1.0)
+
+    @property
+    def outlet_mass_fractions(self) -> np.ndarray:
+        return self.psd_mass_fractions[-1]
+
+    @property
+    def collisions_per_feed_particle(self) -> dict:
+        """Mass-weighted mean collisions per particle lineage at the outlet (per feed particle without breakage)."""
+        return {"wall": float(self.collisions_wall_mean[-1]), "particle": float(self.collisions_particle_mean[-1])}
+
+    def size_labels(self) -> list[str]:
+        e = self.psd_edges_m * 1e3
+        return [f"{e[i]:.4g}-{e[i + 1]:.4g}" for i in range(len(e) - 1)]
+
+    def stations_frame(self):
+        import pandas as pd
+
+        cols = {"s_m": self.stations_m, "segment_index": self.station_segment}
+        frac = self.psd_mass_fractions
+        for j, lab in enumerate(self.size_labels()):
+            cols[f"mass_frac_{lab}"] = frac[:, j]
+        cols.update({"n_particles": self.n_particles, "n_entities": self.n_entities,
+                     "collisions_wall_mean": self.collisions_wall_mean,
+                     "collisions_particle_mean": self.collisions_particle_mean,
+                     "impacts_wall": self.impacts_wall, "impacts_particle": self.impacts_particle,
+                     "mean_impact_velocity_wall_mps": self.mean_impact_velocity_wall_mps,
+                     "mean_impact_velocity_particle_mps": self.mean_impact_velocity_particle_mps})
+        return pd.DataFrame(cols)
+
+    def to_dict(self) -> dict:
+        out = {}
+        for k, v in self.__dict__.items():
+            if k == "perf":
+                continue
+            out[k] = v.tolist() if isinstance(v, np.ndarray) else v
+        out["outlet_mass_fractions"] = self.outlet_mass_fractions.tolist()
+        return out
+
+
+# --------------------------------------------------------------------------- waiting times
+def _waiting_params(mf, sk, ck, d, u, th):
+    law = mf._law(sk, ck).waiting_time  # family parameters, for conditional (residual) sampling
+    return {k: np.broadcast_to(v, d.shape) for k, v in law.values(u, d, th).items()}
+
+
+def _residual_wait(rng, mf, sk, ck, d, u, th, elapsed_s, speedup):
+    """Residual waiting time given no collision for ``elapsed_s``: T' = T/g with T ~ dist | T > g e."""
+    fam = mf.waiting_family(sk, ck)
+    g = np.broadcast_to(np.asarray(speedup, float), d.shape)
+    if fam == "exponential":
+        w = mf.sample_waiting_time(rng, sk, ck, d, u, th)
+        return _scale_wait(w, g)
+    p = _waiting_params(mf, sk, ck, d, u, th)
+    e = np.maximum(np.asarray(elapsed_s, float), 0.0) * g
+    uu = 1.0 - rng.random(d.shape)
+    if fam == "weibull":
+        lam, kk = p["scale_s"], p["shape"]
+        T = lam * ((e / lam) ** kk - np.log(uu)) ** (1.0 / kk)
+    else:  # gamma
+        a, sc = p["shape"], p["scale_s"]
+        q = special.gammaincc(a, e / sc)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            T = sc * special.gammainccinv(a, uu * q)
+        bad = ~np.isfinite(T) | (q < 1e-300) | (T < e)
+        T = np.where(bad, e + sc * (-np.log(uu)), T)  # far tail: exponential with the scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(g > 0, np.maximum(T - e, 0.0) / np.where(g > 0, g, 1.0), np.inf)
+
+
+def _scale_wait(w, g):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(g > 0, w / np.where(g > 0, g, 1.0), np.inf)
+
+
+# --------------------------------------------------------------------------- main
+def default_stations(layout: Layout, spacing_m: float | None = None) -> np.ndarray:
+    cl = layout.centreline()
+    L = cl.length_m
+    if spacing_m is None:
+        spacing_m = max(1.0, L / 100.0)
+    return np.union1d(np.arange(0.0, L, spacing_m), cl.s_edges_m)
+
+
+def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, seed: int = 0,
+             stations_m=None, station_spacing_m: float | None = None, breakage: bool = True,
+             progress: bool = False, psd_edges_m=None, partner_weighting: str = "number") -> OdbaResult:
+    """Run the Monte Carlo ODBA on one line (see the module docstring for the algorithm)."""
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    model: ComminutionModel = comminution_model(material)
+    min_frag = material.comminution.breakage.min_fragment_d_m
+    rho = material.density_kgpm3
+    cl = layout.centreline()
+    seg_edges = cl.s_edges_m
+    L = float(seg_edges[-1])
+    nseg = len(layout.segments)
+    kinds = [g.kind for g in cl.segments]
+    defl = [s.deflection_deg if isinstance(s, Bend) else 90.0 for s in layout.segments]
+    tol = 1e-9 * max(L, 1.0)
+    if stations_m is None:
+        stations = default_stations(layout, station_spacing_m)
+    else:
+        stations = np.union1d(np.clip(np.asarray(stations_m, float), 0.0, L), seg_edges)
+    stations = stations[np.r_[True, np.diff(stations) > tol]]
+    stations[-1] = L
+    feed_edges = np.asarray(layout.solids.psd.edges_m, float)
+    if psd_edges_m is None:
+        psd_edges = np.concatenate([[0.0], feed_edges])
+    else:
+        psd_edges = np.asarray(psd_edges_m, float)
+    nb_bins = psd_edges.size - 1
+    alpha_ref = float(mf.reference_solids_fraction)
+    table = ResidenceTable(flow, seg_edges)
+    bend_u = {int(k): float(v) for k, v in getattr(flow, "bend_inlet_u_g_mps", {}).items()}
+
+    # ---- feed
+    d0 = feed_sample(rng, feed_edges, layout.solids.psd.mass_fractions, n_particles)
+    n0 = d0.size
+    pop = _Population(4 * n0)
+    idx = pop.add(n0, d=d0, m=sphere_mass_kg(d0, rho), cnt=1.0, alive=True, nb=True,
+                  fines=d0 < min_frag, row=table.row(d0))
+    pop.st[idx] = model.initial_state(rng, d0)
+    feed_mass = float(np.sum(pop.m[:n0]))
+
+    S = stations.size
+    psd = np.zeros((S, nb_bins))
+    n_part = np.zeros(S)
+    n_ent = np.zeros(S, dtype=np.int64)
+    cw_mean = np.zeros(S)
+    cp_mean = np.zeros(S)
+    imp = np.zeros((S, 2))
+    vsum = np.zeros((S, 2))
+    ev_count = np.zeros(S, dtype=np.int64)
+    br_count = np.zeros(S, dtype=np.int64)
+    st_seg = np.zeros(S, dtype=np.int64)
+    acc = {"imp": np.zeros(2), "vsum": np.zeros(2), "ev": 0, "br": 0}
+
+    def record(j: int, seg: int) -> None:
+        n = pop.n
+        al = pop.alive[:n]
+        d, mass = pop.d[:n][al], (pop.m[:n] * pop.cnt[:n])[al]
+        b = np.clip(np.searchsorted(psd_edges, d, side="right") - 1, 0, nb_bins - 1)
+        psd[j] = np.bincount(b, weights=mass, minlength=nb_bins)
+        n_part[j] = pop.cnt[:n][al].sum()
+        n_ent[j] = al.sum()
+        tot = mass.sum()
+        cw_mean[j] = (mass * pop.cw[:n][al]).sum() / tot
+        cp_mean[j] = (mass * pop.cp[:n][al]).sum() / tot
+        imp[j], vsum[j] = acc["imp"], acc["vsum"]
+        ev_count[j], br_count[j] = acc["ev"], acc["br"]
+        st_seg[j] = seg
+        acc["imp"], acc["vsum"], acc["ev"], acc["br"] = np.zeros(2), np.zeros(2), 0, 0
+
+    record(0, 0)
+    j_station = 1
+    total_events = 0
+    chunks_iter = range(nseg)
+    if progress:
+        from tqdm import tqdm
+
+        chunks_iter = tqdm(chunks_iter, desc="ODBA segments", unit="seg")
+    for k in chunks_iter:
+        sk = kinds[k]
+        th = defl[k]
+        s0, s1 = float(seg_edges[k]), float(seg_edges[k + 1])
+        Lk = s1 - s0
+        has_w, has_p = mf.has(sk, "wall"), mf.has(sk, "particle")
+        cpp_law = sk == "bend" and has_w and mf.collisions_per_passage(np.array([1e-3]), 20.0, th) is not None
+        fam_w = mf.waiting_family(sk, "wall") if has_w else None
+        fam_p = mf.waiting_family(sk, "particle") if has_p else None
+        ub = bend_u.get(k, None) if sk == "bend" else None
+        if sk == "bend" and ub is None:
+            ub = float(flow.gas_velocity(np.array([s0]))[0])
+        inner = stations[(stations > s0 + tol) & (stations < s1 - tol)]
+        bounds = np.concatenate([inner, [s1]])
+
+        def u_gas(s):
+            if ub is not None:
+                return np.full(np.shape(s), ub)
+            return np.asarray(flow.gas_velocity(s), float)
+
+        def speedup(s):
+            return np.asarray(flow.solids_fraction(s), float) / alpha_ref
+
+        def draw_wall(ix, s_at, elapsed=None):
+            """Next wall clock for entities ix at positions s_at (fresh, or residual given elapsed)."""
+            d, u = pop.d[ix], u_gas(s_at)
+            if elapsed is None:
+                w = mf.sample_waiting_time(rng, sk, "wall", d, u, th)
+            else:
+                w = _residual_wait(rng, mf, sk, "wall", d, u, th, elapsed, 1.0)
+            return pop.tc[ix] + w
+
+        def draw_pp(ix, s_at, elapsed=None):
+            d, u, g = pop.d[ix], u_gas(s_at), speedup(s_at)
+            if elapsed is None:
+                w = _scale_wait(mf.sample_waiting_time(rng, sk, "particle", d, u, th), g)
+            else:
+                w = _residual_wait(rng, mf, sk, "particle", d, u, th, elapsed, g)
+            return pop.tc[ix] + w
+
+        def init_bend_walls(ix, s_at):
+            if not cpp_law or ix.size == 0:
+                return
+            mean = mf.collisions_per_passage(pop.d[ix], np.full(ix.size, ub), th)
+            frac = np.clip((s1 - s_at) / Lk, 0.0, 1.0)
+            pop.wl[ix] = rng.poisson(np.asarray(mean, float) * frac)
+
+        a_chunk = s0
+        for ci, b in enumerate(bounds):
+            b = float(b)
+            if pop.n > 0 and (pop.n - np.count_nonzero(pop.alive[:pop.n])) > 0.3 * pop.n:
+                pop.compact()
+            n = pop.n
+            act = np.flatnonzero(pop.alive[:n] & ~pop.fines[:n])
+            first = ci == 0
+            if act.size:
+                s_here = np.full(act.size, a_chunk)
+                pop.s[act] = a_chunk
+                pop.tc[act] = table.tau(pop.row[act], k, s_here)
+                pop.tb[act] = table.tau(pop.row[act], k, np.full(act.size, b))
+                if first:
+                    init_bend_walls(act, s_here)
+                # clocks
+                if has_w and not cpp_law:
+                    if fam_w == "exponential":
+                        pop.tw[act] = draw_wall(act, s_here)
+                    elif first:
+                        pop.tw[act] = draw_wall(act, s_here, pop.tc[act] - pop.lw[act])
+                else:
+                    pop.tw[act] = np.inf
+                if has_p:
+                    if fam_p == "exponential":
+                        pop.tp[act] = draw_pp(act, s_here)
+                    elif first:
+                        pop.tp[act] = draw_pp(act, s_here, pop.tc[act] - pop.lp[act])
+                else:
+                    pop.tp[act] = np.inf
+            # partner pool: particles in the chunk at its start
+            if has_p and act.size:
+                wts = pop.cnt[act] if partner_weighting == "number" else pop.cnt[act] * pop.m[act]
+                pool_d = pop.d[act].copy()
+                pool_c = np.cumsum(wts)
+            rounds = 0
+            a = act
+            while a.size:
+                rounds += 1
+                if rounds > _MAX_ROUNDS:
+                    raise RuntimeError("ODBA: too many collision rounds in one chunk")
+                s = pop.s[a]
+                row = pop.row[a]
+                tb = pop.tb[a]
+                if cpp_law:
+                    r = pop.wl[a]
+                    uu = 1.0 - rng.random(a.size)
+                    sw = s + (s1 - s) * (1.0 - uu ** (1.0 / np.maximum(r, 1)))
+                    ok = (r > 0) & (sw < b)
+                    tw = np.where(ok, np.maximum(table.tau(row, k, np.where(ok, sw, s)), pop.tc[a]), np.inf)
+                else:
+                    tw = pop.tw[a]
+                tp = pop.tp[a]
+                te = np.minimum(tw, tp)
+                ex = te >= tb
+                if ex.any():
+                    e_ix = a[ex]
+                    pop.s[e_ix] = b
+                    pop.tc[e_ix] = tb[ex]
+                    keep = ~ex
+                    a, s, row, tw, tp, te = a[keep], s[keep], row[keep], tw[keep], tp[keep], te[keep]
+                    if cpp_law:
+                        sw = sw[keep]
+                    if a.size == 0:
+                        break
+                nev = a.size
+                total_events += nev
+                acc["ev"] += nev
+                wall = tw <= tp
+                if cpp_law:
+                    se = np.where(wall, sw, table.position(row, k, te))
+                else:
+                    se = table.position(row, k, te)
+                se = np.clip(se, s, b)
+                pop.s[a] = se
+                pop.tc[a] = te
+                d = pop.d[a]
+                cnt = pop.cnt[a]
+                ug = u_gas(se)
+                v = np.empty(nev)
+                partner = np.full(nev, np.nan)
+                iw = np.flatnonzero(wall)
+                ip = np.flatnonzero(~wall)
+                if iw.size:
+                    v[iw] = mf.sample_impact_velocity(rng, sk, "wall", d[iw], ug[iw], th)
+                if ip.size:
+                    v[ip] = mf.sample_impact_velocity(rng, sk, "particle", d[ip], ug[ip], th)
+                    pick = np.searchsorted(pool_c, rng.random(ip.size) * pool_c[-1], side="right")
+                    partner[ip] = pool_d[np.minimum(pick, pool_d.size - 1)]
+                acc["imp"] += (cnt[iw].sum(), cnt[ip].sum())
+                acc["vsum"] += ((cnt[iw] * v[iw]).sum(), (cnt[ip] * v[ip]).sum())
+                aw, ap = a[iw], a[ip]
+                pop.cw[aw] += 1.0
+                pop.cp[ap] += 1.0
+                # next clocks of the kind that fired
+                if iw.size:
+                    if cpp_law:
+                        pop.wl[aw] -= 1
+                    else:
+                        pop.tw[aw] = draw_wall(aw, se[iw])
+                        pop.lw[aw] = te[iw]
+                if ip.size:
+                    pop.tp[ap] = draw_pp(ap, se[ip])
+                    pop.lp[ap] = te[ip]
+                if not breakage:
+                    continue
+                broke, st_new, P = model.impact(rng, d, pop.st[a], v, partner)
+                pop.st[a] = st_new
+                if not broke.any():
+                    continue
+                ib = np.flatnonzero(broke)
+                par = a[ib]
+                acc["br"] += ib.size
+                fr = model.fragments(rng, d[ib], P[ib])
+                pe = par[fr.parent_index]
+                nf = fr.d_m.size
+                fd = fr.d_m
+                s_f = se[ib][fr.parent_index]
+                fines = fd < min_frag
+                rows_f = table.row(fd)
+                tc_f = table.tau(rows_f, k, s_f)
+                new = pop.add(nf, d=fd, m=pop.m[pe] * fr.mass_fraction, cnt=pop.cnt[pe] * fr.multiplicity,
+                              s=s_f, tc=tc_f, lw=tc_f, lp=tc_f, cw=pop.cw[pe], cp=pop.cp[pe],
+                              row=rows_f, alive=True, fines=fines, nb=False)
+                pop.alive[par] = False
+                pop.st[new] = model.initial_state(rng, fd)
+                live = new[~fines]
+                if live.size:
+                    sl = pop.s[live]
+                    pop.tb[live] = table.tau(pop.row[live], k, np.full(live.size, b))
+                    init_bend_walls(live, sl)
+                    pop.tw[live] = draw_wall(live, sl) if (has_w and not cpp_law) else np.inf
+                    pop.tp[live] = draw_pp(live, sl) if has_p else np.inf
+                a = np.concatenate([a[~broke], live])
+            # station at b
+            if j_station < S and abs(stations[j_station] - b) <= tol:
+                record(j_station, k)
+                j_station += 1
+            a_chunk = b
+
+    n = pop.n
+    al = pop.alive[:n]
+    mass_all = (pop.m[:n] * pop.cnt[:n])[al]
+    out_mass = float(mass_all.sum())
+    never = float(mass_all[pop.nb[:n][al]].sum())
+    below = float(mass_all[pop.d[:n][al] < feed_edges[0]].sum())
+    runtime = time.perf_counter() - t_start
+    return OdbaResult(
+        stations_m=stations, station_segment=st_seg, psd_edges_m=psd_edges, psd_mass_kg=psd,
+        n_particles=n_part, n_entities=n_ent, collisions_wall_mean=cw_mean, collisions_particle_mean=cp_mean,
+        impacts_wall=imp[:, 0], impacts_particle=imp[:, 1],
+        mean_impact_velocity_wall_mps=np.where(imp[:, 0] > 0, vsum[:, 0] / np.where(imp[:, 0] > 0, imp[:, 0], 1), np.nan),
+        mean_impact_velocity_particle_mps=np.where(imp[:, 1] > 0, vsum[:, 1] / np.where(imp[:, 1] > 0, imp[:, 1], 1), np.nan),
+        collisions_total=ev_count, breakage_events=br_count,
+        feed_mass_kg=feed_mass, outlet_mass_kg=out_mass, never_broken_mass_kg=never,
+        breakage_rate=1.0 - never / feed_mass, sieve_loss=below / out_mass,
+        mass_balance_rel_error=(out_mass - feed_mass) / feed_mass, n_feed=int(n0), seed=int(seed),
+        model=model.name if breakage else "off",
+        perf={"runtime_s": runtime, "collision_events": int(total_events),
+              "events_per_s": total_events / runtime if runtime > 0 else float("nan"),
+              "entities_final": int(al.sum())},
+    )
+
+
+def run_odba_seeds(layout: Layout, flow, mf, material, *, seeds=(0, 1, 2, 3, 4), **kw):
+    """Run several seeds; returns (mean, ci95 half-width) dicts over the numeric fields of
+    :meth:`OdbaResult.to_dict` (Student-t 95 % interval of the mean)."""
+    from scipy import stats
+
+    runs = [run_odba(layout, flow, mf, material, seed=int(sd), **kw).to_dict() for sd in seeds]
+    mean, ci = {}, {}
+    n = len(runs)
+    tq = stats.t.ppf(0.975, n - 1) if n > 1 else float("nan")
+    for key, v0 in runs[0].items():
+        if isinstance(v0, bool) or key in ("seed", "model"):
+            continue
+        if isinstance(v0, (int, float, list)):
+            try:
+                arr = np.array([r[key] for r in runs], dtype=float)
+            except (TypeError, ValueError):
+                continue
+            mean[key] = arr.mean(axis=0)
+            ci[key] = tq * arr.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.full_like(mean[key], np.nan)
+    return mean, ci
