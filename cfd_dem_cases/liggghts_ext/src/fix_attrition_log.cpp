@@ -26,6 +26,11 @@ Event record (doubles): t, kind (0 wall, 1 particle), id_i, id_j (-1 wall), d_i,
 (NaN wall), segment, x, y, z (contact point), vn (approaching >= 0), vt (tangential relative
 velocity at the contact point, with rotation), vx, vy, vz (particle i), junction (0/1).
 Residence record: id, d, segment, t_enter, t_exit (NaN if open at the end of the run).
+Every residence_every steps each particle is located on the centreline: past the outlet
+(s > line length) it counts as left, upstream of the inlet by more than RMAX as blown back,
+farther than pipe_radius + escape_margin from the centreline as escaped (run stops with an
+error after flushing the logs; status 'lost 1'). Every check_every steps the global count
+inserted - left - back - in domain must be zero (else: lost, run stops).
 */
 #include "fix_attrition_log.h"
 
@@ -93,8 +98,10 @@ FixAttritionLog::FixAttritionLog(LAMMPS *lmp, int narg, char **arg)
   fres = fopen(name.str().c_str(), "wb");
   if (!fev || !fres) error->one(FLERR, "fix attrition/log: cannot open output files");
 
-  n_inserted = m_inserted = n_left = m_left = n_wall = n_pp = n_junction = n_overflow = 0.0;
+  n_inserted = m_inserted = n_left = m_left = n_back = m_back = n_wall = n_pp = n_junction = n_overflow = 0.0;
   n_steps_logged = 0.0;
+  particle_steps = 0.0;
+  rmax_ = rmax;
   lost = false;
 
   grow_arrays(atom->nmax);
@@ -143,6 +150,7 @@ void FixAttritionLog::post_force(int)
   for (int i = 0; i < nlocal; i++)
     if (state[i][C_TAG] != (double) atom->tag[i]) init_atom(i, t);
   if (logging) n_steps_logged += 1.0;
+  particle_steps += nlocal;
   wall_contacts(t, logging);
   pair_contacts(t, logging);
   if (update->ntimestep % res_every == 0) residence(t);
@@ -193,7 +201,7 @@ void FixAttritionLog::wall_contacts(double t, bool logging)
       int nfresh = 0;
       for (int m = 0; m < nmesh; m++)
         if (fresh & (1ULL << m)) { nfresh++; if (best < 0 || depth[m] > depth[best]) best = m; }
-      const int junction = (nfresh > 1) || (old & now_mask) || (old & ~now_mask) ? 1 : 0;
+      const int junction = (nfresh > 1 || old != 0ULL) ? 1 : 0;
       if (logging) {
         const double *q = &cps[3*best];
         double n[3] = {x[i][0]-q[0], x[i][1]-q[1], x[i][2]-q[2]};
@@ -317,6 +325,15 @@ void FixAttritionLog::residence(double t)
       m_left += rmass[i];
       continue;
     }
+    if (s < -rmax_) {
+      // blown or bounced back upstream through the inlet plane
+      if (si[C_SEG] >= 0.0) write_residence(atom->tag[i], 2.0*radius[i], (int) si[C_SEG], si[C_TENTER], t);
+      si[C_FLAGS] = 2.0;
+      si[C_SEG] = -1.0;
+      n_back += 1.0;
+      m_back += rmass[i];
+      continue;
+    }
     if (s >= 0.0 && r > pipe_radius + escape_margin) {
       std::ostringstream msg;
       msg << "particle " << atom->tag[i] << " (d = " << 2.0*radius[i] << " m) escaped the pipe wall at t = "
@@ -335,7 +352,9 @@ void FixAttritionLog::residence(double t)
 
 void FixAttritionLog::check_balance()
 {
-  double loc[3] = {n_inserted, n_left, (double) atom->nlocal}, glob[3];
+  double inside = 0.0;  // particles that left but are not yet deleted by the box do not count
+  for (int i = 0; i < atom->nlocal; i++) if (state[i][C_FLAGS] == 0.0) inside += 1.0;
+  double loc[3] = {n_inserted, n_left + n_back, inside}, glob[3];
   MPI_Allreduce(loc, glob, 3, MPI_DOUBLE, MPI_SUM, world);
   const double missing = glob[0] - glob[1] - glob[2];
   if (missing > 0.5) {
@@ -373,9 +392,12 @@ void FixAttritionLog::write_status(bool finished)
           finished ? 1 : 0, lost ? 1 : 0, now(), t_start, n_steps_logged);
   fprintf(f, "inserted %.0f\ninserted_mass_kg %.17g\nleft %.0f\nleft_mass_kg %.17g\n",
           n_inserted, m_inserted, n_left, m_left);
+  fprintf(f, "back %.0f\nback_mass_kg %.17g\nparticle_steps %.0f\n", n_back, m_back, particle_steps);
   double m_dom = 0.0;
-  for (int i = 0; i < atom->nlocal; i++) m_dom += atom->rmass[i];
-  fprintf(f, "in_domain %d\nin_domain_mass_kg %.17g\n", atom->nlocal, m_dom);
+  int n_dom = 0;  // particles that left but are not yet deleted by the box do not count
+  for (int i = 0; i < atom->nlocal; i++)
+    if (state[i][C_FLAGS] == 0.0) { m_dom += atom->rmass[i]; n_dom++; }
+  fprintf(f, "in_domain %d\nin_domain_mass_kg %.17g\n", n_dom, m_dom);
   fprintf(f, "events_wall %.0f\nevents_particle %.0f\nevents_junction %.0f\npartner_overflow %.0f\n",
           n_wall, n_pp, n_junction, n_overflow);
   if (lost) fprintf(f, "message %s\n", lost_message.c_str());

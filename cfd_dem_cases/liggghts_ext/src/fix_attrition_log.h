@@ -47,7 +47,8 @@ class FixAttritionLog : public Fix {
   std::vector<double> evbuf;
 
   // per-rank counters
-  double n_inserted, m_inserted, n_left, m_left, n_wall, n_pp, n_junction, n_overflow;
+  double n_inserted, m_inserted, n_left, m_left, n_back, m_back, n_wall, n_pp, n_junction, n_overflow;
+  double particle_steps, rmax_;
   double n_steps_logged;
   bool lost;
   std::string lost_message;

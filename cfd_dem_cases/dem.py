@@ -1,0 +1,696 @@
+"""Particle stage of a CFD-DEM case: LIGGGHTS input deck, run, collision log conversion.
+
+One long LIGGGHTS run (our executable ``liggghts-attrition``, see ``liggghts_ext/``) moves the
+particles through the frozen gas field exported by the gas stage (formats.md section 5):
+
+- Hertz-Mindlin contacts with rolling friction (``pair gran model hertz tangential history
+  rolling_friction cdt`` and ``fix wall/gran`` on one STL mesh per layout segment), material
+  values from the material TOML; Young's moduli may be softened (divided by
+  ``DemSettings.softening``) for a larger time step.
+- gas forces by ``fix gas/drag`` (Haider-Levenspiel drag with sphericity, discrete random
+  walk dispersion from k and epsilon, optional pressure gradient force), gravity by ``fix
+  gravity``;
+- a continuous feed at the inlet (``fix insert/stream`` through a planar inlet face) with the
+  layout's solids mass flow times ``feed_fraction`` and its PSD; particles that pass the
+  outlet leave the box and are counted;
+- ``fix attrition/log`` logs every contact onset after ``log_start_s`` and the segment
+  residence of every particle, counts inserted / left particles and stops the run with a
+  clear message if a particle escapes through the wall (partial log, ``complete: false``).
+
+Public API: :class:`DemSettings`, :func:`run_particles`, :func:`write_uniform_gas_field`,
+:func:`write_analytic_gas_field`, :func:`liggghts_executable`, :func:`run_deck`.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from predictor.validation import InputError
+
+from . import collision_log, timestep
+
+EXT_DIR = Path(__file__).resolve().parent / "liggghts_ext"
+EXECUTABLE = EXT_DIR / "build" / "liggghts-attrition"
+G_MPS2 = 9.81
+GAS_FIELD_FORMAT_VERSION = 1
+WALL_TYPE = 2          # LIGGGHTS atom type of the walls (particles are type 1)
+
+
+class DemRunError(RuntimeError):
+    """The LIGGGHTS run failed (crash or lost particle); partial logs are kept, marked incomplete."""
+
+
+@dataclass(frozen=True)
+class DemSettings:
+    """DEM numerics of one particle run (the case loader builds it, see :meth:`from_case`)."""
+
+    dt_s: float | None = None           # None: 15 % of the Rayleigh limit (refused above 20 %)
+    duration_s: float = 1.0             # simulated time
+    log_start_s: float = 0.2            # collisions are logged from here on (steady state)
+    softening: float = 1.0              # Young's moduli (particle and wall) divided by this
+    drag_every: int = 0                 # gas force update interval in steps; 0 = automatic
+    feed_fraction: float = 1.0          # fraction of the layout solids mass flow inserted
+    seed: int = 1
+    feed_velocity_fraction: float = 0.5  # insertion velocity / inlet gas velocity (along the pipe)
+    dispersion: bool = True             # turbulent dispersion (discrete random walk)
+    pressure_gradient: bool = False     # pressure gradient force -V_p grad p
+    dump_interval_s: float = 0.05       # VTK particle dumps
+    max_particles: int | None = None    # stop inserting after this many
+    n_procs: int = 1
+    residence_every: int = 10           # steps between centreline locations of the particles
+    skin_fraction: float = 0.5          # neighbour skin / largest particle diameter
+    sub_diameters: int = 3              # diameters per PSD class (equal mass shares)
+
+    @classmethod
+    def from_case(cls, case) -> "DemSettings":
+        """Settings from a :class:`cfd_dem_cases.case.Case` (``dem`` table, ``dem.extra`` keys
+        ``softening``, ``drag_every``, ``feed_velocity_fraction``, ``dispersion``,
+        ``pressure_gradient``, ``dump_interval_s``)."""
+        d = case.dem
+        extra = dict(getattr(d, "extra", {}) or {})
+        src = str(getattr(case, "path", "<case>"))
+        kw: dict[str, Any] = {}
+        for key, typ in (("softening", float), ("drag_every", int), ("feed_velocity_fraction", float),
+                         ("dispersion", bool), ("pressure_gradient", bool), ("dump_interval_s", float),
+                         ("residence_every", int), ("skin_fraction", float), ("sub_diameters", int)):
+            if key in extra:
+                v = extra.pop(key)
+                if typ is bool and not isinstance(v, bool) or typ is not bool and (
+                        isinstance(v, bool) or not isinstance(v, (int, float))):
+                    raise InputError(src, f"dem.extra.{key}", v, f"must be of type {typ.__name__}")
+                kw[key] = typ(v)
+        if extra:
+            k = sorted(extra)[0]
+            raise InputError(src, f"dem.extra.{k}", extra[k], "unknown DEM option")
+        s = cls(dt_s=d.timestep_s, duration_s=d.duration_s, log_start_s=d.log_start_s,
+                feed_fraction=getattr(case, "feed_fraction", 1.0), seed=d.seed,
+                max_particles=d.max_particles, **kw)
+        s.validate(src)
+        return s
+
+    def validate(self, source: str = "<dem settings>") -> None:
+        def bad(name, allowed):
+            raise InputError(source, f"dem.{name}", getattr(self, name), allowed)
+        if not (self.duration_s > 0):
+            bad("duration_s", "must be > 0 s")
+        if not (0 <= self.log_start_s < self.duration_s):
+            bad("log_start_s", f"must be in [0, duration_s = {self.duration_s:g} s)")
+        if not (self.softening >= 1.0):
+            bad("softening", "must be >= 1 (Young's moduli are divided by it)")
+        if self.drag_every < 0:
+            bad("drag_every", "must be >= 0 (0: automatic)")
+        if not (0 < self.feed_fraction <= 1):
+            bad("feed_fraction", "must be in (0, 1]")
+        if not (0 < self.feed_velocity_fraction <= 1.5):
+            bad("feed_velocity_fraction", "must be in (0, 1.5]")
+        if self.n_procs < 1:
+            bad("n_procs", "must be >= 1")
+        if self.sub_diameters < 1:
+            bad("sub_diameters", "must be >= 1")
+
+
+# --------------------------------------------------------------------------- executable
+def liggghts_executable() -> Path:
+    """Path of ``liggghts-attrition``; builds it (``liggghts_ext/build.sh``) if missing."""
+    if not EXECUTABLE.is_file():
+        subprocess.run(["bash", str(EXT_DIR / "build.sh")], check=True, capture_output=True, text=True)
+    if not EXECUTABLE.is_file():
+        raise DemRunError(f"LIGGGHTS extension not built: run `make setup` ({EXECUTABLE} missing)")
+    return EXECUTABLE
+
+
+def run_deck(deck: str, work_dir: Path, *, n_procs: int = 1, progress: bool = False,
+             total_steps: int | None = None, name: str = "in.liggghts") -> dict:
+    """Write ``deck`` to ``work_dir/name`` and run it; returns return code, wall time and the
+    LIGGGHTS log path. Does not raise on a failed run (the caller reads the fix status)."""
+    work_dir = Path(work_dir)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    (work_dir / name).write_text(deck)
+    exe = liggghts_executable()
+    log = work_dir / "log.liggghts"
+    cmd = [str(exe), "-in", name, "-log", log.name, "-screen", "/dev/null"]  # -screen none crashes the STL reader
+    if n_procs > 1:
+        cmd = ["mpirun", "--allow-run-as-root", "-np", str(n_procs)] + cmd
+    t0 = time.perf_counter()
+    with open(work_dir / "stderr.txt", "w") as err:
+        proc = subprocess.Popen(cmd, cwd=work_dir, stdout=subprocess.DEVNULL, stderr=err)
+        last = 0.0
+        while proc.poll() is None:
+            time.sleep(0.5)
+            if progress and time.perf_counter() - last > 10.0:
+                last = time.perf_counter()
+                step = _last_thermo_step(log)
+                if step is not None:
+                    frac = f" ({100 * step / total_steps:.0f} %)" if total_steps else ""
+                    print(f"[dem] step {step}{frac}, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    wall = time.perf_counter() - t0
+    return {"returncode": proc.returncode, "wall_time_s": wall, "log": log,
+            "stderr": (work_dir / "stderr.txt").read_text()[-2000:]}
+
+
+def _last_thermo_step(log: Path) -> int | None:
+    try:
+        lines = log.read_text(errors="replace").splitlines()[-20:]
+    except OSError:
+        return None
+    for line in reversed(lines):
+        parts = line.split()
+        if parts and parts[0].isdigit():
+            return int(parts[0])
+    return None
+
+
+def liggghts_error(log: Path) -> str:
+    """The first ERROR line of a LIGGGHTS log (empty if none)."""
+    try:
+        for line in log.read_text(errors="replace").splitlines():
+            if line.startswith("ERROR"):
+                return line.strip()
+    except OSError:
+        pass
+    return ""
+
+
+# --------------------------------------------------------------------------- deck pieces
+def _primes_above(n: int, count: int) -> list[int]:
+    out, k = [], n + 1
+    while len(out) < count:
+        if k > 1 and all(k % p for p in range(2, int(k ** 0.5) + 1)):
+            out.append(k)
+        k += 1
+    return out
+
+
+def seeds(seed: int, count: int) -> list[int]:
+    """Distinct primes > 10000 derived from ``seed`` (LIGGGHTS wants prime seeds)."""
+    return _primes_above(10007 + 7919 * (int(seed) % 1000), count)
+
+
+def material_block(E_p: float, nu_p: float, E_w: float, nu_w: float, e_pp: float, e_pw: float,
+                   mu_pp: float, mu_pw: float, mur_pp: float, mur_pw: float) -> str:
+    """LIGGGHTS property/global lines for particle type 1 and wall type 2 (Hertz-Mindlin,
+    rolling friction cdt) and the granular pair style."""
+    hard = "hard_particles yes\n" if max(E_p, E_w) > 1e9 else ""
+    return (f"{hard}"
+            f"fix m1 all property/global youngsModulus peratomtype {E_p:.9g} {E_w:.9g}\n"
+            f"fix m2 all property/global poissonsRatio peratomtype {nu_p:.9g} {nu_w:.9g}\n"
+            f"fix m3 all property/global coefficientRestitution peratomtypepair 2 {e_pp:.9g} {e_pw:.9g} {e_pw:.9g} {e_pw:.9g}\n"
+            f"fix m4 all property/global coefficientFriction peratomtypepair 2 {mu_pp:.9g} {mu_pw:.9g} {mu_pw:.9g} {mu_pw:.9g}\n"
+            f"fix m5 all property/global coefficientRollingFriction peratomtypepair 2 {mur_pp:.9g} {mur_pw:.9g} {mur_pw:.9g} {mur_pw:.9g}\n"
+            "pair_style gran model hertz tangential history rolling_friction cdt\n"
+            "pair_coeff * *\n")
+
+
+def material_block_from(material, softening: float = 1.0) -> str:
+    """:func:`material_block` from a :class:`predictor.material.Material`."""
+    m, w, c = material, material.wall, material.dem
+    return material_block(m.youngs_modulus_Pa / softening, m.poisson_ratio, w.youngs_modulus_Pa / softening,
+                          w.poisson_ratio, c.restitution_pp, c.restitution_pw, c.friction_pp, c.friction_pw,
+                          c.rolling_friction_pp, c.rolling_friction_pw)
+
+
+def deck_header(box_lo, box_hi, skin_m: float, dt_s: float) -> str:
+    lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+    return ("atom_style granular\natom_modify map array\nboundary f f f\nnewton off\n"
+            "communicate single vel yes\nunits si\n"
+            f"region domain block {lo[0]:.9g} {hi[0]:.9g} {lo[1]:.9g} {hi[1]:.9g} {lo[2]:.9g} {hi[2]:.9g} units box\n"
+            f"create_box 2 domain\nneighbor {skin_m:.9g} bin\nneigh_modify delay 0\n"
+            f"timestep {dt_s:.9g}\n")
+
+
+def write_line_table(centreline, path: Path) -> None:
+    """Centreline table for ``fix attrition/log`` (one line per segment)."""
+    lines = [f"{len(centreline.segments)} {centreline.length_m:.15g}"]
+    for g in centreline.segments:
+        if g.kind == "straight":
+            vals = [0, g.s_start_m, g.s_end_m, *g.start_m, *g.t_start]
+        else:
+            e1 = -np.asarray(g.normal, float)  # from the centre to the bend start
+            vals = [1, g.s_start_m, g.s_end_m, *g.centre_m, *e1, *g.t_start, g.radius_m, g.deflection_rad]
+        lines.append(" ".join(f"{v:.15g}" for v in vals))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def write_wall_table(tris_per_segment: list[np.ndarray], path: Path) -> None:
+    """Triangle table for ``fix attrition/log``: the segment index of each wall triangle."""
+    rows = []
+    for k, tris in enumerate(tris_per_segment):
+        t = np.asarray(tris, float).reshape(-1, 9)
+        rows.append(np.column_stack([np.full(len(t), k), t]))
+    allrows = np.concatenate(rows)
+    with open(path, "w") as fh:
+        fh.write(f"{len(allrows)} {len(tris_per_segment)}\n")
+        np.savetxt(fh, allrows, fmt=["%d"] + ["%.15g"] * 9)
+
+
+def read_stl_any(path: Path) -> np.ndarray:
+    """Triangles (n, 3, 3) of an ASCII or binary STL file."""
+    data = Path(path).read_bytes()
+    if data[:5].lower() == b"solid" and b"facet" in data[:1000]:
+        vals = [list(map(float, line.split()[1:4])) for line in data.decode(errors="replace").splitlines()
+                if line.strip().startswith("vertex")]
+        return np.asarray(vals, float).reshape(-1, 3, 3)
+    n = int(np.frombuffer(data[80:84], "<u4")[0])
+    rec = np.frombuffer(data[84:84 + 50 * n], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]))
+    return rec["v"].astype(float)
+
+
+def _write_ascii_stl(path: Path, name: str, tris: np.ndarray) -> None:
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    out = [f"solid {name}"]
+    for nn, t in zip(n, tris):
+        out.append(f"facet normal {nn[0]:.9e} {nn[1]:.9e} {nn[2]:.9e}\nouter loop")
+        out.extend(f"vertex {q[0]:.12e} {q[1]:.12e} {q[2]:.12e}" for q in t)
+        out.append("endloop\nendfacet")
+    out.append(f"endsolid {name}")
+    Path(path).write_text("\n".join(out) + "\n")
+
+
+def _pipe_wall_triangles(centreline, diameter_m: float, segment: int, n_phi: int = 24,
+                         bend_step_deg: float = 7.5, ds_m: float | None = None) -> np.ndarray:
+    """Private test helper: faceted pipe wall of one segment (the production STLs come from
+    :mod:`cfd_dem_cases.geometry`). Vertices lie on the pipe radius."""
+    g = centreline.segments[segment]
+    if g.kind == "bend":
+        n = max(2, int(math.ceil(math.degrees(g.deflection_rad) / bend_step_deg)))
+    else:
+        n = 1 if ds_m is None else max(1, int(math.ceil(g.length_m / ds_m)))
+    s = np.linspace(g.s_start_m, g.s_end_m, n + 1)
+    s = np.clip(s, 0.0, centreline.length_m)
+    t, n1, n2 = centreline.frame(s)
+    c = centreline.point(s)
+    phi = 2 * np.pi * (np.arange(n_phi) + 0.5) / n_phi
+    R = diameter_m / 2
+    p = c[:, None, :] + R * (np.cos(phi)[None, :, None] * n1[:, None, :] + np.sin(phi)[None, :, None] * n2[:, None, :])
+    a, b = p[:-1], np.roll(p[:-1], -1, axis=1)
+    cc, d = p[1:], np.roll(p[1:], -1, axis=1)
+    return np.concatenate([np.stack([a, d, b], axis=-2).reshape(-1, 3, 3),
+                           np.stack([a, cc, d], axis=-2).reshape(-1, 3, 3)])
+
+
+def _write_pipe_wall_stls(centreline, diameter_m: float, out_dir: Path, n_phi: int = 24) -> list[Path]:
+    """Private test helper: one ASCII STL per segment (``wall_<index>.stl``)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for g in centreline.segments:
+        p = out_dir / f"wall_{g.index}.stl"
+        _write_ascii_stl(p, f"wall_{g.index}", _pipe_wall_triangles(centreline, diameter_m, g.index, n_phi))
+        paths.append(p)
+    return paths
+
+
+# --------------------------------------------------------------------------- gas field
+def write_gas_npz(path: Path, centres: np.ndarray, volumes: np.ndarray, U: np.ndarray, k: np.ndarray,
+                  eps: np.ndarray, p: np.ndarray, segment_index: np.ndarray, arc_length: np.ndarray,
+                  rho: float, mu: float, meta: dict) -> None:
+    """Gas field NPZ in the format of formats.md section 5."""
+    np.savez(path, format_version=np.array(GAS_FIELD_FORMAT_VERSION), cell_centres_m=centres,
+             cell_volumes_m3=volumes, U_mps=U, k_m2ps2=k, epsilon_m2ps3=eps, p_Pa=p,
+             segment_index=segment_index.astype(np.int32), arc_length_m=arc_length,
+             rho_kgpm3=np.array(float(rho)), mu_Pas=np.array(float(mu)), meta_json=np.array(json.dumps(meta)))
+
+
+def write_uniform_gas_field(path: Path, box_lo, box_hi, U_mps, rho_kgpm3: float, mu_Pas: float,
+                            k_m2ps2: float = 0.0, epsilon_m2ps3: float = 1.0, n: int = 6) -> Path:
+    """Uniform gas field (n^3 cells over a box) in the NPZ format, for tests."""
+    lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+    axes = [lo[d] + (np.arange(n) + 0.5) * (hi[d] - lo[d]) / n for d in range(3)]
+    c = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    N = len(c)
+    write_gas_npz(Path(path), c, np.full(N, np.prod(hi - lo) / N), np.tile(np.asarray(U_mps, float), (N, 1)),
+                  np.full(N, k_m2ps2), np.full(N, epsilon_m2ps3), np.zeros(N), np.zeros(N, np.int32),
+                  np.zeros(N), rho_kgpm3, mu_Pas, {"synthetic": True, "kind": "uniform"})
+    return Path(path)
+
+
+def write_analytic_gas_field(path: Path, centreline, diameter_m: float, u_mps: float, rho_kgpm3: float,
+                             mu_Pas: float, intensity: float = 0.05, ds_m: float = 0.01,
+                             n_r: int = 4, n_phi: int = 12, dp_dx_Papm: float = 0.0) -> Path:
+    """Analytic pipe gas field in the NPZ format, until the gas stage provides one: plug
+    flow u along the local centreline tangent, k = 1.5 (I u)^2, epsilon = C_mu^0.75 k^1.5 /
+    (0.07 D) (inlet conditions of the gas stage), optional linear pressure drop."""
+    s, _ = centreline.sample(ds_m)
+    sc = 0.5 * (s[1:] + s[:-1])
+    t, n1, n2 = centreline.frame(sc)
+    c0 = centreline.point(sc)
+    R = diameter_m / 2
+    rr = (np.arange(n_r) + 0.5) / n_r * R
+    ph = 2 * np.pi * np.arange(n_phi) / n_phi
+    pts, tan, arc = [], [], []
+    for i in range(len(sc)):
+        for r in rr:
+            for p in ph:
+                pts.append(c0[i] + r * (np.cos(p) * n1[i] + np.sin(p) * n2[i]))
+                tan.append(t[i])
+                arc.append(sc[i])
+    pts, tan, arc = np.array(pts), np.array(tan), np.array(arc)
+    N = len(pts)
+    k = 1.5 * (intensity * u_mps) ** 2
+    eps = 0.09 ** 0.75 * k ** 1.5 / (0.07 * diameter_m)
+    vol = np.full(N, math.pi * R * R * ds_m / (n_r * n_phi))
+    write_gas_npz(Path(path), pts, vol, u_mps * tan, np.full(N, k), np.full(N, eps),
+                  -dp_dx_Papm * arc, centreline.segment_index(arc), arc, rho_kgpm3, mu_Pas,
+                  {"synthetic": True, "kind": "analytic plug flow", "u_mps": u_mps, "intensity": intensity})
+    return Path(path)
+
+
+def load_gas_npz(path: Path) -> dict:
+    """Read and check a gas field NPZ (formats.md section 5)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(str(path), "<file>", str(path), "gas field file does not exist (run `cfd-dem gas` first)")
+    with np.load(path, allow_pickle=False) as z:
+        d = {k: z[k] for k in z.files}
+    ver = int(d.get("format_version", -1))
+    if ver != GAS_FIELD_FORMAT_VERSION:
+        raise InputError(str(path), "format_version", ver, f"supported versions: {GAS_FIELD_FORMAT_VERSION}")
+    for key in ("cell_centres_m", "U_mps", "k_m2ps2", "epsilon_m2ps3", "p_Pa", "rho_kgpm3", "mu_Pas"):
+        if key not in d:
+            raise InputError(str(path), key, None, "missing array (see docs/formats.md section 5)")
+    n = len(d["cell_centres_m"])
+    if d["U_mps"].shape != (n, 3) or d["k_m2ps2"].shape != (n,):
+        raise InputError(str(path), "U_mps", d["U_mps"].shape, f"must have shape ({n}, 3)")
+    return d
+
+
+def pressure_gradient(centres: np.ndarray, p: np.ndarray, k: int = 12) -> np.ndarray:
+    """Cell pressure gradients by least squares over the k nearest cell centres."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(centres)
+    k = min(k, len(centres))
+    _, idx = tree.query(centres, k=k)
+    dx = centres[idx] - centres[:, None, :]
+    dp = p[idx] - p[:, None]
+    g = np.zeros_like(centres)
+    for i in range(len(centres)):
+        sol, *_ = np.linalg.lstsq(dx[i], dp[i], rcond=None)
+        g[i] = sol
+    return g
+
+
+def write_gas_binary(gas: dict, path: Path, with_gradient: bool) -> None:
+    """Gas field for ``fix gas/drag``: int64 n, then float64 centres, U, k, epsilon, grad p."""
+    c = np.ascontiguousarray(gas["cell_centres_m"], float)
+    grad = pressure_gradient(c, np.asarray(gas["p_Pa"], float)) if with_gradient else np.zeros_like(c)
+    with open(path, "wb") as fh:
+        np.array([len(c)], "<i8").tofile(fh)
+        for a in (c, gas["U_mps"], gas["k_m2ps2"], gas["epsilon_m2ps3"], grad):
+            np.ascontiguousarray(a, "<f8").tofile(fh)
+
+
+# --------------------------------------------------------------------------- physics helpers
+def drag_update_interval(d_min_m: float, rho_p: float, rho_g: float, mu: float, sphericity: float,
+                         slip_mps: float, cell_m: float, u_mps: float, dt_s: float, cap: int = 50) -> int:
+    """Steps between gas force updates: N dt <= 1 % of the particle relaxation time and the
+    particle moves at most 1/10 of a cell in N dt (capped at ``cap``)."""
+    from predictor.drag import relaxation_time_s
+
+    tau = float(relaxation_time_s(d_min_m, max(slip_mps, 1e-3), rho_p, rho_g, mu, sphericity))
+    t_hold = min(0.01 * tau, 0.1 * cell_m / max(u_mps, 1e-6))
+    return int(max(1, min(cap, math.floor(t_hold / dt_s))))
+
+
+def psd_templates(edges_m, mass_fractions, n_sub: int) -> list[tuple[float, float]]:
+    """(diameter, mass fraction) of the inserted templates: ``n_sub`` diameters per PSD class at
+    the centres of equal sub-intervals, each with an equal share of the class mass."""
+    out = []
+    for lo, hi, w in zip(edges_m[:-1], edges_m[1:], mass_fractions):
+        if w <= 0:
+            continue
+        for j in range(n_sub):
+            out.append((lo + (j + 0.5) * (hi - lo) / n_sub, w / n_sub))
+    tot = sum(w for _, w in out)
+    return [(d, w / tot) for d, w in out]
+
+
+def _disc(centre, t, n1, n2, radius, n_side=24) -> np.ndarray:
+    """Planar polygon (triangle fan) normal to t."""
+    ang = 2 * np.pi * np.arange(n_side) / n_side
+    ring = centre + radius * (np.cos(ang)[:, None] * n1 + np.sin(ang)[:, None] * n2)
+    return np.stack([np.repeat(centre[None], n_side, 0), ring, np.roll(ring, -1, 0)], axis=1)
+
+
+# --------------------------------------------------------------------------- main entry
+def _material_of(case):
+    mat = getattr(case, "material", None)
+    if mat is not None and hasattr(mat, "youngs_modulus_Pa"):
+        return mat
+    from predictor.material import load_material
+
+    path = getattr(case, "material_path", None)
+    if path is None:
+        raise InputError(str(getattr(case, "path", "<case>")), "material", None,
+                         "the DEM run needs a material file (case or layout 'material')")
+    return load_material(path)
+
+
+def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Path, *,
+                  progress: bool = True, settings: DemSettings | None = None) -> dict:
+    """Run the particle stage of ``case`` through the frozen gas field and write, in
+    ``out_dir``: ``collisions.parquet``, ``residence.parquet``, ``dem_meta.json``,
+    ``particles/`` (VTK dumps), ``impacts_unrolled.png`` and the LIGGGHTS deck and log.
+
+    ``wall_stls[k]`` is the wall of layout segment k. Returns the summary (also in
+    ``dem_meta.json``). Raises InputError on bad input (including a time step above 20 % of
+    the Rayleigh limit) before LIGGGHTS starts, DemRunError if the run fails (the partial log
+    is still written with ``complete: false``).
+    """
+    from predictor.provenance import provenance, write_json_atomic
+
+    s = settings or DemSettings.from_case(case)
+    src = str(getattr(case, "path", "<case>"))
+    s.validate(src)
+    out_dir = Path(out_dir)
+    cl = case.centreline
+    layout = case.layout
+    D = float(layout.pipe.diameter_m)
+    R = D / 2
+    mat = _material_of(case)
+    psd = layout.solids.psd
+    edges = [float(e) for e in psd.edges_m]
+    d_min, d_max = edges[0], edges[-1]
+    if d_max >= 0.5 * D:
+        raise InputError(src, "layout.solids.psd.edges_m", d_max, f"particles must be smaller than D/2 = {D / 2:g} m")
+    if len(wall_stls) != len(cl.segments):
+        raise InputError(src, "wall_stls", len(wall_stls), f"need one STL per segment ({len(cl.segments)})")
+    for p in wall_stls:
+        if not Path(p).is_file():
+            raise InputError(str(p), "<file>", str(p), "wall STL does not exist (run `cfd-dem mesh` first)")
+
+    # --- time step (refused before anything runs)
+    u_gas = float(case.u_gas_mps)
+    E_p, E_w = mat.youngs_modulus_Pa / s.softening, mat.wall.youngs_modulus_Pa / s.softening
+    limits = timestep.time_step_limits(d_min, mat.density_kgpm3, E_p, mat.poisson_ratio, E_w,
+                                       mat.wall.poisson_ratio, 1.5 * u_gas)
+    dt = s.dt_s if s.dt_s is not None else 0.75 * limits["dt_max_s"]
+    dt_info = timestep.check_time_step(dt, limits, src, "dem.timestep_s")
+
+    gas = load_gas_npz(Path(gas_field_npz))
+    rho_g, mu_g = float(gas["rho_kgpm3"]), float(gas["mu_Pas"])
+    vols = np.asarray(gas.get("cell_volumes_m3", np.full(len(gas["cell_centres_m"]), D ** 3 / 64)), float)
+    cell_m = float(np.cbrt(np.median(vols)))
+    drag_every = s.drag_every or drag_update_interval(d_min, mat.density_kgpm3, rho_g, mu_g, mat.sphericity,
+                                                      u_gas, cell_m, u_gas, dt)
+
+    # --- files
+    work = out_dir / "liggghts"
+    if work.exists():
+        shutil.rmtree(work)
+    (work / "raw").mkdir(parents=True)
+    (out_dir / "particles").mkdir(parents=True, exist_ok=True)
+    tris = [read_stl_any(Path(p)) for p in wall_stls]
+    wall_names = []
+    for k, p in enumerate(wall_stls):
+        dst = work / f"wall_{k}.stl"
+        _write_ascii_stl(dst, f"wall_{k}", tris[k])  # ASCII copy: LIGGGHTS reads it reliably
+        wall_names.append(dst.name)
+    write_wall_table(tris, work / "walls.txt")
+    write_line_table(cl, work / "line.txt")
+    write_gas_binary(gas, work / "gas.bin", s.pressure_gradient)
+
+    # --- inlet: planar face normal to the first tangent; insert/stream generates the particles
+    # in the face extruded upstream (against the insertion velocity) by v dt insert_every:
+    # the face sits one extrusion length plus a particle radius downstream of the inlet plane
+    v_in = s.feed_velocity_fraction * u_gas
+    g0 = cl.segments[0]
+    t0, n1, n2 = (np.asarray(a)[0] for a in cl.frame(np.array([0.0])))
+    R_in = R * math.cos(math.pi / 8)  # inscribed radius of an octagon: conservative for any facetting
+    r_face = R_in - 0.5 * d_max - 0.002 * D
+    if r_face <= 0.5 * d_max:
+        raise InputError(src, "layout.solids.psd.edges_m", d_max, "particles too large for the inlet face")
+    extrude = 2.5 * d_max
+    insert_every = max(1, int(math.ceil(extrude / (v_in * dt))))
+    s_face = insert_every * v_in * dt + 0.5 * d_max + 0.001
+    if g0.kind != "straight" or g0.length_m < s_face + d_max:
+        raise InputError(src, "layout.segments[0]", g0.kind,
+                         f"the DEM feed needs a first straight of at least {s_face + d_max:.3g} m")
+    face = _disc(cl.point(np.array([s_face]))[0], t0, n1, n2, r_face)
+    _write_ascii_stl(work / "inlet.stl", "inlet", face)
+
+    # --- box: walls plus a margin (a mesh exactly on the box boundary is rejected)
+    allv = np.concatenate([t.reshape(-1, 3) for t in tris])
+    margin = d_max + 0.004
+    box_lo, box_hi = allv.min(0) - margin, allv.max(0) + margin
+
+    feed_kgps = s.feed_fraction * float(layout.solids.mass_flow_kgps)
+    templates = psd_templates(edges, [float(w) for w in psd.mass_fractions], s.sub_diameters)
+    sd = seeds(s.seed, len(templates) + 3)
+    n_steps = int(round(s.duration_s / dt))
+    dump_every = max(1, int(round(s.dump_interval_s / dt)))
+    skin = s.skin_fraction * d_max
+
+    deck = [deck_header(box_lo, box_hi, skin, dt), material_block_from(mat, s.softening)]
+    for k, name in enumerate(wall_names):
+        deck.append(f"fix w{k} all mesh/surface file {name} type {WALL_TYPE}")
+    deck.append("fix walls all wall/gran model hertz tangential history rolling_friction cdt mesh "
+                f"n_meshes {len(wall_names)} meshes " + " ".join(f"w{k}" for k in range(len(wall_names))))
+    deck.append(f"fix inface all mesh/surface/planar file inlet.stl type {WALL_TYPE}")
+    tpl = []
+    for j, (d, w) in enumerate(templates):
+        deck.append(f"fix pt{j} all particletemplate/sphere {sd[j]} atom_type 1 density constant "
+                    f"{mat.density_kgpm3:.9g} radius constant {d / 2:.9g}")
+        tpl.append(f"pt{j} {w:.12g}")
+    deck.append(f"fix pdd all particledistribution/discrete/massbased {sd[-3]} {len(templates)} " + " ".join(tpl))
+    nins = "INF" if s.max_particles is None else str(int(s.max_particles))
+    vin = v_in * t0
+    deck.append(f"fix ins all insert/stream seed {sd[-2]} distributiontemplate pdd nparticles {nins} "
+                f"massrate {feed_kgps:.9g} insert_every {insert_every} overlapcheck yes all_in yes "
+                f"vel constant {vin[0]:.9g} {vin[1]:.9g} {vin[2]:.9g} insertion_face inface")
+    deck.append(f"fix grav all gravity {G_MPS2} vector 0 0 -1")
+    deck.append(f"fix drag all gas/drag field gas.bin rho {rho_g:.9g} mu {mu_g:.9g} sphericity "
+                f"{mat.sphericity:.9g} every {drag_every} dispersion {'yes' if s.dispersion else 'no'} "
+                f"pressure_gradient {'yes' if s.pressure_gradient else 'no'} seed {sd[-1]}")
+    deck.append("fix integr all nve/sphere")
+    deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {R:.9g} "
+                f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every}")
+    deck.append("thermo_style custom step time atoms ke cpu\nthermo_modify lost ignore norm no")
+    deck.append(f"thermo {max(1, n_steps // 50)}")
+    deck.append(f"dump dmp all custom/vtk {dump_every} ../particles/particles_*.vtk id type x y z vx vy vz radius")
+    deck.append(f"run {n_steps}")
+    deck_text = "\n".join(deck) + "\n"
+
+    res = run_deck(deck_text, work, n_procs=s.n_procs, progress=progress, total_steps=n_steps)
+
+    # --- logs -> Parquet
+    status = collision_log.read_status(work / "raw" / "attr")
+    meta = {"case": case.to_dict() if hasattr(case, "to_dict") else {"name": getattr(case, "name", "")},
+            "layout": _layout_dict(layout), "u_gas_mps": u_gas,
+            "provenance": provenance("cfd-dem", {"gas_field.npz": Path(gas_field_npz)}, seed=s.seed)}
+    t_end = float(status.get("t_s", 0.0))
+    pipe_vol = math.pi * R * R * cl.length_m
+    summary_log = collision_log.convert(work / "raw" / "attr", cl, out_dir, meta, s.log_start_s)
+    _, res_rows, _ = collision_log.read_raw(work / "raw" / "attr")
+    phi_mean = _mean_solids_fraction(res_rows, s.log_start_s, t_end, pipe_vol)
+    # the fraction is only known after the run: add it to the metadata of both files
+    for fname in ("collisions.parquet", "residence.parquet"):
+        df, md = collision_log.read_collision_log(out_dir / fname)
+        md["solids_fraction_mean"] = phi_mean
+        collision_log.write_parquet_atomic(df, out_dir / fname, md)
+
+    gas_mass_kgps = rho_g * u_gas * math.pi * R * R
+    ps = float(status.get("particle_steps", 0.0))
+    summary = {
+        "complete": summary_log["complete"],
+        "particles_inserted": int(status.get("inserted", 0)),
+        "particles_left": int(status.get("left", 0)),
+        "particles_blown_back": int(status.get("back", 0)),
+        "particles_in_domain": int(status.get("in_domain", 0)),
+        "mass_inserted_kg": status.get("inserted_mass_kg", 0.0),
+        "mass_left_kg": status.get("left_mass_kg", 0.0),
+        "mass_in_domain_kg": status.get("in_domain_mass_kg", 0.0),
+        "events_wall": summary_log["events_wall"], "events_particle": summary_log["events_particle"],
+        "events_junction": int(status.get("events_junction", 0)),
+        "particle_steps": ps, "wall_time_s": res["wall_time_s"],
+        "particle_steps_per_s": ps / res["wall_time_s"] if res["wall_time_s"] > 0 else None,
+        "coupling": "one-way (frozen gas field, fix gas/drag)",
+        "drag": "Haider-Levenspiel", "turbulent_dispersion": s.dispersion,
+        "pressure_gradient_force": s.pressure_gradient,
+        "solids_loading_ratio": feed_kgps / gas_mass_kgps,
+        "solids_fraction_mean": phi_mean,
+        "feed_kgps": feed_kgps, "feed_velocity_mps": v_in, "insert_every_steps": insert_every,
+        "dt_s": dt, "steps": n_steps, "drag_every_steps": drag_every, "softening": s.softening,
+        "youngs_modulus_used_Pa": E_p, "wall_youngs_modulus_used_Pa": E_w,
+        "time_step": dt_info, "t_end_s": t_end, "t_log_start_s": s.log_start_s,
+        "templates": [{"d_m": d, "mass_fraction": w} for d, w in templates],
+        "settings": asdict(s), "messages": status.get("messages", []),
+        "liggghts_returncode": res["returncode"],
+    }
+    png = out_dir / "impacts_unrolled.png"
+    try:
+        plot_unrolled_impacts(out_dir / "collisions.parquet", cl, png)
+        summary["impact_plot"] = png.name
+    except Exception as exc:  # a plot must never lose a run
+        summary["impact_plot_error"] = str(exc)
+    write_json_atomic(out_dir / "dem_meta.json", {"format_version": 1, "summary": summary,
+                                                  "provenance": meta["provenance"]})
+    if res["returncode"] != 0 or not summary_log["complete"]:
+        msg = "; ".join(status.get("messages", [])) or liggghts_error(res["log"]) or res["stderr"].strip()[-500:]
+        raise DemRunError(f"LIGGGHTS particle run failed in {work}: {msg} "
+                          f"(partial log written with complete = false)")
+    return summary
+
+
+def _layout_dict(layout) -> dict:
+    try:
+        from predictor.layout import layout_to_dict
+
+        return layout_to_dict(layout)
+    except Exception:
+        return {"name": getattr(layout, "name", "")}
+
+
+def _mean_solids_fraction(res: np.ndarray, t0: float, t1: float, pipe_volume_m3: float) -> float:
+    """Time-averaged solids volume fraction in [t0, t1] from the residence passages."""
+    if len(res) == 0 or t1 <= t0:
+        return 0.0
+    enter = np.maximum(res[:, 3], t0)
+    exit_ = np.minimum(np.where(np.isnan(res[:, 4]), t1, res[:, 4]), t1)
+    dur = np.clip(exit_ - enter, 0.0, None)
+    vol = math.pi / 6 * res[:, 1] ** 3
+    return float(np.sum(vol * dur) / (pipe_volume_m3 * (t1 - t0)))
+
+
+def unrolled_coordinates(centreline, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(s, circumferential angle in deg) of points on the pipe wall; angle 0 along the first
+    frame normal (parallel transported), increasing about the tangent."""
+    s, _, _ = centreline.project(xyz)
+    t, n1, n2 = centreline.frame(s)
+    rel = xyz - centreline.point(s)
+    return s, np.degrees(np.arctan2(np.sum(rel * n2, -1), np.sum(rel * n1, -1)))
+
+
+def plot_unrolled_impacts(collisions: Path, centreline, png: Path) -> None:
+    """Wall impact positions on the unrolled pipe wall, coloured by normal impact velocity."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    df, _ = collision_log.read_collision_log(collisions)
+    w = df[df["kind"] == "wall"]
+    fig, ax = plt.subplots(figsize=(10, 4))
+    if len(w):
+        s, ang = unrolled_coordinates(centreline, w[["x_m", "y_m", "z_m"]].to_numpy())
+        sc = ax.scatter(s, ang, c=w["vn_mps"], s=6, cmap="viridis")
+        fig.colorbar(sc, ax=ax, label="normal impact velocity (m/s)")
+    for e in centreline.s_edges_m:
+        ax.axvline(e, color="0.6", lw=0.8, ls="--")
+    ax.set_xlabel("arc length s (m)")
+    ax.set_ylabel("circumferential angle (deg)")
+    ax.set_ylim(-180, 180)
+    ax.set_title(f"wall impacts ({len(w)}); dashed: segment junctions")
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
