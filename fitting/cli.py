@@ -1,0 +1,96 @@
+"""``fitting`` command line: fit machine functions from collision logs and report on them."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from predictor.provenance import PROJECT_VERSION, write_json_atomic
+from predictor.validation import EXIT_INPUT_ERROR, InputError
+
+DESCRIPTION = """\
+Fit machine functions (docs/formats.md section 3) from CFD-DEM collision logs (section 6).
+
+Units: everything is SI. Diameters and size-class edges in m (e.g. --classes
+0.0008,0.0012,0.0018), velocities in m/s, times in s, rates in 1/s, deflections in degrees.
+Power laws use u_gas in m/s, d in mm and deflection / 90 deg as variables:
+p = coef * u^exp_u * (d/1mm)^exp_d * (deflection/90)^exp_theta.
+Bad input: one message on stderr, exit status 2, no output written.
+"""
+
+
+def _classes(text: str) -> list[float]:
+    try:
+        edges = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError("<command line>", "--classes", text, "comma-separated size-class edges in m") from None
+    if len(edges) < 2 or any(e <= 0 for e in edges) or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise InputError("<command line>", "--classes", text, "at least 2 increasing positive edges in m")
+    return edges
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fitting", description=DESCRIPTION,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"fitting {PROJECT_VERSION}")
+    sub = p.add_subparsers(dest="command", required=True)
+    f = sub.add_parser("fit", help="fit machine functions from collisions.parquet logs",
+                       description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    f.add_argument("logs", nargs="+", metavar="LOG", type=Path,
+                   help="collisions.parquet of a case (its residence.parquet must sit beside it)")
+    f.add_argument("--out", required=True, type=Path, help="machine functions JSON to write")
+    f.add_argument("--classes", metavar="EDGES_m", default=None,
+                   help="size-class edges in m, comma-separated (default: the log's "
+                        "case.layout.solids.psd.edges_m)")
+    f.add_argument("--seed", type=int, default=1, help="bootstrap seed (default 1)")
+    f.add_argument("--bootstrap", type=int, default=200, metavar="N", help="bootstrap resamples (default 200)")
+    f.add_argument("--min-samples", type=int, default=30,
+                   help="groups with fewer impacts are skipped and reported (default 30)")
+    f.add_argument("--censor-threshold-mps", type=float, default=None, metavar="V",
+                   help="override the physical censor threshold (m/s): slower contacts are not impacts")
+    f.add_argument("--deterministic", action="store_true",
+                   help="leave the timestamp and command out of the provenance (same inputs + seed -> same bytes)")
+    r = sub.add_parser("report", help="plot histograms + fitted pdf and Q-Q plots, print a table")
+    r.add_argument("mf", type=Path, metavar="MF.json")
+    r.add_argument("--out", required=True, type=Path, help="PNG sheet to write")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "fit":
+            from fitting.machine_functions import FitOptions, fit_logs
+
+            if args.bootstrap < 10:
+                raise InputError("<command line>", "--bootstrap", args.bootstrap, "must be >= 10")
+            if args.min_samples < 2:
+                raise InputError("<command line>", "--min-samples", args.min_samples, "must be >= 2")
+            if args.censor_threshold_mps is not None and not args.censor_threshold_mps >= 0:
+                raise InputError("<command line>", "--censor-threshold-mps", args.censor_threshold_mps,
+                                 "must be >= 0 m/s")
+            classes = _classes(args.classes) if args.classes else None
+            opts = FitOptions(n_boot=args.bootstrap, seed=args.seed, min_samples=args.min_samples,
+                              censor_threshold_mps=args.censor_threshold_mps, deterministic=args.deterministic)
+            doc = fit_logs(args.logs, classes, opts)
+            write_json_atomic(args.out, doc)
+            from fitting.report import table
+
+            print(table(doc))
+            print(f"fitting: wrote {args.out} ({len(doc['groups'])} groups, "
+                  f"{len(doc['skipped_groups'])} skipped)")
+        elif args.command == "report":
+            from fitting.report import load_mf, sheet, table
+
+            doc = load_mf(args.mf)
+            sheet(doc, args.out)
+            print(table(doc))
+            print(f"fitting: wrote {args.out}")
+    except InputError as exc:
+        print(f"fitting: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT_ERROR
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""Power-law correlations of machine-function parameters across cases and size classes.
+
+    p = coef * (u_gas / 1 m/s)^exp_u * (d / 1 mm)^exp_d * (deflection / 90 deg)^exp_theta
+
+fitted by weighted least squares in log space (weights = sample counts of the groups).
+An exponent whose variable takes a single value in the data (one gas velocity, one size
+class, one deflection) - or that is collinear with the others - is not identifiable: it is
+fixed to 0 and listed under ``fixed``. Bootstrap intervals come from refitting the law to the
+bootstrap replicates of the group parameters (one replicate of every group per resample).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+TERMS = ("exp_u", "exp_d", "exp_theta")
+
+
+def fit_power_law(u_mps: np.ndarray, d_m: np.ndarray, deflection_deg: np.ndarray | None,
+                  y: np.ndarray, weights: np.ndarray, boot: np.ndarray | None = None) -> dict | None:
+    """Fit the power law; ``boot`` is (n_groups, n_boot) replicates of ``y``. ``deflection_deg``
+    None means straights (exp_theta fixed to 0 by definition). Returns the JSON entry or None
+    if no group has a positive finite value."""
+    u = np.asarray(u_mps, float)
+    d = np.asarray(d_m, float)
+    y = np.asarray(y, float)
+    w = np.asarray(weights, float)
+    ok = np.isfinite(y) & (y > 0) & (w > 0)
+    if not ok.any():
+        return None
+    th = np.full(u.shape, 90.0) if deflection_deg is None else np.asarray(deflection_deg, float)
+    u, d, th, y, w = u[ok], d[ok], th[ok], y[ok], w[ok]
+    bt = None if boot is None else np.asarray(boot, float)[ok]
+    cols = {"exp_u": np.log(u), "exp_d": np.log(d / 1e-3), "exp_theta": np.log(th / 90.0)}
+    X = [np.ones_like(u)]
+    free, fixed = [], {}
+    if deflection_deg is None:
+        fixed["exp_theta"] = "straight (no deflection)"
+    for term in TERMS:
+        if term in fixed:
+            continue
+        c = cols[term]
+        if np.unique(np.round(c, 9)).size < 2:
+            fixed[term] = "not identifiable: one value in the data"
+            continue
+        trial = np.column_stack(X + [c])
+        if trial.shape[1] > len(y) or np.linalg.matrix_rank(trial * np.sqrt(w)[:, None]) < trial.shape[1]:
+            fixed[term] = "not identifiable: collinear with another variable or too few points"
+            continue
+        X.append(c)
+        free.append(term)
+    X = np.column_stack(X)
+    sw = np.sqrt(w / w.sum())
+    A = X * sw[:, None]
+    ly = np.log(y)
+    beta = np.linalg.lstsq(A, ly * sw, rcond=None)[0]
+    resid = ly - X @ beta
+    wn = w / w.sum()
+    ss_res = float((wn * resid ** 2).sum())
+    ss_tot = float((wn * (ly - (wn * ly).sum()) ** 2).sum())
+    r2 = 1.0 - ss_res / ss_tot if ss_tot > 1e-300 else (1.0 if ss_res < 1e-24 else 0.0)
+    entry = {"coef": float(np.exp(beta[0])), "exp_u": 0.0, "exp_d": 0.0, "exp_theta": 0.0}
+    for term, b in zip(free, beta[1:]):
+        entry[term] = float(b)
+    entry["r2"] = float(r2)
+    entry["n_points"] = int(len(y))
+    entry["dof"] = int(len(y) - X.shape[1])
+    if fixed:
+        entry["fixed"] = dict(sorted(fixed.items()))
+    if bt is not None and bt.size:
+        good = np.all(np.isfinite(bt) & (bt > 0), axis=0)
+        if good.any():
+            lb = np.log(bt[:, good])
+            B = np.linalg.lstsq(A, lb * sw[:, None], rcond=None)[0]  # (n_terms, n_boot)
+            ci = {"coef": [float(v) for v in np.exp(np.percentile(B[0], [2.5, 97.5]))]}
+            for term, row in zip(free, B[1:]):
+                ci[term] = [float(v) for v in np.percentile(row, [2.5, 97.5])]
+            entry["ci95"] = ci
+    return entry
+
+
+def evaluate(entry: dict, u_mps: float, d_m: float, deflection_deg: float = 90.0) -> float:
+    """Value of a correlation entry (formats.md section 3)."""
+    return entry["coef"] * u_mps ** entry.get("exp_u", 0.0) * (d_m / 1e-3) ** entry.get("exp_d", 0.0) \
+        * (deflection_deg / 90.0) ** entry.get("exp_theta", 0.0)

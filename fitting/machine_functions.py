@@ -1,0 +1,551 @@
+"""Fit machine functions (docs/formats.md section 3) from CFD-DEM collision logs.
+
+Per case, segment kind (straight, bend; bends also per deflection), collision kind (wall,
+particle) and size class ("group"):
+
+* impact velocity: normal velocity of the contacts faster than the censor threshold
+  (fitting.censoring); lognormal / Weibull / gamma by MLE, best AIC, KS distance reported;
+  tangential velocity summarised;
+* waiting time: per passage of a particle through a segment, the spells entry -> first
+  collision -> ... (observed) and last collision -> exit (right-censored), exponential /
+  Weibull / gamma by censored MLE; ``rate_per_s`` = impacts / residence time (residence from
+  residence.parquet, clipped to the logging window);
+* bends, wall: ``collisions_per_passage`` = mean impacts per completed bend passage;
+* bends: ``velocity_ratio`` = mean particle speed in the first 10 D of the straight after
+  the bend / mean speed in the last 10 D of the straight before it (speeds from the events'
+  vx, vy, vz; the whole straight if fewer than 10 events fall in the window);
+* particle-particle: partner size distribution over the size classes.
+
+Particle-particle rows are deduplicated by (pair, time) and counted for *both* particles,
+so logs written with one row per contact or one row per particle give the same result.
+
+Across groups, one family per (segment kind, collision kind) - the one with the least total
+AIC - is correlated with power laws (fitting.correlations). Particle-particle rates are
+scaled to ``reference_solids_fraction`` (the mean of the cases' solids fractions) before
+correlating: rate_ref = rate * phi_ref / phi_case. Bootstrap: ``n_boot`` resamples of the
+events within every group, one seeded generator per group (seed and group key).
+"""
+from __future__ import annotations
+
+import sys
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from fitting import distributions as dist
+from fitting.censoring import group_threshold_mps
+from fitting.correlations import fit_power_law
+from fitting.logs import COLLISION_KINDS, SEGMENT_KINDS, CaseLog, read_log
+from predictor.provenance import PROJECT_VERSION, provenance
+from predictor.validation import InputError
+
+MF_FORMAT_VERSION = 1
+VELOCITY_WINDOW_DIAMETERS = 10.0
+QUANTILE_P = tuple((i - 0.5) / 100.0 for i in range(1, 101))
+
+
+@dataclass
+class FitOptions:
+    n_boot: int = 200
+    seed: int = 1
+    min_samples: int = 30
+    censor_threshold_mps: float | None = None   # override of the physical threshold
+    deterministic: bool = False
+
+
+@dataclass
+class Group:
+    case: str
+    u_gas_mps: float
+    solids_fraction: float
+    segment_kind: str
+    deflection_deg: float | None
+    collision_kind: str
+    cls: int
+    d_lo_m: float
+    d_hi_m: float
+    d_rep_m: float
+    threshold_mps: float
+    threshold_source: str
+    vn: np.ndarray = field(repr=False)
+    vt: np.ndarray = field(repr=False)
+    spells: np.ndarray = field(repr=False)
+    observed: np.ndarray = field(repr=False)
+    n_contacts: int = 0
+    n_impacts: int = 0          # impacts counted for the rate (pp: both particles)
+    exposure_s: float = 0.0
+    n_unmatched: int = 0
+    passages_counts: np.ndarray | None = field(default=None, repr=False)
+    partner_counts: list | None = None
+    partner_d_mean_m: float | None = None
+    imp: dict = field(default_factory=dict)
+    wait: dict = field(default_factory=dict)
+    boot_cache: dict = field(default_factory=dict, repr=False)
+    rng: np.random.Generator | None = field(default=None, repr=False)
+
+    @property
+    def key(self) -> tuple:
+        return (self.case, self.segment_kind, self.deflection_deg or 0.0, self.collision_kind, self.cls)
+
+    @property
+    def n(self) -> int:
+        return int(self.vn.size)
+
+    @property
+    def rate_per_s(self) -> float:
+        return self.n_impacts / self.exposure_s if self.exposure_s > 0 else float("nan")
+
+
+def _rng(seed: int, key: tuple) -> np.random.Generator:
+    return np.random.default_rng([seed, zlib.crc32(repr(key).encode())])
+
+
+def _classes(d: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    cls = np.searchsorted(edges, d, side="right") - 1
+    cls = np.where(d == edges[-1], edges.size - 2, cls)
+    cls = np.where(np.isfinite(d) & (cls >= 0) & (cls < edges.size - 1), cls, -1)
+    return cls.astype(np.int64)
+
+
+def _contacts(log: CaseLog) -> dict[str, np.ndarray]:
+    """Window the events and expand particle-particle contacts to both particles."""
+    ev = log.ev
+    win = (ev["t_s"] >= log.t_start_s) & (ev["t_s"] <= log.t_end_s)
+    pp = win & (ev["kind"] == 1)
+    wall = win & (ev["kind"] == 0)
+    cols = ("t_s", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index", "segment_kind", "vn_mps", "vt_mps")
+    w = {c: ev[c][wall] for c in cols}
+    p = {c: ev[c][pp] for c in cols}
+    ids_i = p["id_i"].astype(np.int64)
+    ids_j = p["id_j"].astype(np.int64)
+    a, b = np.minimum(ids_i, ids_j), np.maximum(ids_i, ids_j)
+    order = np.lexsort((p["t_s"], b, a))
+    dup = np.zeros(order.size, dtype=bool)
+    if order.size > 1:
+        sa, sb, st = a[order], b[order], p["t_s"][order]
+        dup[1:] = (sa[1:] == sa[:-1]) & (sb[1:] == sb[:-1]) & (st[1:] == st[:-1])
+    keep = np.sort(order[~dup])
+    p = {c: v[keep] for c, v in p.items()}
+    has_partner = p["id_j"] >= 0
+    mirror = {c: p[c][has_partner] for c in cols}
+    mirror["id_i"], mirror["id_j"] = mirror["id_j"], mirror["id_i"]
+    mirror["d_i_m"], mirror["d_j_m"] = mirror["d_j_m"], mirror["d_i_m"]
+    out = {}
+    for c in cols:
+        out[c] = np.concatenate([w[c], p[c], mirror[c]])
+    out["kind"] = np.concatenate([np.zeros(w["t_s"].size, np.int8), np.ones(p["t_s"].size + mirror["t_s"].size, np.int8)])
+    out["mirror"] = np.concatenate([np.zeros(w["t_s"].size + p["t_s"].size, bool), np.ones(mirror["t_s"].size, bool)])
+    out["segment_kind"] = out["segment_kind"].astype(np.int8)
+    out["id_i"] = out["id_i"].astype(np.int64)
+    return out
+
+
+def _deflection_of(seg_index: np.ndarray, seg_kind: np.ndarray, log: CaseLog) -> np.ndarray:
+    defl = np.zeros(seg_index.size)
+    for s, th in log.deflection_by_segment.items():
+        defl[(seg_index == s) & (seg_kind == 1)] = th
+    return defl
+
+
+def _passages(log: CaseLog, c: dict[str, np.ndarray]) -> np.ndarray:
+    """Index of the residence row (passage) of every contact, -1 if none matches."""
+    r = log.res
+    right = pd.DataFrame({"t_enter_s": np.asarray(r["t_enter_s"], float), "id": np.asarray(r["id"], np.int64),
+                          "segment_index": np.asarray(r["segment_index"], np.int64),
+                          "ridx": np.arange(r["id"].size, dtype=np.int64)}).sort_values("t_enter_s", kind="stable")
+    left = pd.DataFrame({"t_s": c["t_s"], "id": c["id_i"], "segment_index": c["segment_index"].astype(np.int64),
+                         "row": np.arange(c["t_s"].size, dtype=np.int64)}).sort_values("t_s", kind="stable")
+    m = pd.merge_asof(left, right, left_on="t_s", right_on="t_enter_s", by=["id", "segment_index"],
+                      direction="backward")
+    ridx = m["ridx"].to_numpy(dtype=float, na_value=np.nan)
+    out = np.full(c["t_s"].size, -1, dtype=np.int64)
+    ok = np.isfinite(ridx)
+    rows = m["row"].to_numpy()
+    ri = ridx[ok].astype(np.int64)
+    t_exit = np.asarray(r["t_exit_s"], float)[ri]
+    inside = ~(c["t_s"][rows[ok]] > np.where(np.isfinite(t_exit), t_exit, np.inf))
+    out[rows[ok][inside]] = ri[inside]
+    return out
+
+
+def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list[Group], list[dict], dict]:
+    """Groups of one case, the skipped groups, and the bend velocity ratios."""
+    c = _contacts(log)
+    n_cls = edges.size - 1
+    cls = _classes(c["d_i_m"], edges)
+    defl = _deflection_of(c["segment_index"], c["segment_kind"], log)
+    passage = _passages(log, c)
+
+    r = log.res
+    r_cls = _classes(np.asarray(r["d_m"], float), edges)
+    r_defl = _deflection_of(np.asarray(r["segment_index"]), r["segment_kind"], log)
+    t_enter = np.asarray(r["t_enter_s"], float)
+    t_exit = np.asarray(r["t_exit_s"], float)
+    start = np.maximum(t_enter, log.t_start_s)
+    end = np.minimum(np.where(np.isfinite(t_exit), t_exit, log.t_end_s), log.t_end_s)
+    complete = (t_enter >= log.t_start_s) & np.isfinite(t_exit) & (t_exit <= log.t_end_s)
+
+    d_geo = np.sqrt(edges[:-1] * edges[1:])
+    groups, skipped = [], []
+    key_df = pd.DataFrame({"sk": c["segment_kind"], "defl": defl, "kind": c["kind"], "cls": cls})
+    valid = cls >= 0
+    for (sk, th, kind, k), idx in sorted(key_df[valid].groupby(["sk", "defl", "kind", "cls"]).indices.items()):
+        idx = np.flatnonzero(valid)[idx]
+        seg_kind, coll = SEGMENT_KINDS[sk], COLLISION_KINDS[kind]
+        th = float(th) if sk == 1 else None
+        if opts.censor_threshold_mps is not None:
+            thr, src = float(opts.censor_threshold_mps), "command line --censor-threshold-mps"
+        else:
+            thr, src = group_threshold_mps(log.material, coll, float(d_geo[k]))
+        vn = c["vn_mps"][idx]
+        keep = vn >= thr
+        idx_k = idx[keep]          # impacts experienced by the particles of the group (rates)
+        # velocity sample: one value per contact (a mirrored pp row duplicates its original when
+        # both partners are of this class)
+        dup = c["mirror"][idx_k] & (_classes(c["d_j_m"][idx_k], edges) == k)
+        idx_v = idx_k[~dup]
+        base = {"case": log.name, "u_gas_mps": log.u_gas_mps, "segment_kind": seg_kind, "deflection_deg": th,
+                "collision_kind": coll, "d_lo_m": float(edges[k]), "d_hi_m": float(edges[k + 1])}
+        if idx_v.size < opts.min_samples:
+            skipped.append({**base, "n_samples": int(idx_v.size), "n_contacts": int(idx.size),
+                            "reason": f"fewer than {opts.min_samples} impacts above the censor threshold "
+                                      f"{thr:.3g} m/s"})
+            continue
+        g = Group(case=log.name, u_gas_mps=log.u_gas_mps, solids_fraction=log.solids_fraction,
+                  segment_kind=seg_kind, deflection_deg=th, collision_kind=coll, cls=int(k),
+                  d_lo_m=float(edges[k]), d_hi_m=float(edges[k + 1]),
+                  d_rep_m=float(np.exp(np.log(c["d_i_m"][idx_k]).mean())),
+                  threshold_mps=thr, threshold_source=src, vn=c["vn_mps"][idx_v].astype(float),
+                  vt=np.asarray(c["vt_mps"][idx_v], float), n_impacts=int(idx_k.size), spells=np.empty(0), observed=np.empty(0, bool),
+                  n_contacts=int(idx.size))
+        g.rng = _rng(opts.seed, g.key)
+        # passages of this class and segment kind (and deflection)
+        pmask = (r["segment_kind"] == sk) & (r_cls == k) & (end > start)
+        if sk == 1:
+            pmask &= r_defl == th
+        pidx = np.flatnonzero(pmask)
+        g.exposure_s = float((end[pidx] - start[pidx]).sum())
+        if g.exposure_s <= 0:
+            skipped.append({**base, "n_samples": g.n, "n_contacts": int(idx.size),
+                            "reason": "no residence time for this class and segment kind in residence.parquet"})
+            continue
+        ps = passage[idx_k]
+        matched = np.isin(ps, pidx)
+        g.n_unmatched = int((~matched).sum())
+        ps_m, t_m = ps[matched], c["t_s"][idx_k][matched]
+        pos = np.searchsorted(pidx, ps_m)
+        o = np.lexsort((t_m, pos))
+        pos, t_m = pos[o], t_m[o]
+        prev = start[pidx][pos].copy()
+        same = np.zeros(pos.size, bool)
+        same[1:] = pos[1:] == pos[:-1]
+        prev[1:][same[1:]] = t_m[:-1][same[1:]]
+        obs = t_m - prev
+        last = start[pidx].copy()
+        np.maximum.at(last, pos, t_m)
+        cen = end[pidx] - last
+        spells = np.concatenate([obs, cen])
+        observed = np.concatenate([np.ones(obs.size, bool), np.zeros(cen.size, bool)])
+        pos_ok = spells > 0
+        g.spells, g.observed = spells[pos_ok], observed[pos_ok]
+        if seg_kind == "bend" and coll == "wall":
+            comp = complete[pidx]
+            counts = np.bincount(pos, minlength=pidx.size)
+            g.passages_counts = counts[comp]
+        if coll == "particle":
+            pc = _classes(c["d_j_m"][idx_k], edges)
+            g.partner_counts = np.bincount(pc[pc >= 0], minlength=n_cls).tolist()
+            dj = c["d_j_m"][idx_k]
+            dj = dj[np.isfinite(dj)]
+            g.partner_d_mean_m = float(dj.mean()) if dj.size else None
+        groups.append(g)
+
+    ratios = _velocity_ratios(log, edges, opts)
+    return groups, skipped, ratios
+
+
+def _velocity_ratios(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> list[dict]:
+    ev = log.ev
+    win = (ev["t_s"] >= log.t_start_s) & (ev["t_s"] <= log.t_end_s)
+    speed = np.sqrt(ev["vx_mps"] ** 2 + ev["vy_mps"] ** 2 + ev["vz_mps"] ** 2)
+    cls = _classes(ev["d_i_m"], edges)
+    seg = ev["segment_index"]
+    s = ev["s_m"]
+    w = VELOCITY_WINDOW_DIAMETERS * log.pipe_diameter_m if log.pipe_diameter_m else 0.5
+    out = []
+    for b, th in sorted(log.deflection_by_segment.items()):
+        if log.segment_s_edges_m is not None and b + 1 < log.segment_s_edges_m.size:
+            s_in, s_out = log.segment_s_edges_m[b], log.segment_s_edges_m[b + 1]
+        else:
+            in_b = win & (seg == b)
+            if not in_b.any():
+                continue
+            s_in, s_out = float(s[in_b].min()), float(s[in_b].max())
+        for k in range(edges.size - 1):
+            base = win & (cls == k) & np.isfinite(speed) & (ev["segment_kind"] == 0)
+            before_all = base & (seg == b - 1)
+            after_all = base & (seg == b + 1)
+            before = before_all & (s >= s_in - w)
+            after = after_all & (s <= s_out + w)
+            estimator = f"mean speed within {w:.3g} m of the bend"
+            if before.sum() < 10 or after.sum() < 10:
+                before, after = before_all, after_all
+                estimator = "mean speed over the whole straight before / after the bend"
+            if before.sum() < 10 or after.sum() < 10:
+                continue
+            vb, va = speed[before], speed[after]
+            rng = _rng(opts.seed, (log.name, "velocity_ratio", b, k))
+            boot = dist.bootstrap_mean(rng, va, opts.n_boot) / dist.bootstrap_mean(rng, vb, opts.n_boot)
+            out.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "deflection_deg": th, "segment_index": int(b),
+                        "d_lo_m": float(edges[k]), "d_hi_m": float(edges[k + 1]),
+                        "d_rep_m": float(np.exp(np.log(ev["d_i_m"][before]).mean())),
+                        "velocity_ratio": float(va.mean() / vb.mean()), "ci95": dist.ci95(boot),
+                        "v_in_mps": float(vb.mean()), "v_out_mps": float(va.mean()),
+                        "n_in": int(vb.size), "n_out": int(va.size), "estimator": estimator, "_boot": boot})
+    return out
+
+
+# ----------------------------------------------------------------------------- per-group fits
+def _fit_group(g: Group, opts: FitOptions) -> None:
+    g.imp = dist.fit_candidates(g.vn)
+    n_obs = int(g.observed.sum())
+    if n_obs >= opts.min_samples:
+        g.wait = dist.fit_candidates(g.spells, g.observed)
+    else:
+        g.wait = {"exponential": dist.fit_family("exponential", g.spells, g.observed)} if n_obs else {}
+
+
+def _boot(g: Group, what: str, family: str, opts: FitOptions) -> np.ndarray:
+    key = (what, family)
+    if key not in g.boot_cache:
+        if what == "imp":
+            g.boot_cache[key] = dist.bootstrap_family(g.rng, family, g.vn, None, opts.n_boot)
+        elif what == "wait":
+            g.boot_cache[key] = dist.bootstrap_family(g.rng, family, g.spells, g.observed, opts.n_boot,
+                                                      point=g.wait[family].params)
+        elif what == "rate":
+            g.boot_cache[key] = dist.bootstrap_ratio(g.rng, g.observed.astype(float), g.spells, opts.n_boot) \
+                * (g.rate_per_s / dist.fit_family("exponential", g.spells, g.observed).params["rate_per_s"])
+        elif what == "cpp":
+            g.boot_cache[key] = dist.bootstrap_mean(g.rng, g.passages_counts.astype(float), opts.n_boot)
+    return g.boot_cache[key]
+
+
+def _family_block(fits: dict, best: str, boot: np.ndarray, names: tuple) -> dict:
+    f = fits[best]
+    return {"family": best, "params": f.params,
+            "ci95": {n: dist.ci95(boot[:, i]) for i, n in enumerate(names)},
+            "aic": f.aic, "ks": f.ks, "loglik": f.loglik,
+            "candidates": {k: v.aic for k, v in fits.items() if k != best},
+            "candidate_params": {k: v.params for k, v in fits.items()}}
+
+
+def _group_json(g: Group, opts: FitOptions, ratio: dict | None) -> dict:
+    best = min(g.imp, key=lambda f: g.imp[f].aic)
+    imp = _family_block(g.imp, best, _boot(g, "imp", best, opts), dist.IMPACT_PARAMS[best])
+    hi = float(np.quantile(g.vn, 0.995))
+    counts, bins = np.histogram(g.vn, bins=40, range=(0.0, hi))
+    imp["histogram"] = {"edges_mps": bins.tolist(), "counts": counts.tolist(),
+                        "n_above": int((g.vn > hi).sum())}
+    imp["quantiles_mps"] = {"p": list(QUANTILE_P), "v": np.quantile(g.vn, QUANTILE_P).tolist()}
+    out = {"case": g.case, "u_gas_mps": g.u_gas_mps, "deflection_deg": g.deflection_deg,
+           "segment_kind": g.segment_kind, "collision_kind": g.collision_kind,
+           "d_lo_m": g.d_lo_m, "d_hi_m": g.d_hi_m, "d_rep_m": g.d_rep_m, "solids_fraction": g.solids_fraction,
+           "n_samples": g.n, "n_impacts": g.n_impacts, "n_contacts": g.n_contacts,
+           "n_censored": g.n_contacts - g.n_impacts,
+           "censor_threshold_mps": g.threshold_mps, "censor_threshold_source": g.threshold_source,
+           "impact_velocity": imp,
+           "tangential_velocity": {"mean_mps": float(g.vt.mean()), "median_mps": float(np.median(g.vt)),
+                                   "std_mps": float(g.vt.std()),
+                                   "median_vt_over_vn": float(np.median(g.vt / g.vn))},
+           "rate_per_s": g.rate_per_s, "rate_ci95": dist.ci95(_boot(g, "rate", "", opts)),
+           "residence_time_s": g.exposure_s, "n_unmatched_to_passage": g.n_unmatched}
+    if g.wait:
+        wbest = min(g.wait, key=lambda f: g.wait[f].aic)
+        out["waiting_time"] = _family_block(g.wait, wbest, _boot(g, "wait", wbest, opts), dist.WAIT_PARAMS[wbest])
+        out["waiting_time"]["n_observed"] = int(g.observed.sum())
+        out["waiting_time"]["n_censored"] = int((~g.observed).sum())
+    if g.passages_counts is not None and g.passages_counts.size:
+        out["collisions_per_passage"] = float(g.passages_counts.mean())
+        out["collisions_per_passage_ci95"] = dist.ci95(_boot(g, "cpp", "", opts))
+        out["n_passages"] = int(g.passages_counts.size)
+    if g.partner_counts is not None:
+        tot = max(sum(g.partner_counts), 1)
+        out["partner_size"] = {"class_fractions": [c / tot for c in g.partner_counts],
+                               "d_mean_m": g.partner_d_mean_m}
+    if ratio is not None:
+        out["velocity_ratio"] = ratio["velocity_ratio"]
+    return out
+
+
+# ----------------------------------------------------------------------------- correlations
+def _phi_scale(g: Group, phi_ref: float) -> float:
+    """Particle-particle rates are proportional to the solids fraction (formats.md section 3)."""
+    return phi_ref / g.solids_fraction if g.collision_kind == "particle" else 1.0
+
+
+def _correlate(groups: list[Group], getter, boots, deflected: bool) -> dict | None:
+    u = np.array([g.u_gas_mps for g in groups])
+    d = np.array([g.d_rep_m for g in groups])
+    th = np.array([g.deflection_deg for g in groups], float) if deflected else None
+    y = np.array([getter(g) for g in groups], float)
+    w = np.array([g.n for g in groups], float)
+    return fit_power_law(u, d, th, y, w, np.array(boots) if boots is not None else None)
+
+
+def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) -> dict:
+    deflected = groups[0].segment_kind == "bend"
+    fam = min(dist.IMPACT_FAMILIES, key=lambda f: sum(g.imp[f].aic for g in groups))
+    params = {}
+    for i, name in enumerate(dist.IMPACT_PARAMS[fam]):
+        params[name] = _correlate(groups, lambda g: g.imp[fam].params[name],
+                                  [_boot(g, "imp", fam, opts)[:, i] for g in groups], deflected)
+    out = {"impact_velocity": {"family": fam, "params": params}}
+    r2_key = dist.IMPACT_PARAMS[fam][0]
+    out["r2"] = params[r2_key]["r2"]
+    out["n_samples"] = int(sum(g.n for g in groups))
+    out["rate_per_s"] = _correlate(groups, lambda g: g.rate_per_s * _phi_scale(g, phi_ref),
+                                   [_boot(g, "rate", "", opts) * _phi_scale(g, phi_ref) for g in groups], deflected)
+    wg = [g for g in groups if g.wait]
+    full = [g for g in wg if len(g.wait) == len(dist.WAIT_FAMILIES)]
+    wfam = "exponential"
+    if full and len(full) == len(wg):
+        wfam = min(dist.WAIT_FAMILIES, key=lambda f: sum(g.wait[f].aic for g in wg))
+    if wg:
+        wparams = {}
+        for i, name in enumerate(dist.WAIT_PARAMS[wfam]):
+            def scale(g, name=name):
+                s = _phi_scale(g, phi_ref)
+                return s if name == "rate_per_s" else (1.0 / s if name == "scale_s" else 1.0)
+            wparams[name] = _correlate(wg, lambda g: g.wait[wfam].params[name] * scale(g),
+                                       [_boot(g, "wait", wfam, opts)[:, i] * scale(g) for g in wg], deflected)
+        out["waiting_time"] = {"family": wfam, "params": wparams}
+    cg = [g for g in groups if g.passages_counts is not None and g.passages_counts.size]
+    if cg:
+        out["collisions_per_passage"] = _correlate(cg, lambda g: g.passages_counts.mean(),
+                                                   [_boot(g, "cpp", "", opts) for g in cg], deflected)
+    thr = [g.threshold_mps for g in groups]
+    out["censor_threshold_mps"] = [min(thr), max(thr)]
+    return out
+
+
+def _ratio_correlation(ratios: list[dict]) -> dict | None:
+    if not ratios:
+        return None
+    return fit_power_law(np.array([r["u_gas_mps"] for r in ratios]), np.array([r["d_rep_m"] for r in ratios]),
+                         np.array([r["deflection_deg"] for r in ratios]),
+                         np.array([r["velocity_ratio"] for r in ratios]),
+                         np.array([min(r["n_in"], r["n_out"]) for r in ratios], float),
+                         np.array([r["_boot"] for r in ratios]))
+
+
+def _clean(obj):
+    """JSON-safe: numpy scalars to Python, NaN to None, floats to 10 significant digits."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items() if not str(k).startswith("_")}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return float(f"{v:.10g}") if np.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None = None,
+             warn=lambda msg: print(msg, file=sys.stderr)) -> dict:
+    """Fit machine functions from collision logs; returns the JSON document (formats.md section 3)."""
+    opts = options or FitOptions()
+    if not paths:
+        raise InputError("<command line>", "LOG", None, "at least one collisions.parquet is required")
+    logs = [read_log(p, None if classes_m is None else np.asarray(classes_m, float)) for p in paths]
+    edges = logs[0].edges_m
+    for log in logs[1:]:
+        if log.edges_m.shape != edges.shape or not np.allclose(log.edges_m, edges, rtol=1e-9, atol=0):
+            raise InputError(str(log.path), "metadata.case.layout.solids.psd.edges_m", log.edges_m.tolist(),
+                             f"size classes differ from {logs[0].path} ({edges.tolist()}); pass --classes")
+    names = [log.name for log in logs]
+    for i, log in enumerate(logs):
+        if names.count(log.name) > 1:
+            log.name = f"{log.name}#{i}"
+    for log in logs:
+        for note in log.notes:
+            warn(f"fitting: {log.path}: {note}")
+    phi_ref = float(np.mean([log.solids_fraction for log in logs]))
+
+    groups, skipped, ratios = [], [], []
+    for log in logs:
+        g, s, r = case_groups(log, edges, opts)
+        groups += g
+        skipped += s
+        ratios += r
+        log.ev = log.res = None  # free memory early
+    for s in skipped:
+        warn(f"fitting: skipped group {s['case']} {s['segment_kind']} {s['collision_kind']} "
+             f"d=[{s['d_lo_m']:g}, {s['d_hi_m']:g}] m: {s['reason']} (n={s['n_samples']})")
+    if not groups:
+        raise InputError(", ".join(map(str, paths)), "groups", 0,
+                         f"no group has at least {opts.min_samples} impacts: nothing to fit")
+    for g in groups:
+        _fit_group(g, opts)
+
+    corr: dict = {}
+    for sk in SEGMENT_KINDS:
+        for ck in COLLISION_KINDS:
+            gs = [g for g in groups if g.segment_kind == sk and g.collision_kind == ck]
+            if gs:
+                corr.setdefault(sk, {})[ck] = _kind_correlations(gs, opts, phi_ref)
+    vr = _ratio_correlation(ratios)
+    if vr is not None:
+        corr.setdefault("bend", {})["velocity_ratio"] = vr
+    elif any(g.segment_kind == "bend" for g in groups):
+        warn("fitting: no bend velocity ratio: too few events in the straights before/after the bends")
+
+    ratio_by = {(r["case"], r["deflection_deg"], r["d_lo_m"]): r for r in ratios}
+    group_docs = [_group_json(g, opts, ratio_by.get((g.case, g.deflection_deg, g.d_lo_m))
+                              if g.segment_kind == "bend" and g.collision_kind == "wall" else None)
+                  for g in groups]
+    used = sorted({g.cls for g in groups})
+    bend_defl = [g.deflection_deg for g in groups if g.segment_kind == "bend"]
+    inputs = {}
+    for log in logs:
+        inputs[f"{log.name}/collisions.parquet"] = log.path
+        inputs[f"{log.name}/residence.parquet"] = log.residence_path
+    doc = {
+        "format_version": MF_FORMAT_VERSION,
+        "kind": "machine_functions",
+        "provenance": provenance("fitting", inputs, seed=opts.seed, deterministic=opts.deterministic,
+                                 synthetic=any(log.synthetic for log in logs), cases=[log.name for log in logs],
+                                 code_version=PROJECT_VERSION, n_bootstrap=opts.n_boot,
+                                 min_samples=opts.min_samples),
+        "size_classes_m": edges.tolist(),
+        "fitted_range": {"u_gas_mps": [min(g.u_gas_mps for g in groups), max(g.u_gas_mps for g in groups)],
+                         "d_m": [float(edges[used[0]]), float(edges[used[-1] + 1])],
+                         "deflection_deg": [min(bend_defl), max(bend_defl)] if bend_defl else None},
+        "reference_solids_fraction": phi_ref,
+        "correlations": corr,
+        "groups": group_docs,
+        "velocity_ratios": ratios,
+        "skipped_groups": skipped,
+        "methods": {
+            "censoring": "contacts with vn < v_c = 3 g t_c(v_c) (Hertz contact duration, self-consistent) are not "
+                         "impacts: left out of velocities and rates",
+            "impact_velocity": "MLE (loc = 0) of lognormal, weibull, gamma; family of the correlation = least "
+                               "total AIC over the groups",
+            "waiting_time": "censored MLE on per-passage spells (entry->first, between collisions, last->exit "
+                            "censored); rate_per_s = impacts / residence time",
+            "velocity_ratio": "mean particle speed (events' vx, vy, vz) in the first 10 D after / last 10 D "
+                              "before the bend",
+            "particle_particle": "pp contacts counted for both particles; rates scaled to "
+                                 "reference_solids_fraction linearly",
+            "bootstrap": f"{opts.n_boot} resamples of the events within each group; power laws refitted "
+                         "per resample; 2.5/97.5 percentiles",
+        },
+    }
+    return _clean(doc)

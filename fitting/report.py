@@ -1,0 +1,118 @@
+"""Report on a machine-functions file: a PNG sheet (per group: histogram of the normal impact
+velocity with the fitted pdf, and a Q-Q plot) and a text table.
+
+The sheet is drawn from what the JSON keeps per group (40-bin histogram, 100 quantiles), so it
+needs no access to the logs.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from fitting.distributions import frozen
+from predictor.validation import InputError
+
+
+def load_mf(path: str | Path) -> dict:
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(str(path), "<file>", str(path), "file does not exist") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(str(path), "<syntax>", str(exc), "must be valid JSON") from None
+    if not isinstance(doc, dict) or doc.get("kind") != "machine_functions":
+        raise InputError(str(path), "kind", doc.get("kind") if isinstance(doc, dict) else None,
+                         "must be 'machine_functions'")
+    if doc.get("format_version") != 1:
+        raise InputError(str(path), "format_version", doc.get("format_version"), "supported versions: 1")
+    if not isinstance(doc.get("groups"), list):
+        raise InputError(str(path), "groups", None, "missing list of groups")
+    return doc
+
+
+def _label(g: dict) -> str:
+    th = f" {g['deflection_deg']:g}deg" if g.get("deflection_deg") else ""
+    return (f"{g['case']} {g['segment_kind']}{th} {g['collision_kind']} "
+            f"d=[{g['d_lo_m'] * 1e3:.3g},{g['d_hi_m'] * 1e3:.3g}] mm")
+
+
+def table(doc: dict) -> str:
+    head = f"{'group':58s} {'n':>7s} {'family':>9s} {'params':>30s} {'KS':>6s} {'dAIC2':>7s} {'rate/s':>9s} {'wait':>11s}"
+    lines = [head, "-" * len(head)]
+    for g in doc["groups"]:
+        iv = g["impact_velocity"]
+        pars = ", ".join(f"{k}={v:.3g}" for k, v in sorted(iv["params"].items()))
+        d_aic = min(iv["candidates"].values()) - iv["aic"] if iv.get("candidates") else float("nan")
+        wait = g.get("waiting_time", {}).get("family", "-")
+        lines.append(f"{_label(g):58s} {g['n_samples']:7d} {iv['family']:>9s} {pars:>30s} {iv['ks']:6.3f} "
+                     f"{d_aic:7.1f} {g['rate_per_s'] or float('nan'):9.3g} {wait:>11s}")
+    for s in doc.get("skipped_groups", []):
+        lines.append(f"{_label(s):58s} {s['n_samples']:7d}   skipped: {s['reason']}")
+    return "\n".join(lines)
+
+
+def sheet(doc: dict, out: str | Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = doc["groups"]
+    if not groups:
+        raise InputError("machine functions", "groups", 0, "no fitted group to draw")
+    n = len(groups)
+    ncol = 2 * min(3, n)
+    nrow = math.ceil(n / (ncol // 2))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False)
+    for ax in axes.flat:
+        ax.set_visible(False)
+    for i, g in enumerate(groups):
+        r, c = divmod(i, ncol // 2)
+        ah, aq = axes[r, 2 * c], axes[r, 2 * c + 1]
+        ah.set_visible(True)
+        aq.set_visible(True)
+        iv = g["impact_velocity"]
+        dist = frozen(iv["family"], iv["params"])
+        h = iv["histogram"]
+        edges = np.asarray(h["edges_mps"])
+        counts = np.asarray(h["counts"], float)
+        width = np.diff(edges)
+        total = counts.sum() + h.get("n_above", 0)
+        ah.bar(edges[:-1], counts / (total * width), width=width, align="edge", color="0.75", edgecolor="0.5")
+        xs = np.linspace(max(edges[0], 1e-9), edges[-1], 200)
+        ah.plot(xs, dist.pdf(xs), "C3-", lw=1.5, label=f"{iv['family']} KS={iv['ks']:.3f}")
+        ah.set_title(_label(g), fontsize=7)
+        ah.set_xlabel("v_n (m/s)", fontsize=7)
+        ah.set_ylabel("pdf (s/m)", fontsize=7)
+        ah.legend(fontsize=6)
+        ah.tick_params(labelsize=6)
+        q = iv["quantiles_mps"]
+        theo = dist.ppf(np.asarray(q["p"]))
+        emp = np.asarray(q["v"])
+        aq.plot(theo, emp, "o", ms=2)
+        lim = [0.0, float(max(theo.max(), emp.max()))]
+        aq.plot(lim, lim, "k--", lw=0.8)
+        aq.set_title(f"Q-Q n={g['n_samples']}", fontsize=7)
+        aq.set_xlabel("fitted quantile (m/s)", fontsize=7)
+        aq.set_ylabel("log quantile (m/s)", fontsize=7)
+        aq.tick_params(labelsize=6)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=90)
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    finally:
+        plt.close(fig)

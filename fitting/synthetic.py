@@ -1,0 +1,237 @@
+"""Synthetic collision logs drawn from known machine functions (for tests and benchmarks).
+
+A line straight (L) - bend (R, deflection) - straight (L) is crossed by particles moving at
+a constant speed v = slip * u_gas (times the bend velocity ratio after the bend). Collisions
+of every passage are a Poisson process with the true rate (wall: per particle; particle-
+particle: each particle initiates contacts at half the rate with a random partner of its
+class present in the same segment, so each particle takes part at the true rate).
+Normal impact velocities are drawn from the true family; slow "resting" wall contacts below
+the censor threshold are added in straights and must be ignored by the fit.
+
+Truth parameters are power laws (coef, exp_u, exp_d, exp_theta) as in docs/formats.md sec. 3.
+The files carry ``provenance.synthetic = true``.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from scipy import stats
+
+from fitting.censoring import group_threshold_mps
+
+Law = tuple[float, float, float, float]   # coef, exp_u, exp_d, exp_theta
+
+SYNTHETIC_MATERIAL = {"density_kgpm3": 2500.0, "youngs_modulus_Pa": 5.0e7, "poisson_ratio": 0.25,
+                      "wall": {"youngs_modulus_Pa": 2.0e11, "poisson_ratio": 0.3}}
+
+
+def law(p: Law, u: float, d_m, theta_deg: float = 90.0):
+    return p[0] * u ** p[1] * (np.asarray(d_m) / 1e-3) ** p[2] * (theta_deg / 90.0) ** p[3]
+
+
+def default_truth() -> dict:
+    """{segment_kind: {collision_kind: {"family", "params": {name: Law}, "rate_per_s": Law}},
+    "velocity_ratio": Law}"""
+    return {
+        "straight": {
+            "wall": {"family": "lognormal", "params": {"median_mps": (0.12, 1.0, 0.2, 0.0), "sigma_ln": (0.6, 0.0, 0.0, 0.0)},
+                     "rate_per_s": (0.8, 1.0, -0.3, 0.0)},
+            "particle": {"family": "lognormal", "params": {"median_mps": (0.05, 1.0, 0.0, 0.0), "sigma_ln": (0.8, 0.0, 0.0, 0.0)},
+                         "rate_per_s": (0.5, 1.0, 0.0, 0.0)},
+        },
+        "bend": {
+            "wall": {"family": "lognormal", "params": {"median_mps": (0.45, 1.0, 0.1, 0.5), "sigma_ln": (0.4, 0.0, 0.0, 0.0)},
+                     "rate_per_s": (3.0, 1.0, 0.0, 1.0)},
+            "particle": {"family": "lognormal", "params": {"median_mps": (0.08, 1.0, 0.0, 0.0), "sigma_ln": (0.7, 0.0, 0.0, 0.0)},
+                         "rate_per_s": (1.0, 1.0, 0.0, 0.0)},
+        },
+        "velocity_ratio": (0.7, 0.0, 0.0, -0.3),
+    }
+
+
+@dataclass
+class SyntheticCase:
+    name: str
+    u_gas_mps: float
+    deflection_deg: float = 90.0
+    edges_m: tuple = (0.8e-3, 1.2e-3, 1.8e-3, 2.7e-3)
+    particles_per_class: int = 2000
+    slip: float = 0.7
+    straight_length_m: float = 2.0
+    bend_radius_m: float = 0.15
+    pipe_diameter_m: float = 0.05
+    solids_fraction: float = 0.004
+    feed_time_s: float = 2.0
+    log_start_s: float = 0.2
+    slow_contact_fraction: float = 0.3
+    symmetric_pp_rows: bool = False     # also write the mirrored row of every pp contact
+    complete: bool = True
+    truth: dict = field(default_factory=default_truth)
+
+
+def _draw(rng, family: str, params: dict, n: int) -> np.ndarray:
+    if family == "lognormal":
+        return params["median_mps"] * np.exp(params["sigma_ln"] * rng.standard_normal(n))
+    if family == "weibull":
+        return params["scale_mps"] * rng.weibull(params["shape"], n)
+    if family == "gamma":
+        return rng.gamma(params["shape"], params["scale_mps"], n)
+    raise ValueError(family)
+
+
+def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
+    """Write ``out_dir/collisions.parquet`` and ``residence.parquet``; returns the log path."""
+    rng = np.random.default_rng(seed)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    edges = np.asarray(case.edges_m, float)
+    d_cls = np.sqrt(edges[:-1] * edges[1:])
+    n_cls = d_cls.size
+    npc = case.particles_per_class - case.particles_per_class % 2
+    n = npc * n_cls
+    pid = np.arange(n, dtype=np.int64)
+    cls = np.repeat(np.arange(n_cls), npc)
+    d = d_cls[cls]
+    t0 = rng.uniform(0.0, case.feed_time_s, n)
+    v = case.slip * case.u_gas_mps
+    eta = law(case.truth["velocity_ratio"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
+    arc = case.bend_radius_m * math.radians(case.deflection_deg)
+    L = case.straight_length_m
+    seg_len = [L, arc, L]
+    speeds = [np.full(n, v), np.full(n, v), v * eta]
+    s_start = [0.0, L, L + arc]
+    t_enter, t_exit = [], []
+    t = t0.copy()
+    for k in range(3):
+        t_enter.append(t.copy())
+        t = t + seg_len[k] / speeds[k]
+        t_exit.append(t.copy())
+    t_end = case.feed_time_s
+    rows = {c: [] for c in ("t_s", "kind", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index", "segment_kind",
+                            "s_m", "vn_mps", "vt_mps", "vx_mps", "vy_mps", "vz_mps")}
+
+    def emit(mask_src, seg, kind, lam, vn_fn):
+        T = t_exit[seg] - t_enter[seg]
+        # particle-particle: every particle initiates contacts at lam/2 with a random partner of its
+        # class present in the same segment, so that each particle takes part at rate lam
+        cnt = rng.poisson((0.5 if kind == "particle" else 1.0) * lam * T)
+        p = np.repeat(pid, cnt)
+        te = t_enter[seg][p] + rng.uniform(0.0, 1.0, p.size) * T[p]
+        partner = np.full(p.size, -1, np.int64)
+        if kind == "particle":
+            ok = np.zeros(p.size, bool)
+            for c in range(n_cls):
+                members = np.flatnonzero(cls == c)
+                order = members[np.argsort(t_enter[seg][members], kind="stable")]
+                te_sorted = t_enter[seg][order]
+                Tc = T[members[0]]            # equal speeds within a class: equal passage times
+                m = np.flatnonzero(cls[p] == c)
+                lo = np.searchsorted(te_sorted, te[m] - Tc, side="left")
+                hi = np.searchsorted(te_sorted, te[m], side="right")
+                self_pos = np.searchsorted(te_sorted, t_enter[seg][p[m]], side="left")
+                avail = hi - lo - 1
+                pick = lo + np.floor(rng.uniform(0.0, 1.0, m.size) * np.maximum(avail, 0)).astype(np.int64)
+                pick = np.where(pick >= self_pos, pick + 1, pick)
+                good = avail > 0
+                partner[m[good]] = order[np.minimum(pick[good], order.size - 1)]
+                ok[m[good]] = True
+            p, te, partner = p[ok], te[ok], partner[ok]
+        vn = vn_fn(p)
+        sp = speeds[seg][p] * (1.0 + 0.05 * rng.standard_normal(p.size))
+        ang = math.radians(case.deflection_deg) * (0.0 if seg == 0 else (1.0 if seg == 2 else 0.5))
+        rows["t_s"].append(te)
+        rows["kind"].append(np.full(p.size, kind, dtype=object))
+        rows["id_i"].append(p)
+        rows["id_j"].append(partner)
+        rows["d_i_m"].append(d[p])
+        rows["d_j_m"].append(d[partner] if kind == "particle" else np.full(p.size, np.nan))
+        rows["segment_index"].append(np.full(p.size, seg, np.int32))
+        rows["segment_kind"].append(np.full(p.size, "bend" if seg == 1 else "straight", dtype=object))
+        rows["s_m"].append(s_start[seg] + (te - t_enter[seg][p]) * speeds[seg][p])
+        rows["vn_mps"].append(vn)
+        rows["vt_mps"].append(vn * 0.5 * np.exp(0.3 * rng.standard_normal(p.size)))
+        rows["vx_mps"].append(sp * math.cos(ang))
+        rows["vy_mps"].append(sp * math.sin(ang))
+        rows["vz_mps"].append(np.zeros(p.size))
+
+    thr_wall = min(group_threshold_mps(SYNTHETIC_MATERIAL, "wall", float(dd))[0] for dd in d_cls)
+    for seg in range(3):
+        sk = "bend" if seg == 1 else "straight"
+        for ck in ("wall", "particle"):
+            tr = case.truth[sk][ck]
+            lam = law(tr["rate_per_s"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
+            pars = {k: law(p_, case.u_gas_mps, d_cls, case.deflection_deg) for k, p_ in tr["params"].items()}
+
+            def vn_fn(p, tr=tr, pars=pars):
+                out = np.empty(p.size)
+                for c in range(n_cls):
+                    m = cls[p] == c
+                    out[m] = _draw(rng, tr["family"], {k: float(v_[c]) for k, v_ in pars.items()}, int(m.sum()))
+                return out
+
+            emit(None, seg, ck, lam, vn_fn)
+        if sk == "straight" and case.slow_contact_fraction > 0:
+            lam = case.slow_contact_fraction * law(case.truth[sk]["wall"]["rate_per_s"], case.u_gas_mps, d_cls)[cls]
+            emit(None, seg, "wall", lam, lambda p: rng.uniform(0.0, 0.5 * thr_wall, p.size))
+
+    cols = {c: np.concatenate(v_) for c, v_ in rows.items()}
+    keep = (cols["t_s"] >= case.log_start_s) & (cols["t_s"] <= t_end)
+    cols = {c: v_[keep] for c, v_ in cols.items()}
+    order = np.argsort(cols["t_s"], kind="stable")
+    cols = {c: v_[order] for c, v_ in cols.items()}
+    if case.symmetric_pp_rows:
+        pp = cols["kind"] == "particle"
+        mir = {c: v_[pp].copy() for c, v_ in cols.items()}
+        mir["id_i"], mir["id_j"] = mir["id_j"], mir["id_i"]
+        mir["vx_mps"] = mir["vx_mps"] * 1.01
+        cols = {c: np.concatenate([cols[c], mir[c]]) for c in cols}
+    cols["crosses_junction"] = np.zeros(cols["t_s"].size, bool)
+
+    layout = {"format_version": 1, "name": case.name, "pipe": {"diameter_m": case.pipe_diameter_m},
+              "solids": {"psd": {"edges_m": edges.tolist(), "mass_fractions": [1.0 / n_cls] * n_cls}},
+              "segments": [{"kind": "straight", "length_m": L, "inclination_deg": 0.0},
+                           {"kind": "bend", "deflection_deg": case.deflection_deg, "radius_m": case.bend_radius_m},
+                           {"kind": "straight", "length_m": L, "inclination_deg": 0.0}]}
+    units = {"t_s": "s", "d_i_m": "m", "d_j_m": "m", "x_m": "m", "y_m": "m", "z_m": "m", "s_m": "m",
+             "vn_mps": "m/s", "vt_mps": "m/s", "vx_mps": "m/s", "vy_mps": "m/s", "vz_mps": "m/s"}
+    meta = {"format_version": 1, "complete": case.complete, "units": units,
+            "case": {"name": case.name, "layout": layout}, "layout": layout, "material": SYNTHETIC_MATERIAL,
+            "u_gas_mps": case.u_gas_mps, "solids_fraction_mean": case.solids_fraction,
+            "t_log_start_s": case.log_start_s, "t_log_end_s": t_end,
+            "provenance": {"tool": "fitting.synthetic", "synthetic": True, "seed": seed}}
+    for c in ("x_m", "y_m", "z_m"):
+        cols[c] = np.zeros(cols["t_s"].size)
+    types = {"kind": pa.string(), "segment_kind": pa.string(), "segment_index": pa.int32(), "id_i": pa.int64(),
+             "id_j": pa.int64(), "crosses_junction": pa.bool_()}
+    order_cols = ["t_s", "kind", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index", "segment_kind", "x_m", "y_m",
+                  "z_m", "s_m", "vn_mps", "vt_mps", "vx_mps", "vy_mps", "vz_mps", "crosses_junction"]
+    table = pa.table({c: pa.array(cols[c], type=types.get(c, pa.float64())) for c in order_cols})
+    table = table.replace_schema_metadata({"attrition": json.dumps(meta)})
+    log = out / "collisions.parquet"
+    pq.write_table(table, log)
+
+    ids = np.concatenate([pid] * 3)
+    res_exit = np.concatenate(t_exit)
+    res_enter = np.concatenate(t_enter)
+    started = res_enter <= t_end
+    res_exit = np.where(res_exit > t_end, np.nan, res_exit)
+    rtab = pa.table({"id": pa.array(ids[started]), "d_m": pa.array(np.concatenate([d] * 3)[started]),
+                     "segment_index": pa.array(np.repeat(np.arange(3, dtype=np.int32), n)[started]),
+                     "segment_kind": pa.array(np.repeat(np.array(["straight", "bend", "straight"]), n)[started]),
+                     "t_enter_s": pa.array(res_enter[started]), "t_exit_s": pa.array(res_exit[started])})
+    pq.write_table(rtab.replace_schema_metadata({"attrition": json.dumps({"format_version": 1})}),
+                   out / "residence.parquet")
+    return log
+
+
+def truth_value(truth: dict, segment_kind: str, collision_kind: str, name: str, u: float, d_m: float,
+                theta: float = 90.0) -> float:
+    tr = truth[segment_kind][collision_kind]
+    p = tr["rate_per_s"] if name == "rate_per_s" else tr["params"][name]
+    return float(law(p, u, d_m, theta))
