@@ -41,6 +41,7 @@ class GasNumerics:
     """Steady RANS (simpleFoam, realizable k-epsilon, wall functions) controls."""
 
     turbulence_model: str = "realizableKE"
+    wall_function: str = "nutUSpaldingWallFunction"  # nut at walls; or "nutkWallFunction"
     turbulence_intensity: float = 0.05      # inlet k = 1.5 (I U)^2
     mixing_length_over_D: float = 0.07      # inlet epsilon = C_mu^0.75 k^1.5 / (0.07 D)
     max_iterations: int = 1500
@@ -165,6 +166,7 @@ _MESH_SPEC = {
 
 _GAS_SPEC = {
     "turbulence_model": ("choice", dict(options=("realizableKE", "kEpsilon"))),
+    "wall_function": ("choice", dict(options=("nutUSpaldingWallFunction", "nutkWallFunction"))),
     "turbulence_intensity": ("num", dict(lo=0.001, hi=0.3)),
     "mixing_length_over_D": ("num", dict(lo=0.001, hi=1.0)),
     "max_iterations": ("int", dict(lo=10, hi=100000)),

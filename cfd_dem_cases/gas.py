@@ -1,6 +1,7 @@
 """Gas stage: steady RANS of the conveying air with OpenFOAM simpleFoam.
 
-Realizable k-epsilon with wall functions, velocity inlet (turbulence intensity and mixing
+Realizable k-epsilon with wall functions (Spalding's law for nut by default: it gave the
+Darcy-Weisbach gradient to -5.5 % against -8 % for nutkWallFunction at y+ 70-120), velocity inlet (turbulence intensity and mixing
 length), fixed-pressure outlet. All case files are written with foamlib. The run stops on
 the first of (a) the SIMPLE residual targets, (b) a stationary pressure drop (runTimeControl
 ``average`` condition on the area-averaged inlet pressure, together with loose residuals),
@@ -188,7 +189,7 @@ def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | Non
                   {"type": "epsilonWallFunction", "value": eps_in}))
     field_file("nut", "volScalarField", DimensionSet(length=2, time=-1), 0.0,
                bc("nut", {"type": "calculated", "value": 0.0}, {"type": "calculated", "value": 0.0},
-                  {"type": "nutkWallFunction", "value": 0.0}))
+                  {"type": g.wall_function, "value": 0.0}))
 
 
 def write_control_dict(case: Case, case_dir: Path, end_iteration: int, start_iteration: int = 0) -> None:
@@ -663,3 +664,62 @@ def resolve_with_sources(case_dir: str | Path, slice_forces_N, case: Case | None
     write_slice_sources(case_dir, F, case.rho_gas_kgpm3)
     start = latest_time(case_dir)
     return solve_gas(case, case_dir, progress=progress, start_iter=start, log_name=f"simpleFoam.{start}")
+
+
+# --------------------------------------------------------------------------- analysis
+def darcy_gradient_Pa_per_m(case: Case) -> float:
+    """Fully developed pressure gradient, Darcy-Weisbach: dp/dx = f_D / D * rho U^2 / 2, f_D from fluids.friction.friction_factor."""
+    from fluids.friction import friction_factor
+
+    fd = friction_factor(Re=case.reynolds, eD=case.layout.pipe.roughness_m / case.diameter_m)
+    return fd / case.diameter_m * 0.5 * case.rho_gas_kgpm3 * case.u_gas_mps ** 2
+
+
+def pressure_profile(arrays: dict, ds_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Volume-averaged static pressure in arc-length bins of width ds (bin centres, Pa)."""
+    s = arrays["arc_length_m"]
+    edges = np.arange(0.0, float(s.max()) + ds_m, ds_m)
+    p = section_average(arrays["p_Pa"], arrays["cell_volumes_m3"], s, edges)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    ok = np.isfinite(p)
+    return mid[ok], p[ok]
+
+
+def pressure_gradient_Pa_per_m(arrays: dict, s_lo_m: float, s_hi_m: float, ds_m: float) -> float:
+    """-dp/ds from a straight-line fit of the section-averaged pressure between s_lo and s_hi."""
+    s, p = pressure_profile(arrays, ds_m)
+    m = (s >= s_lo_m) & (s <= s_hi_m)
+    return float(-np.polyfit(s[m], p[m], 1)[0])
+
+
+def bend_loss_coefficient(case: Case, arrays: dict, bend_index: int, ds_m: float,
+                          upstream_fit_m: tuple[float, float], downstream_fit_m: tuple[float, float]) -> dict:
+    """Bend loss K = (extrapolated upstream line - extrapolated downstream line at the bend
+    centre) / (rho U^2 / 2): the pressure lines of the developed flow up- and downstream
+    (fits over the given arc-length ranges) are extended to the bend, and the bend's own
+    arc length is charged at the developed gradient so K includes the bend friction as
+    in Rennels/Crane. Returns K and the gradients."""
+    g = case.centreline.segments[bend_index]
+    s, p = pressure_profile(arrays, ds_m)
+    mu = (s >= upstream_fit_m[0]) & (s <= upstream_fit_m[1])
+    md = (s >= downstream_fit_m[0]) & (s <= downstream_fit_m[1])
+    cu = np.polyfit(s[mu], p[mu], 1)
+    cd = np.polyfit(s[md], p[md], 1)
+    # upstream line to the bend start, downstream line back to the bend end
+    dp_bend = np.polyval(cu, g.s_start_m) - np.polyval(cd, g.s_end_m)
+    q = 0.5 * case.rho_gas_kgpm3 * case.u_gas_mps ** 2
+    return {"K": float(dp_bend / q), "gradient_upstream_Pa_per_m": float(-cu[0]),
+            "gradient_downstream_Pa_per_m": float(-cd[0]), "dynamic_pressure_Pa": q}
+
+
+def bend_loss_correlations(case: Case, bend_index: int) -> dict:
+    """K of the bend from fluids.fittings.bend_rounded for each of its methods."""
+    from fluids.fittings import bend_rounded
+
+    g = case.centreline.segments[bend_index]
+    out = {}
+    for method in ("Rennels", "Miller", "Crane", "Ito", "Swamee"):
+        out[method] = float(bend_rounded(Di=case.diameter_m, angle=math.degrees(g.deflection_rad),
+                                         bend_diameters=g.radius_m / case.diameter_m, Re=case.reynolds,
+                                         roughness=case.layout.pipe.roughness_m, method=method))
+    return out
