@@ -1,0 +1,539 @@
+"""Steady one-dimensional dilute gas-solid flow along the layout centreline.
+
+The flow field the ODBA runs in (Uzi, Kalman & Levy, section 2.1; model_reference.md section 3).
+Unknowns along the arc length s: the pressure P and one particle velocity u_i per size class.
+Assumptions (paper's list plus ours, [S] = our choice):
+
+1. Steady, isothermal ideal gas, rho_g = P / (R_s T).
+2. Gas continuity rho_g eps v A = m_g (v interstitial, u_g = eps v superficial); solids
+   continuity rho_p alpha_i u_i A = m_i; eps = 1 - sum alpha_i.
+3. Gas momentum  G v dv/ds = -eps dP/ds - sum F_D,i - F_wg - eps rho_g g sin(theta)  (G = m_g/A).
+   Solids momentum  rho_p alpha_i u_i du_i/ds = -alpha_i dP/ds + F_D,i - F_wp,i - alpha_i rho_p g sin(theta).
+   theta = inclination of the centreline tangent (z up). The two are solved together for
+   dP/ds and du_i/ds (the gas-acceleration term includes compressibility and voidage change).
+4. Drag F_D,i = 3/4 C_D rho_g alpha_i |v - u_i| (v - u_i) / d_i * eps^-n, C_D Haider-Levenspiel with
+   the material sphericity (:mod:`predictor.drag`), Re_p = rho_g |v - u_i| d_i / mu (no eps in
+   Re), n = ``voidage_exponent`` (default 2.65, Wen-Yu / Di Felice style; 0 switches it off).
+5. Gas wall friction F_wg = f_D rho_g v^2 / (2 D), Darcy f_D = 4 f_Fanning from
+   ``fluids.friction.friction_factor(Method="Colebrook")`` at Re = m_g D / (A mu), which is
+   constant along an isothermal line (mass flux and viscosity are).
+6. Solids wall friction F_wp,i = k 2 f_s,i rho_p alpha_i u_i^2 / D (Fanning form, [R]),
+   f_s = cos^2(theta) f_KS + sin^2(theta) f_Yang  ([S] blend), with
+   Konno & Saito (1969) f_KS = 0.0285 sqrt(g D) / u_i (horizontal) and
+   Yang (1978) f_Yang = 0.00315 (1-eps)/eps^3 [(1-eps) u_t / |v - u_i|]^-0.979 (vertical),
+   u_t from the explicit Kunii-Levenspiel form. k = ``solids_friction_factor`` (default 1),
+   the calibration knob. Both correlations are unconfirmed [R] (model_reference.md 3.1).
+7. Feed: the particles enter at u_i = max(``inlet_particle_velocity_ratio`` * v, the velocity
+   that keeps the inlet solids fraction <= ``max_inlet_solids_fraction``) and accelerate.
+8. Bends (paper's assumption 7): the gas loses dP = 1/2 rho_g u_g^2 K (u_g superficial at the
+   bend entry), K = ``fluids.fittings.bend_rounded(D, angle, rc=R, Re, roughness,
+   method=bend_loss_method)`` for the actual angle and R/D, spread uniformly over the arc
+   length, plus the gas hydrostatic head; the K of the Rennels method includes the wall
+   friction along the arc, so no separate gas friction is added there. The paper uses
+   K = 0.25 at R/D = 1, 90 deg; Rennels gives 0.32 there (D = 50 mm, Re = 8e4), 0.23 at R/D = 1.5.
+   Particles (paper's assumption 6): u_out = eta u_in with eta = bend_velocity_ratio(d_m,
+   u_gas_mps, deflection_deg) (the CFD-DEM machine function) or, by default, the sliding law
+   eta = exp(-mu_w theta) with mu_w = material.dem.friction_pw; inside the bend u_i falls
+   geometrically, u_i(phi) = u_in eta^(phi/theta) (exact for the sliding law). Downstream the
+   particles re-accelerate through the momentum equations (acceleration zone).
+9. Pressure: marched from the inlet if ``layout.gas.pressure_at == "inlet"``; otherwise the
+   inlet pressure is shot (secant, brentq fallback) so the outlet pressure is met.
+
+Every straight is integrated with ``scipy.integrate.solve_ivp`` on its own, so every segment
+start and end is a station; solver steps and a grid every ``station_spacing_m`` are stations.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+from fluids.fittings import bend_rounded
+from fluids.friction import friction_factor
+from scipy.integrate import ODEintWarning, odeint, solve_ivp
+from scipy.optimize import brentq
+
+from .drag import haider_levenspiel_coefficients
+from .layout import G_MPS2, Bend, Layout, Solids
+from .regime import RegimeError
+
+__all__ = ["FlowSolution", "solve_flow", "gas_friction_factor_darcy", "bend_loss_coefficient",
+           "gas_only_pressure_drop_Pa", "darcy_weisbach_pressure_drop_Pa", "sliding_bend_velocity_ratio",
+           "FlowError"]
+
+U_STALL_MPS = 1e-3
+
+
+class FlowError(RegimeError):
+    """The 1D flow cannot be solved as dilute phase (particles stall, gas reaches the sonic limit)."""
+
+
+class _OutOfPressure(FlowError):
+    """The march ran out of pressure (sonic limit or P <= 0) before the outlet."""
+
+
+# --------------------------------------------------------------------------- pure helpers
+def gas_friction_factor_darcy(Re: float, roughness_m: float, D_m: float) -> float:
+    """Darcy friction factor f_D = 4 f_Fanning, Colebrook (fluids.friction.friction_factor, Method='Colebrook'; laminar 64/Re below Re = 2040)."""
+    return float(friction_factor(Re, eD=roughness_m / D_m, Method="Colebrook"))
+
+
+def darcy_weisbach_pressure_drop_Pa(L_m: float, D_m: float, rho_kgpm3: float, u_mps: float, f_darcy: float) -> float:
+    """Darcy-Weisbach dP = f_D (L/D) rho u^2 / 2 (incompressible)."""
+    return f_darcy * L_m / D_m * 0.5 * rho_kgpm3 * u_mps ** 2
+
+
+def bend_loss_coefficient(D_m: float, deflection_deg: float, radius_m: float, Re: float,
+                          roughness_m: float = 0.0, method: str = "Rennels") -> float:
+    """Bend loss coefficient K of dP = 1/2 rho v^2 K: fluids.fittings.bend_rounded(D, angle, rc=R, Re=Re, roughness, method) (Rennels 2012 by default)."""
+    return float(bend_rounded(D_m, deflection_deg, rc=radius_m, Re=Re, roughness=roughness_m, method=method))
+
+
+def sliding_bend_velocity_ratio(mu_wall: float) -> Callable[[float, float, float], float]:
+    """Classical sliding law for particles on the outer bend wall: du/dtheta = -mu_w u, so eta = u_out/u_in = exp(-mu_w theta) (model_reference.md 3.3 [R])."""
+    def eta(d_m: float, u_gas_mps: float, deflection_deg: float) -> float:
+        return math.exp(-mu_wall * math.radians(deflection_deg))
+    return eta
+
+
+def solids_friction_fanning(u_p_mps, slip_mps, u_t_mps, eps: float, sin_theta: float, D_m: float):
+    """Solids wall friction (Fanning, F_wp = 2 f_s rho_p alpha u_p^2 / D): f_s = cos^2 f_KS + sin^2 f_Yang, f_KS = 0.0285 sqrt(gD)/u_p (Konno & Saito 1969), f_Yang = 0.00315 (1-eps)/eps^3 [(1-eps) u_t/|slip|]^-0.979 (Yang 1978) [R]."""
+    s2 = sin_theta * sin_theta
+    f = (1.0 - s2) * 0.0285 * math.sqrt(G_MPS2 * D_m) / u_p_mps
+    if s2 > 0.0:
+        a = max(1.0 - eps, 0.0)
+        if a > 0.0:
+            ratio = a * u_t_mps / np.maximum(np.abs(slip_mps), 1e-9)
+            f = f + s2 * 0.00315 * a / eps ** 3 * ratio ** -0.979
+    return f
+
+
+# --------------------------------------------------------------------------- solution
+@dataclass(frozen=True)
+class FlowSolution:
+    s_m: np.ndarray              # stations (n,), include every segment start/end
+    segment_index: np.ndarray    # (n,) int
+    P_Pa: np.ndarray             # (n,) absolute pressure
+    rho_g_kgpm3: np.ndarray      # (n,)
+    u_g_mps: np.ndarray          # (n,) superficial gas velocity (the machine-function velocity)
+    u_g_interstitial_mps: np.ndarray  # (n,) u_g / eps
+    d_class_m: np.ndarray        # (m,) representative diameters of the size classes
+    u_p_mps: np.ndarray          # (m, n) particle velocity per class
+    alpha_s: np.ndarray          # (n,) total solids volume fraction
+    pressure_drop_Pa: float      # inlet - outlet
+    bend_inlet_u_g_mps: dict     # segment index -> superficial gas velocity at bend entry
+    solids_loading_ratio: float  # solids / gas mass flow
+    gas_mass_flow_kgps: float = 0.0
+    solids_mass_flow_class_kgps: np.ndarray = field(default_factory=lambda: np.empty(0))
+    bend_K: dict = field(default_factory=dict)                 # segment index -> loss coefficient
+    bend_pressure_drop_Pa: dict = field(default_factory=dict)  # segment index -> 1/2 rho u^2 K
+    bend_velocity_ratio: dict = field(default_factory=dict)    # segment index -> eta per class (m,)
+    friction_factor_darcy: float = 0.0
+    segment_s_edges_m: np.ndarray = field(default_factory=lambda: np.empty(0))
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def inlet_pressure_Pa(self) -> float:
+        return float(self.P_Pa[0])
+
+    @property
+    def outlet_pressure_Pa(self) -> float:
+        return float(self.P_Pa[-1])
+
+    def _interp_s(self, values: np.ndarray, s) -> np.ndarray:
+        return np.interp(np.asarray(s, dtype=float), self.s_m, values)
+
+    def gas_velocity(self, s_m) -> np.ndarray:
+        """Superficial gas velocity at s (linear between stations), m/s."""
+        return self._interp_s(self.u_g_mps, s_m)
+
+    def solids_fraction(self, s_m) -> np.ndarray:
+        """Total solids volume fraction at s."""
+        return self._interp_s(self.alpha_s, s_m)
+
+    def pressure(self, s_m) -> np.ndarray:
+        return self._interp_s(self.P_Pa, s_m)
+
+    def particle_velocity(self, d_m, s_m) -> np.ndarray:
+        """Particle velocity for diameters d at arc lengths s (broadcast together): linear in s
+        between stations, linear in log d between classes, flat outside the class range."""
+        d, s = np.broadcast_arrays(np.asarray(d_m, dtype=float), np.asarray(s_m, dtype=float))
+        shape = d.shape
+        d, s = d.ravel(), s.ravel()
+        m = len(self.d_class_m)
+        if m == 0:
+            raise ValueError("this flow solution has no particle size classes")
+        per_class = np.empty((m, len(s)))
+        for i in range(m):
+            per_class[i] = np.interp(s, self.s_m, self.u_p_mps[i])
+        if m == 1:
+            return per_class[0].reshape(shape)
+        ld = np.log(self.d_class_m)
+        x = np.clip(np.log(np.maximum(d, 1e-300)), ld[0], ld[-1])
+        j = np.clip(np.searchsorted(ld, x, side="right") - 1, 0, m - 2)
+        w = (x - ld[j]) / (ld[j + 1] - ld[j])
+        cols = np.arange(len(s))
+        out = (1.0 - w) * per_class[j, cols] + w * per_class[j + 1, cols]
+        return out.reshape(shape)
+
+    def residence_time_s(self, d_m: float, s_start_m: float, s_end_m: float) -> float:
+        """Travel time of a particle of diameter d from s_start to s_end: int ds / u_p (trapezoidal on the stations)."""
+        a, b = float(s_start_m), float(s_end_m)
+        inner = self.s_m[(self.s_m > a) & (self.s_m < b)]
+        s = np.concatenate(([a], inner, [b]))
+        u = self.particle_velocity(np.full_like(s, float(d_m)), s)
+        return float(np.trapezoid(1.0 / u, s)) if hasattr(np, "trapezoid") else float(np.trapz(1.0 / u, s))
+
+
+# --------------------------------------------------------------------------- solver
+def _class_setup(layout: Layout, d_class_m) -> tuple[np.ndarray, np.ndarray]:
+    psd = layout.solids.psd
+    mid = psd.mid_m
+    w = np.asarray(psd.mass_fractions, dtype=float)
+    if d_class_m is None:
+        return mid.copy(), layout.solids.mass_flow_kgps * w
+    d = np.sort(np.atleast_1d(np.asarray(d_class_m, dtype=float)))
+    if d.size == 0:
+        return d, np.empty(0)
+    if np.any(d <= 0):
+        raise ValueError("d_class_m must be positive")
+    # each PSD class's mass goes to the nearest given class in log d
+    k = np.abs(np.log(mid)[:, None] - np.log(d)[None, :]).argmin(axis=1)
+    m = np.zeros(len(d))
+    np.add.at(m, k, layout.solids.mass_flow_kgps * w)
+    return d, m
+
+
+def solve_flow(layout: Layout, material, *, bend_velocity_ratio: Callable | None = None,
+               solids_friction_factor: float = 1.0, d_class_m=None, max_step_m: float | None = None,
+               voidage_exponent: float = 2.65, inlet_particle_velocity_ratio: float = 0.1,
+               max_inlet_solids_fraction: float = 0.2, bend_loss_method: str = "Rennels",
+               station_spacing_m: float | None = None, method: str = "odeint", rtol: float = 1e-6) -> FlowSolution:
+    """Solve the steady 1D gas-solid flow of ``layout`` (see the module docstring for the model).
+
+    ``material`` may be None only when there are no size classes (gas-only line). Raises
+    :class:`FlowError` (a :class:`~predictor.regime.RegimeError`) when particles stall or the
+    gas reaches the isothermal sonic limit.
+    """
+    d_class, m_class = _class_setup(layout, d_class_m)
+    if len(d_class) and material is None:
+        raise ValueError("solve_flow needs a material when there are particle size classes")
+    if solids_friction_factor < 0:
+        raise ValueError("solids_friction_factor must be >= 0")
+    cl = layout.centreline()
+    D = layout.pipe.diameter_m
+    L_total = cl.length_m
+    ds = station_spacing_m if station_spacing_m is not None else max(10.0 * D, L_total / 4000.0)
+    if bend_velocity_ratio is None and len(d_class):
+        bend_velocity_ratio = sliding_bend_velocity_ratio(material.dem.friction_pw)
+    opts = dict(d_class=d_class, m_class=m_class, cl=cl, ds=ds, eta_fn=bend_velocity_ratio,
+                k_sf=solids_friction_factor, n_void=voidage_exponent, r0=inlet_particle_velocity_ratio,
+                a0=max_inlet_solids_fraction, bend_method=bend_loss_method, method=method, rtol=rtol,
+                max_step=max_step_m if max_step_m else np.inf, material=material)
+    gas = layout.gas
+    if gas.pressure_at == "inlet":
+        sol = _march(layout, gas.pressure_Pa, opts)
+    else:
+        sol = _shoot(layout, gas.pressure_Pa, opts)
+    return sol
+
+
+def _shoot(layout: Layout, P_out: float, opts: dict) -> FlowSolution:
+    """Inlet pressure such that the outlet pressure is P_out: secant iteration on the march
+    (from a gas-only Darcy estimate; the guess is raised while the march runs out of pressure),
+    brentq on a bracket as fallback."""
+    def resid(P_in):
+        sol = _march(layout, P_in, opts)
+        return sol.P_Pa[-1] - P_out, sol
+
+    # first guess: incompressible gas-only loss at the outlet density, times (1 + SLR/2)
+    D, A = layout.pipe.diameter_m, layout.pipe.area_m2
+    rho = layout.gas.density_kgpm3(P_out)
+    m_g = layout.gas_mass_flow_kgps(P_out)
+    u = m_g / (rho * A)
+    fD = gas_friction_factor_darcy(m_g * D / (A * layout.gas.viscosity_Pas), layout.pipe.roughness_m, D)
+    n_bends = sum(isinstance(sg, Bend) for sg in layout.segments)
+    slr = float(np.sum(opts["m_class"])) / m_g
+    dp = (fD * opts["cl"].length_m / D + 0.3 * n_bends) * 0.5 * rho * u * u * (1.0 + 0.5 * slr)
+    x0 = P_out + dp
+    while True:
+        try:
+            r0, s0 = resid(x0)
+            break
+        except _OutOfPressure as exc:
+            if x0 > 100.0 * P_out:
+                raise FlowError(f"no inlet pressure up to {x0:.3g} Pa carries this flow to the outlet pressure "
+                                f"{P_out:.6g} Pa ({exc}): lower the gas velocity or the solids flow, or use a wider or shorter pipe") from None
+            dp = 2.0 * dp + 0.05 * P_out
+            x0 = P_out + dp
+    tol = max(1e-9 * P_out, 1e-7 * abs(x0 - P_out))
+    if abs(r0) <= tol:
+        return s0
+    # first step with the isothermal slope dP_out/dP_in = P_in/P_out at fixed gas mass flow
+    # (capped at 3); 1 when the inlet velocity is fixed
+    P1 = r0 + P_out
+    slope = min(x0 / max(P1, 1e-9), 3.0) if layout.gas.mass_flow_kgps is not None else 1.0
+    x1 = x0 - r0 / max(slope, 1e-3)
+    for _ in range(30):
+        try:
+            r1, s1 = resid(x1)
+        except _OutOfPressure:
+            x1 = 0.5 * (x1 + x0) if x1 < x0 else x0 + 2.0 * (x1 - x0)
+            continue
+        tol = max(1e-9 * P_out, 1e-7 * abs(x1 - P_out))
+        if abs(r1) <= tol:
+            return s1
+        if r1 == r0:
+            break
+        x0, r0, x1 = x1, r1, x1 - r1 * (x1 - x0) / (r1 - r0)
+        x1 = max(x1, P_out)
+    # fallback: bracket and brentq
+    lo, hi = P_out, x0
+    while True:
+        try:
+            if resid(hi)[0] > 0:
+                break
+        except _OutOfPressure:
+            pass
+        if hi > 100.0 * P_out:
+            raise FlowError(f"the outlet pressure {P_out:.6g} Pa cannot be met: lower the gas velocity or the solids flow")
+        hi = P_out + 2.0 * (hi - P_out) + 0.05 * P_out
+    x = brentq(lambda p: resid(p)[0] if p > lo else -P_out, lo, hi, xtol=1e-9 * P_out)
+    return resid(x)[1]
+
+
+def _march(layout: Layout, P_in: float, o: dict) -> FlowSolution:
+    cl = o["cl"]
+    D = layout.pipe.diameter_m
+    A = layout.pipe.area_m2
+    gas = layout.gas
+    RT = gas.gas_constant_JpkgK * gas.temperature_K
+    mu = gas.viscosity_Pas
+    m_g = layout.gas_mass_flow_kgps(P_in)
+    Gg = m_g / A
+    d = o["d_class"]
+    m_cls = o["m_class"]
+    Gi = m_cls / A
+    mat = o["material"]
+    rho_p = mat.density_kgpm3 if mat is not None else 1.0
+    phi = mat.sphericity if mat is not None else 1.0
+    n_void = o["n_void"]
+    k_sf = o["k_sf"]
+    Re_pipe = m_g * D / (A * mu)
+    fD = gas_friction_factor_darcy(Re_pipe, layout.pipe.roughness_m, D)
+
+    # inlet state
+    rho0 = P_in / RT
+    v0 = Gg / rho0
+    u_alpha = Gi.sum() / (rho_p * o["a0"]) if len(d) else 0.0  # all classes at one velocity
+    u0 = np.full(len(d), max(o["r0"] * v0, u_alpha, 10 * U_STALL_MPS))
+
+    s_list, seg_list, P_list, U_list = [], [], [], []
+    bend_u, bend_K, bend_dp, bend_eta = {}, {}, {}, {}
+    P_cur, u_cur = P_in, u0
+
+    for g, seg in zip(cl.segments, layout.segments):
+        L = g.length_m
+        if g.kind == "bend":
+            rho_b = P_cur / RT
+            ug_b = Gg / rho_b
+            K = bend_loss_coefficient(D, math.degrees(g.deflection_rad), g.radius_m, Re_pipe,
+                                      layout.pipe.roughness_m, o["bend_method"])
+            dP_K = 0.5 * rho_b * ug_b ** 2 * K
+            if len(d):
+                eta = np.array([float(o["eta_fn"](float(di), ug_b, math.degrees(g.deflection_rad))) for di in d])
+                if np.any(~np.isfinite(eta)) or np.any(eta <= 0):
+                    raise ValueError(f"bend_velocity_ratio returned {eta} for segment {g.index}; needs 0 < eta")
+                eta = np.minimum(eta, 1.0)
+            else:
+                eta = np.empty(0)
+            n = max(5, int(math.ceil(L / o["ds"])) + 1)
+            sl = np.linspace(0.0, L, n)
+            z = g.point(sl)[:, 2]
+            P = P_cur - dP_K * sl / L - rho_b * G_MPS2 * (z - z[0])
+            U = u_cur[:, None] * eta[:, None] ** (sl[None, :] / L)
+            bend_u[g.index], bend_K[g.index], bend_dp[g.index], bend_eta[g.index] = ug_b, K, dP_K, eta
+        else:
+            sin_t = float(g.t_start[2])
+            P, U, sl = _integrate_straight(P_cur, u_cur, L, sin_t, o, dict(
+                RT=RT, mu=mu, Gg=Gg, Gi=Gi, d=d, rho_p=rho_p, phi=phi, n_void=n_void, k_sf=k_sf,
+                fD=fD, D=D, seg=g.index, s0=g.s_start_m))
+        if np.any(P <= 0):
+            raise _OutOfPressure(f"pressure falls to zero in segment {g.index}: the line is too long or the gas too fast for this outlet pressure")
+        start = 0 if not s_list else 1  # the junction station belongs to the later segment
+        if s_list:
+            seg_list[-1][-1] = g.index
+        s_list.append(g.s_start_m + sl[start:])
+        seg_list.append(np.full(len(sl) - start, g.index))
+        P_list.append(P[start:])
+        U_list.append(U[:, start:])
+        P_cur, u_cur = float(P[-1]), U[:, -1].copy()
+
+    s = np.concatenate(s_list)
+    seg_idx = np.concatenate(seg_list).astype(int)
+    seg_idx[-1] = cl.segments[-1].index
+    Pn = np.concatenate(P_list)
+    Un = np.concatenate(U_list, axis=1) if len(d) else np.empty((0, len(s)))
+    rho = Pn / RT
+    alpha = (Gi[:, None] / (rho_p * Un)).sum(axis=0) if len(d) else np.zeros(len(s))
+    ug = Gg / rho
+    return FlowSolution(
+        s_m=s, segment_index=seg_idx, P_Pa=Pn, rho_g_kgpm3=rho, u_g_mps=ug,
+        u_g_interstitial_mps=ug / (1.0 - alpha), d_class_m=d.copy(), u_p_mps=Un, alpha_s=alpha,
+        pressure_drop_Pa=float(Pn[0] - Pn[-1]), bend_inlet_u_g_mps=bend_u,
+        solids_loading_ratio=float(m_cls.sum() / m_g), gas_mass_flow_kgps=float(m_g),
+        solids_mass_flow_class_kgps=m_cls.copy(), bend_K=bend_K, bend_pressure_drop_Pa=bend_dp,
+        bend_velocity_ratio=bend_eta, friction_factor_darcy=fD, segment_s_edges_m=cl.s_edges_m,
+        settings=dict(solids_friction_factor=k_sf, voidage_exponent=n_void,
+                      inlet_particle_velocity_ratio=o["r0"], bend_loss_method=o["bend_method"],
+                      method=o["method"], rtol=o["rtol"], station_spacing_m=o["ds"]),
+    )
+
+
+def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: dict, c: dict):
+    """One straight: solve_ivp on y = [P0 - P, u_1..u_m]. The right-hand side loops over the
+    classes in plain Python floats (faster than numpy for a handful of classes)."""
+    RT, mu, Gg, d = c["RT"], c["mu"], c["Gg"], c["d"]
+    rho_p, phi, n_void, k_sf, fD, D = c["rho_p"], c["phi"], c["n_void"], c["k_sf"], c["fD"], c["D"]
+    m = len(d)
+    g_sin = G_MPS2 * sin_t
+    sin2 = sin_t * sin_t
+    fwg = fD / (2.0 * D)
+    # Konno & Saito: 2 k f_KS u^2 / D = k_ks * u  (per unit solids mass)
+    k_ks = (1.0 - sin2) * k_sf * 2.0 * 0.0285 * math.sqrt(G_MPS2 * D) / D
+    k_y = sin2 * k_sf * 2.0 * 0.00315 / D
+    yang = k_y > 0.0
+    hA, hB, hC, hD = haider_levenspiel_coefficients(phi) if phi < 1.0 else (0.1806, 0.6459, 0.4251, 6880.95)
+    Gi_rp = [float(x) / rho_p for x in c["Gi"]]
+    dl = [float(x) for x in d]
+    re_k = [x / mu for x in dl]              # Re = rho |slip| d / mu
+    dr_k = [0.75 / (rho_p * x) for x in dl]  # drag per unit solids mass: 3/4 C_D rho |slip| slip / (rho_p d)
+    # Kunii-Levenspiel explicit u_t (for Yang's vertical friction), pieces independent of rho_g
+    kl = 2.335 - 1.744 * phi
+    dr = rho_p  # rho_p - rho_g ~ rho_p inside the friction correlation
+    rng = range(m)
+    u_floor = U_STALL_MPS
+
+    P_min = 1e-3 * P0
+
+    def rhs(s, y):
+        P = P0 - y[0]
+        if P < P_min:  # only on trial states; checked on the output
+            P = P_min
+        rho = P / RT
+        a_tot = 0.0
+        alpha = [0.0] * m
+        uu = [0.0] * m
+        for i in rng:
+            ui = y[i + 1]
+            if ui < u_floor:
+                ui = u_floor
+            uu[i] = ui
+            alpha[i] = Gi_rp[i] / ui
+            a_tot += alpha[i]
+        eps = 1.0 - a_tot
+        if eps < 0.05:  # only reached on trial states of the solver; checked on the output
+            eps = 0.05
+        v = Gg / (rho * eps)
+        vf = eps ** (-n_void) if n_void else 1.0
+        if yang and a_tot > 0.0:
+            d_star_k = (G_MPS2 * rho * dr / (mu * mu)) ** (1.0 / 3.0)
+            ut_k = (mu * G_MPS2 * dr / (rho * rho)) ** (1.0 / 3.0)
+            fy0 = a_tot / eps ** 3
+        sum_drag = 0.0
+        cc = 0.0
+        e = 0.0
+        a_l = [0.0] * m
+        for i in rng:
+            ui = uu[i]
+            slip = v - ui
+            aslip = abs(slip)
+            if aslip > 0.0:
+                Re = rho * re_k[i] * aslip
+                cd = 24.0 / Re * (1.0 + hA * Re ** hB) + hC / (1.0 + hD / Re)
+                fdr = dr_k[i] * cd * rho * aslip * slip * vf
+            else:
+                fdr = 0.0
+            fw = k_ks * ui
+            if yang and a_tot > 0.0:
+                ds_ = dl[i] * d_star_k
+                ut = ut_k / (18.0 / (ds_ * ds_) + kl / math.sqrt(ds_))
+                fw += k_y * fy0 * (a_tot * ut / max(aslip, 1e-9)) ** -0.979 * ui * ui
+            inv = 1.0 / ui
+            ai = (fdr - fw - g_sin) * inv
+            a_l[i] = ai
+            al = alpha[i]
+            sum_drag += al * fdr
+            cc += al * ai * inv
+            e -= al * inv * inv
+        e /= rho_p
+        R = rho_p * sum_drag + fwg * rho * v * v + eps * rho * g_sin
+        Gv = Gg * v
+        den = eps - Gv / P - Gv * e / eps
+        if den < 1e-3:  # near the sonic limit; checked on the output
+            den = 1e-3
+        Pp = (-R + Gv * cc / eps) / den
+        out = [-Pp]
+        bfac = -Pp / rho_p
+        for i in rng:
+            out.append(a_l[i] + bfac / uu[i])
+        return out
+
+    y0 = np.concatenate(([0.0], u0))
+    atol = np.concatenate(([1e-6 * max(1.0, 1e-6 * P0)], np.full(m, 1e-7)))
+    # stations: uniform every ds plus a geometric cluster at the segment start (acceleration zone)
+    n = max(2, int(math.ceil(L / o["ds"])) + 1)
+    near = D * 2.0 ** np.arange(-2, 40)
+    near = near[near < min(o["ds"], L)]
+    sl = np.union1d(np.linspace(0.0, L, n), near)
+    if o["method"] == "odeint":
+        hmax = 0.0 if not np.isfinite(o["max_step"]) else float(o["max_step"])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ODEintWarning)
+            Y, info = odeint(rhs, y0, sl, rtol=o["rtol"], atol=atol, hmax=hmax, tfirst=True,
+                             full_output=True, mxstep=20000)
+        Y = Y.T
+        ok = info["message"].startswith("Integration successful")
+        msg = info["message"]
+    else:
+        sol = solve_ivp(rhs, (0.0, L), y0, method=o["method"], rtol=o["rtol"], atol=atol,
+                        max_step=o["max_step"], dense_output=True)
+        ok, msg = sol.success, sol.message
+        sl = np.union1d(sl, sol.t)
+        keep = np.concatenate(([True], np.diff(sl) > 1e-9 * L))
+        sl = sl[keep]
+        sl[-1] = L
+        Y = sol.sol(sl)
+    # checks on the accepted solution
+    Pn = P0 - Y[0]
+    rho_n = np.maximum(Pn, P_min) / RT
+    alpha_n = (np.asarray(c["Gi"])[:, None] / (rho_p * np.maximum(Y[1:], U_STALL_MPS))).sum(axis=0) if m else 0.0 * Pn
+    eps_n = 1.0 - alpha_n
+    v_n = Gg / (rho_n * np.maximum(eps_n, 0.05))
+    if np.any(Pn <= 0.02 * P0) or np.any(eps_n - Gg * v_n / np.maximum(Pn, P_min) < 0.02):
+        raise _OutOfPressure(f"the gas reaches the isothermal sonic limit in segment {c['seg']} (v = {np.max(v_n):.0f} m/s, "
+                             f"P = {max(np.min(Pn), 0.0):.0f} Pa): lower the gas velocity, raise the pressure or shorten the line")
+    if m and np.max(alpha_n) > 0.3:
+        j = int(np.argmax(alpha_n))
+        raise FlowError(f"solids volume fraction {alpha_n[j]:.2f} at {sl[j]:.2f} m into segment {c['seg']}: not dilute phase; "
+                        "raise the gas velocity or lower the solids flow")
+    if not ok:
+        raise FlowError(f"the flow solver failed in segment {c['seg']}: {msg}")
+    if m and np.min(Y[1:]) < 2.0 * U_STALL_MPS:
+        j = int(np.argmax(np.min(Y[1:], axis=0) < 2.0 * U_STALL_MPS))
+        k = int(np.argmin(Y[1:, j]))
+        raise FlowError(
+            f"particles of {d[k] * 1e3:.3g} mm stall {sl[j]:.2f} m into segment {c['seg']} "
+            f"(inclination {math.degrees(math.asin(max(-1, min(1, sin_t)))):.0f} deg): the gas cannot carry them; "
+            "raise the gas velocity or lower the solids flow")
+    P = P0 - Y[0]
+    U = Y[1:] if m else np.empty((0, len(sl)))
+    return P, U, sl
+
+
+def gas_only_pressure_drop_Pa(layout: Layout, **kwargs) -> float:
+    """Pressure drop of the line with the gas alone (solids mass flow 0, same gas settings)."""
+    lay = replace(layout, solids=Solids(0.0, layout.solids.psd))
+    return solve_flow(lay, None, d_class_m=np.empty(0), **kwargs).pressure_drop_Pa

@@ -1,0 +1,279 @@
+"""Flow-regime checks run before the breakage model: is the line in dilute-phase suspension flow?
+
+The ODBA and its machine functions only hold for dilute, fully suspended flow (paper's
+assumptions 3-5). :func:`check_regime` returns one :class:`RegimeCheck` per criterion;
+:func:`enforce` raises :class:`RegimeError` (the CLI exits 2) unless overridden.
+
+Criteria (defaults in :class:`RegimeLimits`):
+
+- ``pickup``: gas velocity >= pick-up velocity of every size class in the non-vertical parts
+  of the line. Kalman, Satran, Meir & Rabinovich (2005) in the form printed by the gangue-rig
+  paper (Zhang, Chen & Ji 2025, eq. 5): Ar = g d^3 rho_g (rho_p - rho_g)/mu^2;
+  Re* = 5 Ar^(3/7) (Ar >= 16.5), 16.7 (0.45 < Ar < 16.5), 21.8 Ar^(1/3) (Ar <= 0.45);
+  U_pu = mu Re* / (rho_g d) (1.4 - 0.8 exp(-(D/D50)/1.5)).
+  D50 choice: we use D50 = 0.0254 m, the value recalled for the 2005 original (it makes the
+  pipe factor ~1 (0.99) at D = 1 inch, i.e. the correlation's reference pipe); the gangue paper
+  prints D50 = 50 mm, which gives 0.99 at D = 50 mm instead of 1.18. With 0.0254 m the sphere
+  of the rig's pick-up study (d = 4 mm, D = 50 mm, gangue, air) gets 17.0 m/s against the
+  CFD-DEM 20.1 m/s (14.2 m/s with 50 mm). Configurable (``pickup_D50_m``).
+  Shape: U_pu(phi) = U_pu,sphere phi^-k, k = 0.784 fitted by least squares on the 7 CFD-DEM
+  points of the rig's pick-up table (ratios to the sphere's 20.1 m/s; R^2 = 0.60,
+  rms 1.8 m/s, max 3.1 m/s): see :func:`fit_pickup_sphericity_exponent`.
+- ``saltation``: gas velocity >= ``saltation_margin`` x saltation velocity in the non-vertical
+  parts, Rizk (1973) via ``fluids.saltation.Rizk`` with the mass-mean diameter (minimum
+  conveying velocity rule; a design margin of 1.2-1.5 is common practice, the default 1.0
+  fails only below saltation itself). ``"Matsumoto_1977"`` is the alternative.
+- ``solids_loading_ratio``: SLR = m_s / m_g <= 15, the usual upper end of dilute phase
+  (Mills, Pneumatic Conveying Design Guide, dilute phase SLR up to about 15) [R].
+- ``choking``: gas velocity >= choking velocity in vertical up-flow legs (straights steeper than
+  ``vertical_min_inclination_deg``), Yang (1975, AIChE J. 21, 1013):
+  2 g D (eps_ch^-4.7 - 1) / (U_ch/eps_ch - u_t)^2 = 0.01 and G_s/rho_p = (U_ch/eps_ch - u_t)(1 - eps_ch),
+  or Punwani et al. (1976), 0.01 -> 0.074 rho_g^0.77 (rho_g in lb/ft^3), which includes the
+  gas-density (line pressure) effect; u_t is the mass-weighted Haider-Levenspiel terminal
+  velocity of the classes. Default: Punwani.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from fluids import saltation as _saltation
+from scipy.optimize import brentq, minimize_scalar
+
+from .drag import G_MPS2, archimedes_number, terminal_velocity_mps
+
+__all__ = ["RegimeCheck", "RegimeError", "RegimeLimits", "check_regime", "enforce",
+           "pickup_velocity_mps", "pickup_reynolds", "pickup_pipe_factor", "pickup_sphericity_factor",
+           "fit_pickup_sphericity_exponent", "saltation_velocity_mps", "choking_velocity_mps",
+           "PICKUP_SPHERICITY_EXPONENT", "RIG_PICKUP_TABLE"]
+
+#: gangue elbow rig (Zhang, Chen & Ji 2025): (sphericity, CFD-DEM pick-up speed m/s), same volume
+RIG_PICKUP_TABLE = ((1.00, 20.1), (0.92, 21.3), (0.83, 26.4), (0.85, 25.8), (0.63, 27.6), (0.66, 26.8), (0.70, 27.1))
+#: k of U_pu(phi)/U_pu(1) = phi^-k, least squares on RIG_PICKUP_TABLE (see fit_pickup_sphericity_exponent)
+PICKUP_SPHERICITY_EXPONENT = 0.7844
+LB_FT3_PER_KG_M3 = 0.062428
+
+
+class RegimeError(Exception):
+    """The line is outside the dilute-phase regime the model is valid for. The message says what to change."""
+
+    def __init__(self, message: str, checks: tuple = ()):
+        super().__init__(message)
+        self.checks = tuple(checks)
+
+
+@dataclass(frozen=True)
+class RegimeCheck:
+    name: str
+    ok: bool
+    value: float
+    limit: float
+    message: str
+
+
+@dataclass(frozen=True)
+class RegimeLimits:
+    pickup_margin: float = 1.0          # require u_g >= margin * U_pu
+    pickup_D50_m: float = 0.0254
+    pickup_sphericity_exponent: float = PICKUP_SPHERICITY_EXPONENT
+    saltation_method: str = "Rizk"      # or "Matsumoto_1977"
+    saltation_margin: float = 1.0
+    slr_max: float = 15.0
+    choking_method: str = "punwani"     # or "yang"
+    choking_margin: float = 1.0
+    vertical_min_inclination_deg: float = 45.0  # steeper straights are vertical legs (choking, not pick-up)
+
+
+# --------------------------------------------------------------------------- correlations
+def pickup_reynolds(Ar):
+    """Pick-up Reynolds number (Kalman et al. 2005; zone III exponent 1/3 as printed by Zhang et al. 2025): Re* = 5 Ar^(3/7) (Ar >= 16.5), 16.7 (0.45 < Ar < 16.5), 21.8 Ar^(1/3) (Ar <= 0.45)."""
+    Ar = np.asarray(Ar, dtype=float)
+    return np.where(Ar >= 16.5, 5.0 * Ar ** (3.0 / 7.0), np.where(Ar > 0.45, 16.7, 21.8 * Ar ** (1.0 / 3.0)))
+
+
+def pickup_pipe_factor(D_m: float, D50_m: float = 0.0254):
+    """Pipe-diameter factor of the pick-up velocity (Kalman et al. 2005): 1.4 - 0.8 exp(-(D/D50)/1.5)."""
+    return 1.4 - 0.8 * np.exp(-(np.asarray(D_m, dtype=float) / D50_m) / 1.5)
+
+
+def pickup_sphericity_factor(sphericity, k: float = PICKUP_SPHERICITY_EXPONENT):
+    """Shape factor of the pick-up velocity, U_pu(phi)/U_pu(1) = phi^-k (k fitted to the gangue rig's CFD-DEM pick-up table)."""
+    return np.asarray(sphericity, dtype=float) ** (-k)
+
+
+def pickup_velocity_mps(d_m, D_m: float, rho_p_kgpm3: float, rho_g_kgpm3, mu_Pas: float,
+                        sphericity: float = 1.0, D50_m: float = 0.0254,
+                        k_sphericity: float = PICKUP_SPHERICITY_EXPONENT, g_mps2: float = G_MPS2):
+    """Pick-up velocity U_pu = mu Re*(Ar) / (rho_g d) (1.4 - 0.8 exp(-(D/D50)/1.5)) phi^-k (Kalman et al. 2005 as in Zhang et al. 2025 eq. 5, our shape factor)."""
+    d = np.asarray(d_m, dtype=float)
+    rho_g = np.asarray(rho_g_kgpm3, dtype=float)
+    Ar = archimedes_number(d, rho_p_kgpm3, rho_g, mu_Pas, g_mps2)
+    return (mu_Pas * pickup_reynolds(Ar) / (rho_g * d) * pickup_pipe_factor(D_m, D50_m)
+            * pickup_sphericity_factor(sphericity, k_sphericity))
+
+
+def fit_pickup_sphericity_exponent(table=RIG_PICKUP_TABLE) -> dict:
+    """Least-squares k of U(phi)/U(1) = phi^-k on (phi, U) points (ratios to the phi = 1 point); returns k, R^2 of the ratios, rms and max error in m/s."""
+    phi = np.array([p for p, _ in table])
+    U = np.array([u for _, u in table])
+    U1 = U[np.argmax(phi)]
+    r = U / U1
+    res = minimize_scalar(lambda k: float(np.sum((r - phi ** -k) ** 2)), bounds=(0.0, 5.0), method="bounded",
+                          options={"xatol": 1e-8})
+    k = float(res.x)
+    pred = phi ** -k
+    r2 = 1.0 - float(np.sum((r - pred) ** 2) / np.sum((r - r.mean()) ** 2))
+    err = U - U1 * pred
+    return {"k": k, "r2": r2, "rms_mps": float(np.sqrt(np.mean(err ** 2))), "max_abs_mps": float(np.max(np.abs(err)))}
+
+
+def saltation_velocity_mps(m_s_kgps: float, d_m: float, rho_p_kgpm3: float, rho_g_kgpm3: float, D_m: float,
+                           mu_Pas: float, sphericity: float = 1.0, method: str = "Rizk") -> float:
+    """Saltation velocity from fluids.saltation: Rizk (1973) mu_s = 10^-(1440 d + 1.96) Fr^(1100 d + 2.5), or Matsumoto (1977) with the Haider-Levenspiel terminal velocity (Rabinovich & Kalman 2011 review)."""
+    if m_s_kgps <= 0:
+        return 0.0
+    if method == "Rizk":
+        return float(_saltation.Rizk(m_s_kgps, d_m, rho_g_kgpm3, D_m))
+    if method == "Matsumoto_1977":
+        ut = terminal_velocity_mps(d_m, rho_p_kgpm3, rho_g_kgpm3, mu_Pas, sphericity)
+        return float(_saltation.Matsumoto_1977(m_s_kgps, rho_p_kgpm3, d_m, rho_g_kgpm3, D_m, ut))
+    raise ValueError(f"unknown saltation method {method!r}; use 'Rizk' or 'Matsumoto_1977'")
+
+
+def choking_velocity_mps(G_s_kgpm2s: float, D_m: float, rho_p_kgpm3: float, u_t_mps: float,
+                         rho_g_kgpm3: float = 1.2, method: str = "punwani", g_mps2: float = G_MPS2) -> float:
+    """Choking velocity (superficial), Yang (1975): 2 g D (eps^-4.7 - 1)/(U/eps - u_t)^2 = C, G_s/rho_p = (U/eps - u_t)(1 - eps), C = 0.01 (Yang) or 0.074 rho_g[lb/ft^3]^0.77 (Punwani et al. 1976)."""
+    if method == "yang":
+        C = 0.01
+    elif method == "punwani":
+        C = 0.074 * (rho_g_kgpm3 * LB_FT3_PER_KG_M3) ** 0.77
+    else:
+        raise ValueError(f"unknown choking method {method!r}; use 'punwani' or 'yang'")
+    if G_s_kgpm2s <= 0:
+        return float(u_t_mps)
+    q = G_s_kgpm2s / rho_p_kgpm3
+
+    def slip(eps):
+        return math.sqrt(2.0 * g_mps2 * D_m * (eps ** -4.7 - 1.0) / C)
+
+    # (1 - eps) slip(eps) grows from 0 (eps -> 1) as eps falls: solve (1 - eps) slip = q
+    f = lambda eps: (1.0 - eps) * slip(eps) - q
+    eps = brentq(f, 1e-3, 1.0 - 1e-15, xtol=1e-15, rtol=1e-13)
+    return float(eps * (slip(eps) + u_t_mps))
+
+
+# --------------------------------------------------------------------------- checks
+def _gas_profile(layout, material, flow):
+    """(s, segment index, rho_g, u_g superficial, SLR, m_g) from the flow solution, else from a gas-only solve."""
+    if flow is None:
+        from .flow1d import solve_flow
+        from dataclasses import replace
+        from .layout import Solids
+
+        flow = solve_flow(replace(layout, solids=Solids(0.0, layout.solids.psd)), None, d_class_m=np.empty(0))
+        slr = layout.solids.mass_flow_kgps / flow.gas_mass_flow_kgps
+    else:
+        slr = flow.solids_loading_ratio
+    return flow.s_m, flow.segment_index, flow.rho_g_kgpm3, flow.u_g_mps, slr, flow.gas_mass_flow_kgps
+
+
+def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimits()) -> list[RegimeCheck]:
+    """All regime checks for ``layout`` (with ``flow`` if already solved; otherwise a gas-only
+    solve gives the pressure profile, which slightly underestimates the inlet pressure)."""
+    s, seg, rho, ug, slr, m_g = _gas_profile(layout, material, flow)
+    cl = layout.centreline()
+    D = layout.pipe.diameter_m
+    mu = layout.gas.viscosity_Pas
+    rho_p, phi = material.density_kgpm3, material.sphericity
+    psd = layout.solids.psd
+    w = np.asarray(psd.mass_fractions, dtype=float)
+    d_cls = psd.mid_m[w > 0] if np.any(w > 0) else psd.mid_m
+    w_cls = w[w > 0] if np.any(w > 0) else np.ones(len(d_cls)) / len(d_cls)
+    d_mean = float(np.sum(w_cls * d_cls) / np.sum(w_cls))
+    m_s = layout.solids.mass_flow_kgps
+    sin_t = cl.tangent(s)[..., 2]
+    sin_v = math.sin(math.radians(limits.vertical_min_inclination_deg))
+    horiz = np.abs(sin_t) < sin_v
+    up = np.zeros(len(s), dtype=bool)
+    for g in cl.segments:
+        if g.kind == "straight" and g.t_start[2] >= sin_v - 1e-12:
+            up |= seg == g.index
+    u_in = layout.inlet_gas_velocity_mps(None if flow is None else float(flow.P_Pa[0]))
+    checks: list[RegimeCheck] = []
+
+    def scale_hint(ratio):
+        return (f"raise the gas velocity by {100 * (ratio - 1):.1f} % or more "
+                f"(inlet superficial velocity >= {u_in * ratio:.2f} m/s)")
+
+    # pick-up
+    if np.any(horiz) and m_s > 0:
+        U_pu = np.array([pickup_velocity_mps(d, D, rho_p, rho[horiz], mu, phi, limits.pickup_D50_m,
+                                             limits.pickup_sphericity_exponent) for d in d_cls])
+        req = limits.pickup_margin * U_pu
+        ratio = req / ug[horiz][None, :]
+        i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
+        val, lim = float(ug[horiz][j]), float(req[i, j])
+        ok = val >= lim
+        msg = (f"pick-up: gas velocity {val:.2f} m/s at s = {s[horiz][j]:.2f} m vs pick-up velocity {lim:.2f} m/s "
+               f"of {d_cls[i] * 1e3:.3g} mm particles (Kalman et al. 2005, D50 = {limits.pickup_D50_m} m, "
+               f"sphericity {phi:g})")
+        if not ok:
+            msg += f": particles would settle; {scale_hint(lim / val)}, raise the line pressure, or convey smaller particles"
+        checks.append(RegimeCheck("pickup", ok, val, lim, msg))
+    else:
+        checks.append(RegimeCheck("pickup", True, float("nan"), float("nan"), "pick-up: no horizontal sections or no solids"))
+
+    # saltation
+    if np.any(horiz) and m_s > 0:
+        V = np.array([saltation_velocity_mps(m_s, d_mean, rho_p, float(r), D, mu, phi, limits.saltation_method)
+                      for r in rho[horiz]])
+        req = limits.saltation_margin * V
+        j = int(np.argmax(req / ug[horiz]))
+        val, lim = float(ug[horiz][j]), float(req[j])
+        ok = val >= lim
+        msg = (f"saltation: gas velocity {val:.2f} m/s at s = {s[horiz][j]:.2f} m vs {limits.saltation_margin:g} x "
+               f"saltation velocity {V[j]:.2f} m/s ({limits.saltation_method}, mass-mean d = {d_mean * 1e3:.3g} mm)")
+        if not ok:
+            msg += f": solids would drop out of suspension; {scale_hint(lim / val)} or lower the solids flow"
+        checks.append(RegimeCheck("saltation", ok, val, lim, msg))
+    else:
+        checks.append(RegimeCheck("saltation", True, float("nan"), float("nan"), "saltation: no horizontal sections or no solids"))
+
+    # solids loading ratio
+    ok = slr <= limits.slr_max
+    msg = f"solids loading ratio {slr:.2f} vs dilute-phase limit {limits.slr_max:g}"
+    if not ok:
+        msg += (f": dense phase; lower the solids flow below {limits.slr_max * m_g:.3g} kg/s or raise the gas "
+                f"mass flow above {m_s / limits.slr_max:.3g} kg/s")
+    checks.append(RegimeCheck("solids_loading_ratio", bool(ok), float(slr), float(limits.slr_max), msg))
+
+    # choking in vertical up-flow legs
+    if np.any(up) and m_s > 0:
+        G_s = m_s / layout.pipe.area_m2
+        idx = np.flatnonzero(up)
+        U_ch = np.empty(len(idx))
+        for n, k in enumerate(idx):
+            ut = float(np.sum(w_cls * np.array([terminal_velocity_mps(d, rho_p, float(rho[k]), mu, phi) for d in d_cls])) / np.sum(w_cls))
+            U_ch[n] = choking_velocity_mps(G_s, D, rho_p, ut, float(rho[k]), limits.choking_method)
+        req = limits.choking_margin * U_ch
+        j = int(np.argmax(req / ug[idx]))
+        val, lim = float(ug[idx][j]), float(req[j])
+        ok = val >= lim
+        msg = (f"choking: gas velocity {val:.2f} m/s at s = {s[idx][j]:.2f} m (vertical leg, segment {int(seg[idx][j])}) "
+               f"vs choking velocity {lim:.2f} m/s ({limits.choking_method})")
+        if not ok:
+            msg += f": the riser would choke; {scale_hint(lim / val)} or lower the solids flow"
+        checks.append(RegimeCheck("choking", ok, val, lim, msg))
+    else:
+        checks.append(RegimeCheck("choking", True, float("nan"), float("nan"), "choking: no vertical up-flow legs or no solids"))
+    return checks
+
+
+def enforce(checks: list[RegimeCheck], override: bool = False) -> list[RegimeCheck]:
+    """Raise RegimeError listing every failed check (with what to change) unless override; returns the failed checks."""
+    failed = [c for c in checks if not c.ok]
+    if failed and not override:
+        raise RegimeError("outside the dilute-phase regime: " + " | ".join(c.message for c in failed)
+                          + " (override only if the dilute-phase model is known to hold)", failed)
+    return failed
