@@ -260,19 +260,19 @@ def write_block_mesh_dict(grid: OGrid, path: str | Path) -> None:
 def wall_triangles(cl: Centreline, grid: OGrid, diameter_m: float, segment: int, refine: int) -> np.ndarray:
     """Triangles (n, 3, 3) of the wall of one segment; normals point into the pipe.
 
-    Uses the CFD stations of the segment (bends: each subdivided ``refine`` times) and
-    ``4 * cells_across * refine`` angles, offset like the O-grid, so CFD wall points are
-    STL vertices.
+    Uses the CFD axial cell positions of the segment (bends: each subdivided ``refine``
+    times) and ``4 * cells_across * refine`` angles, offset like the O-grid, so every CFD
+    wall point is an STL vertex (and triangles stay about one cell long).
     """
     R = diameter_m / 2.0
     g = cl.segments[segment]
     st = grid.stations_s_m
-    s = st[(st >= g.s_start_m - 1e-12) & (st <= g.s_end_m + 1e-12)]
-    if g.kind == "bend" and refine > 1:
-        fine = [np.linspace(a, b, refine + 1)[:-1] for a, b in zip(s[:-1], s[1:])]
-        s = np.concatenate(fine + [s[-1:]])
-    elif g.kind == "straight":
-        s = np.array([g.s_start_m, g.s_end_m])
+    pieces = []
+    for r in grid.rings:
+        if r.segment == segment:
+            n = r.n_axial * (refine if g.kind == "bend" else 1)
+            pieces.append(np.linspace(st[r.station], st[r.station + 1], n + 1)[:-1])
+    s = np.concatenate(pieces + [np.array([g.s_end_m])])
     n_phi = 4 * grid.cells_across * refine
     phi = np.radians(45.0) + 2 * np.pi * np.arange(n_phi) / n_phi
     p = cross_section_points(cl, s, R, phi)          # (n_s, n_phi, 3)

@@ -158,12 +158,18 @@ def boundary_points(case_dir: Path, patch_prefix: str = "wall") -> np.ndarray:
     poly = case_dir / "constant" / "polyMesh"
     points = np.asarray(FoamFile(poly / "points")[None], dtype=float).reshape(-1, 3)
     faces = FoamFile(poly / "faces")[None]
-    ids = []
+    if isinstance(faces, tuple) and len(faces) == 2 and np.ndim(faces[0]) == 1:  # binary faceCompactList
+        offsets, flat = np.asarray(faces[0]), np.asarray(faces[1])
+    else:
+        lens = np.array([len(f) for f in faces])
+        offsets = np.concatenate([[0], np.cumsum(lens)])
+        flat = np.concatenate([np.asarray(f) for f in faces])
+    ids = [np.zeros(0, dtype=int)]
     for name, d in FoamFile(poly / "boundary")[None]:
         if name.startswith(patch_prefix):
-            for f in faces[d["startFace"]:d["startFace"] + d["nFaces"]]:
-                ids.extend(int(i) for i in f)
-    return points[np.unique(ids)]
+            a, b = d["startFace"], d["startFace"] + d["nFaces"]
+            ids.append(flat[offsets[a]:offsets[b]])
+    return points[np.unique(np.concatenate(ids)).astype(int)]
 
 
 # --------------------------------------------------------------------------- rules
