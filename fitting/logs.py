@@ -106,6 +106,36 @@ def _layout(meta: dict) -> dict | None:
     return lay if isinstance(lay, dict) else (meta.get("layout") if isinstance(meta.get("layout"), dict) else None)
 
 
+def _material(meta: dict, path: Path) -> dict | None:
+    """Contact properties for the censor threshold: metadata ``material`` table, else the
+    case's material file (``case.material_path``); the DEM-softened moduli of ``dem_meta.json``
+    beside the log (``summary.youngs_modulus_used_Pa``) override the material's."""
+    mat = meta.get("material") if isinstance(meta.get("material"), dict) else _get(meta, "case", "material")
+    mat = dict(mat) if isinstance(mat, dict) else None
+    mpath = _get(meta, "case", "material_path")
+    if mat is None and isinstance(mpath, str) and Path(mpath).is_file():
+        try:
+            from predictor.material import load_material
+
+            m = load_material(mpath)
+            mat = {"density_kgpm3": m.density_kgpm3, "youngs_modulus_Pa": m.youngs_modulus_Pa,
+                   "poisson_ratio": m.poisson_ratio,
+                   "wall": {"youngs_modulus_Pa": m.wall.youngs_modulus_Pa, "poisson_ratio": m.wall.poisson_ratio}}
+        except InputError:
+            mat = None
+    dem_meta = path.with_name("dem_meta.json")
+    if mat is not None and dem_meta.is_file():
+        try:
+            summ = json.loads(dem_meta.read_text()).get("summary", {})
+        except (json.JSONDecodeError, UnicodeDecodeError, OSError):
+            summ = {}
+        if isinstance(summ.get("youngs_modulus_used_Pa"), (int, float)):
+            mat["youngs_modulus_Pa"] = float(summ["youngs_modulus_used_Pa"])
+        if isinstance(summ.get("wall_youngs_modulus_used_Pa"), (int, float)):
+            mat["wall"] = {**(mat.get("wall") or {}), "youngs_modulus_Pa": float(summ["wall_youngs_modulus_used_Pa"])}
+    return mat
+
+
 def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
     """Read ``collisions.parquet`` and the ``residence.parquet`` beside it, validating metadata
     (format_version, complete, units, u_gas_mps, solids_fraction_mean) and columns."""
@@ -178,7 +208,7 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
             s_edges = np.concatenate([[0.0], np.cumsum(np.asarray(lengths, dtype=float))])
 
     name = _get(meta, "case", "name") or path.parent.name or path.stem
-    material = meta.get("material") if isinstance(meta.get("material"), dict) else _get(meta, "case", "material")
+    material = _material(meta, path)
 
     try:
         tab = pq.read_table(path, columns=list(EVENT_COLUMNS))

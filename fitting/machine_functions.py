@@ -76,6 +76,7 @@ class Group:
     observed: np.ndarray = field(repr=False)
     n_contacts: int = 0
     n_impacts: int = 0          # impacts counted for the rate (pp: both particles)
+    n_pairs_inside: int = 0     # pp contacts with both particles in this group (counted twice)
     exposure_s: float = 0.0
     n_unmatched: int = 0
     passages_counts: np.ndarray | None = field(default=None, repr=False)
@@ -219,7 +220,8 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
                   d_lo_m=float(edges[k]), d_hi_m=float(edges[k + 1]),
                   d_rep_m=float(np.exp(np.log(c["d_i_m"][idx_k]).mean())),
                   threshold_mps=thr, threshold_source=src, vn=c["vn_mps"][idx_v].astype(float),
-                  vt=np.asarray(c["vt_mps"][idx_v], float), n_impacts=int(idx_k.size), spells=np.empty(0), observed=np.empty(0, bool),
+                  vt=np.asarray(c["vt_mps"][idx_v], float), n_impacts=int(idx_k.size),
+                  n_pairs_inside=int(dup.sum()), spells=np.empty(0), observed=np.empty(0, bool),
                   n_contacts=int(idx.size))
         g.rng = _rng(opts.seed, g.key)
         # passages of this class and segment kind (and deflection)
@@ -318,20 +320,39 @@ def _fit_group(g: Group, opts: FitOptions) -> None:
         g.wait = {"exponential": dist.fit_family("exponential", g.spells, g.observed)} if n_obs else {}
 
 
+def _pair_inflation(g: Group) -> float:
+    """A pp contact with both particles in the group adds 2 to its count: var(N) = n1 + 4 n2
+    while resampling treats the N = n1 + 2 n2 impacts as independent; widen accordingly."""
+    n2 = g.n_pairs_inside
+    n1 = max(g.n_impacts - 2 * n2, 0)
+    return float(np.sqrt((n1 + 4 * n2) / max(n1 + 2 * n2, 1)))
+
+
 def _boot(g: Group, what: str, family: str, opts: FitOptions) -> np.ndarray:
     key = (what, family)
     if key not in g.boot_cache:
-        if what == "imp":
-            g.boot_cache[key] = dist.bootstrap_family(g.rng, family, g.vn, None, opts.n_boot)
-        elif what == "wait":
-            g.boot_cache[key] = dist.bootstrap_family(g.rng, family, g.spells, g.observed, opts.n_boot,
-                                                      point=g.wait[family].params)
-        elif what == "rate":
-            g.boot_cache[key] = dist.bootstrap_ratio(g.rng, g.observed.astype(float), g.spells, opts.n_boot) \
-                * (g.rate_per_s / dist.fit_family("exponential", g.spells, g.observed).params["rate_per_s"])
-        elif what == "cpp":
-            g.boot_cache[key] = dist.bootstrap_mean(g.rng, g.passages_counts.astype(float), opts.n_boot)
+        g.boot_cache[key] = _boot_raw(g, what, family, opts)
+        f = _pair_inflation(g)
+        if what in ("rate", "wait") and f != 1.0:
+            reps = g.boot_cache[key]
+            centre = np.median(reps, axis=0)
+            g.boot_cache[key] = centre * (reps / centre) ** f
     return g.boot_cache[key]
+
+
+def _boot_raw(g: Group, what: str, family: str, opts: FitOptions) -> np.ndarray:
+    if what == "imp":
+        return dist.bootstrap_family(g.rng, family, g.vn, None, opts.n_boot)
+    if what == "wait":
+        return dist.bootstrap_family(g.rng, family, g.spells, g.observed, opts.n_boot, point=g.wait[family].params)
+    if what == "rate":
+        if not g.observed.any():
+            return np.full(opts.n_boot, g.rate_per_s)
+        spell_rate = dist.fit_family("exponential", g.spells, g.observed).params["rate_per_s"]
+        return dist.bootstrap_ratio(g.rng, g.observed.astype(float), g.spells, opts.n_boot) * (g.rate_per_s / spell_rate)
+    if what == "cpp":
+        return dist.bootstrap_mean(g.rng, g.passages_counts.astype(float), opts.n_boot)
+    raise ValueError(what)
 
 
 def _family_block(fits: dict, best: str, boot: np.ndarray, names: tuple) -> dict:
@@ -527,7 +548,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         "size_classes_m": edges.tolist(),
         "fitted_range": {"u_gas_mps": [min(g.u_gas_mps for g in groups), max(g.u_gas_mps for g in groups)],
                          "d_m": [float(edges[used[0]]), float(edges[used[-1] + 1])],
-                         "deflection_deg": [min(bend_defl), max(bend_defl)] if bend_defl else None},
+                         **({"deflection_deg": [min(bend_defl), max(bend_defl)]} if bend_defl else {})},
         "reference_solids_fraction": phi_ref,
         "correlations": corr,
         "groups": group_docs,

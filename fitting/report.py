@@ -100,7 +100,7 @@ def sheet(doc: dict, out: str | Path) -> None:
         aq.plot(lim, lim, "k--", lw=0.8)
         aq.set_title(f"Q-Q n={g['n_samples']}", fontsize=7)
         aq.set_xlabel("fitted quantile (m/s)", fontsize=7)
-        aq.set_ylabel("log quantile (m/s)", fontsize=7)
+        aq.set_ylabel("empirical quantile (m/s)", fontsize=7)
         aq.tick_params(labelsize=6)
     fig.tight_layout()
     out = Path(out)
