@@ -138,12 +138,17 @@ def run_deck(deck: str, work_dir: Path, *, n_procs: int = 1, progress: bool = Fa
     (work_dir / name).write_text(deck)
     exe = liggghts_executable()
     log = work_dir / "log.liggghts"
-    cmd = [str(exe), "-in", name, "-log", log.name, "-screen", "/dev/null"]  # -screen none crashes the STL reader
+    # screen output goes to screen.txt, line buffered (stdbuf): LIGGGHTS aborts on errors
+    # without flushing its log, so the error message would otherwise be lost
+    # (`-screen none` crashes the STL reader)
+    cmd = [str(exe), "-in", name, "-log", log.name]
+    if shutil.which("stdbuf"):
+        cmd = ["stdbuf", "-oL", "-eL"] + cmd
     if n_procs > 1:
         cmd = ["mpirun", "--allow-run-as-root", "-np", str(n_procs)] + cmd
     t0 = time.perf_counter()
-    with open(work_dir / "stderr.txt", "w") as err:
-        proc = subprocess.Popen(cmd, cwd=work_dir, stdout=subprocess.DEVNULL, stderr=err)
+    with open(work_dir / "stderr.txt", "w") as err, open(work_dir / "screen.txt", "w") as scr:
+        proc = subprocess.Popen(cmd, cwd=work_dir, stdout=scr, stderr=err)
         last = 0.0
         while proc.poll() is None:
             time.sleep(0.5)
@@ -155,6 +160,7 @@ def run_deck(deck: str, work_dir: Path, *, n_procs: int = 1, progress: bool = Fa
                     print(f"[dem] step {step}{frac}, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     wall = time.perf_counter() - t0
     return {"returncode": proc.returncode, "wall_time_s": wall, "log": log,
+            "error": liggghts_error(log) if proc.returncode else "",
             "stderr": (work_dir / "stderr.txt").read_text()[-2000:]}
 
 
@@ -171,13 +177,14 @@ def _last_thermo_step(log: Path) -> int | None:
 
 
 def liggghts_error(log: Path) -> str:
-    """The first ERROR line of a LIGGGHTS log (empty if none)."""
-    try:
-        for line in log.read_text(errors="replace").splitlines():
-            if line.startswith("ERROR"):
-                return line.strip()
-    except OSError:
-        pass
+    """The first ERROR line of a LIGGGHTS run (screen.txt or log; empty if none)."""
+    for f in (Path(log).parent / "screen.txt", Path(log)):
+        try:
+            for line in f.read_text(errors="replace").splitlines():
+                if line.startswith("ERROR"):
+                    return line.strip()
+        except OSError:
+            pass
     return ""
 
 
@@ -219,12 +226,13 @@ def material_block_from(material, softening: float = 1.0) -> str:
                           c.rolling_friction_pp, c.rolling_friction_pw)
 
 
-def deck_header(box_lo, box_hi, skin_m: float, dt_s: float) -> str:
+def deck_header(box_lo, box_hi, skin_m: float, dt_s: float, binsize_m: float | None = None) -> str:
     lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
-    return ("atom_style granular\natom_modify map array\nboundary f f f\nnewton off\n"
+    bins = f" binsize {binsize_m:.9g}" if binsize_m else ""
+    return ("atom_style granular\natom_modify map array sort 0 0.0\nboundary f f f\nnewton off\n"
             "communicate single vel yes\nunits si\n"
             f"region domain block {lo[0]:.9g} {hi[0]:.9g} {lo[1]:.9g} {hi[1]:.9g} {lo[2]:.9g} {hi[2]:.9g} units box\n"
-            f"create_box 2 domain\nneighbor {skin_m:.9g} bin\nneigh_modify delay 0\n"
+            f"create_box 2 domain\nneighbor {skin_m:.9g} bin\nneigh_modify delay 0{bins}\n"
             f"timestep {dt_s:.9g}\n")
 
 
@@ -636,7 +644,7 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
     write_json_atomic(out_dir / "dem_meta.json", {"format_version": 1, "summary": summary,
                                                   "provenance": meta["provenance"]})
     if res["returncode"] != 0 or not summary_log["complete"]:
-        msg = "; ".join(status.get("messages", [])) or liggghts_error(res["log"]) or res["stderr"].strip()[-500:]
+        msg = "; ".join(status.get("messages", [])) or res["error"] or res["stderr"].strip()[-500:]
         raise DemRunError(f"LIGGGHTS particle run failed in {work}: {msg} "
                           f"(partial log written with complete = false)")
     return summary
@@ -694,3 +702,82 @@ def plot_unrolled_impacts(collisions: Path, centreline, png: Path) -> None:
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     plt.close(fig)
+
+
+# --------------------------------------------------------------------------- validation runs
+@dataclass
+class FreeParticle:
+    """A particle created at a position with a velocity (validation decks)."""
+
+    x_m: tuple[float, float, float]
+    v_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    d_m: float = 0.01
+    rho_kgpm3: float = 2300.0
+
+
+def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: float, steps: int,
+                        box_lo=(-0.1, -0.1, -0.05), box_hi=(0.1, 0.1, 0.5), plate_z_m: float | None = 0.0,
+                        plate_half_m: float = 0.05, gravity: bool = True, gas_npz: Path | None = None,
+                        drag_every: int = 1, sphericity: float = 1.0, dispersion: bool = False,
+                        contact: dict | None = None, log_start_s: float = 0.0) -> dict:
+    """Small LIGGGHTS run with the production contact model and fixes, for validation tests:
+    a few particles, an optional horizontal plate (wall mesh, segment 0) at ``plate_z_m``,
+    gravity and an optional gas field. Returns the raw events (n, 16), the status and the
+    final particle states (id, x, v) from a text dump of the last step."""
+    work_dir = Path(work_dir)
+    if work_dir.exists():
+        shutil.rmtree(work_dir)
+    (work_dir / "raw").mkdir(parents=True)
+    c = {"E_p": 2.5e10, "nu_p": 0.25, "E_w": 1.82e11, "nu_w": 0.3, "e_pp": 0.55, "e_pw": 0.5,
+         "mu_pp": 0.68, "mu_pw": 0.5, "mur_pp": 0.15, "mur_pw": 0.05}
+    c.update(contact or {})
+    lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+    h = plate_half_m
+    z = plate_z_m if plate_z_m is not None else lo[2] + 0.5 * (hi[2] - lo[2])
+    plate = np.array([[[-h, -h, z], [h, -h, z], [h, h, z]], [[-h, -h, z], [h, h, z], [-h, h, z]]])
+    if plate_z_m is None:  # far outside the particles' reach: only to satisfy the fix
+        plate = plate * 0.01 + np.array([lo[0] + 0.01 * (hi[0] - lo[0]), lo[1] + 0.01 * (hi[1] - lo[1]), 0]) \
+            + np.array([0, 0, lo[2] + 0.01 * (hi[2] - lo[2]) - plate[0, 0, 2] * 0.01])
+    _write_ascii_stl(work_dir / "plate.stl", "plate", plate)
+    write_wall_table([plate], work_dir / "walls.txt")
+    L = float(np.max(hi - lo)) * 10
+    (work_dir / "line.txt").write_text(f"1 {2 * L:.9g}\n0 0 {2 * L:.9g} {-L:.9g} 0 0 1 0 0\n")
+    rmax = max(p.d_m for p in particles) / 2
+    deck = [deck_header(lo, hi, 0.5 * rmax, dt_s, binsize_m=max(3 * rmax, float(np.max(hi - lo)) / 100)),
+            material_block(c["E_p"], c["nu_p"], c["E_w"], c["nu_w"], c["e_pp"], c["e_pw"], c["mu_pp"],
+                           c["mu_pw"], c["mur_pp"], c["mur_pw"])]
+    if plate_z_m is not None:
+        deck.append(f"fix plate all mesh/surface file plate.stl type {WALL_TYPE}")
+        deck.append("fix wall all wall/gran model hertz tangential history rolling_friction cdt mesh "
+                    "n_meshes 1 meshes plate")
+    for k, p in enumerate(particles, start=1):
+        deck.append(f"create_atoms 1 single {p.x_m[0]:.12g} {p.x_m[1]:.12g} {p.x_m[2]:.12g} units box")
+        deck.append(f"set atom {k} diameter {p.d_m:.12g} density {p.rho_kgpm3:.12g}")
+        deck.append(f"group g{k} id {k}")
+        deck.append(f"velocity g{k} set {p.v_mps[0]:.12g} {p.v_mps[1]:.12g} {p.v_mps[2]:.12g} units box")
+    if gravity:
+        deck.append(f"fix grav all gravity {G_MPS2} vector 0 0 -1")
+    if gas_npz is not None:
+        gas = load_gas_npz(Path(gas_npz))
+        write_gas_binary(gas, work_dir / "gas.bin", False)
+        deck.append(f"fix drag all gas/drag field gas.bin rho {float(gas['rho_kgpm3']):.9g} mu "
+                    f"{float(gas['mu_Pas']):.9g} sphericity {sphericity:.9g} every {drag_every} "
+                    f"dispersion {'yes' if dispersion else 'no'}")
+    deck.append("fix integr all nve/sphere")
+    deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {L:.9g} "
+                f"rmax {rmax:.9g} start {log_start_s:.9g} residence_every 10")
+    deck.append("thermo_style custom step time atoms ke\nthermo_modify lost ignore norm no")
+    deck.append(f"thermo {max(1, steps // 10)}")
+    deck.append(f"dump fin all custom {steps} final.*.txt id x y z vx vy vz")
+    deck.append(f"run {steps}")
+    res = run_deck("\n".join(deck) + "\n", work_dir)
+    ev, rows, status = collision_log.read_raw(work_dir / "raw" / "attr")
+    final = None
+    f = work_dir / f"final.{steps}.txt"
+    if f.is_file():
+        lines = f.read_text().splitlines()
+        i = lines.index(next(line for line in lines if line.startswith("ITEM: ATOMS")))
+        final = np.loadtxt(lines[i + 1:], ndmin=2)
+        final = final[np.argsort(final[:, 0])]
+    return {"events": ev, "residence": rows, "status": status, "final": final,
+            "returncode": res["returncode"], "wall_time_s": res["wall_time_s"], "log": res["log"]}

@@ -94,8 +94,9 @@ bool TriangleGrid::load(const std::string &file, double inflate, std::string &er
     const double *a = &tri[9*t], *b = a+3;
     edge_sum += std::sqrt((a[0]-b[0])*(a[0]-b[0]) + (a[1]-b[1])*(a[1]-b[1]) + (a[2]-b[2])*(a[2]-b[2]));
   }
-  // cell size: about the particle reach, not much smaller than a triangle edge
-  h = std::max(2.0*inflate, 0.5*edge_sum/ntri);
+  // cell size: about the particle reach (a cell lists only triangles within reach of it)
+  (void) edge_sum;
+  h = 2.0*inflate;
   for (int d = 0; d < 3; d++) { lo[d] = bl[d] - inflate - h; }
   for (;;) {
     double ncell = 1.0;
@@ -120,9 +121,16 @@ bool TriangleGrid::load(const std::string &file, double inflate, std::string &er
         ilo[d] = (int) std::floor((mn - lo[d])/h);
         ihi[d] = (int) std::floor((mx - lo[d])/h);
       }
+      const double *ta = &tri[9*t];
+      const double reach = inflate + 0.8660254037844387*h;  // + half the cell diagonal
       for (int i = ilo[0]; i <= ihi[0]; i++)
         for (int j = ilo[1]; j <= ihi[1]; j++)
           for (int k = ilo[2]; k <= ihi[2]; k++) {
+            // keep the triangle only if it comes within reach of the cell
+            double cc[3] = {lo[0] + (i + 0.5)*h, lo[1] + (j + 0.5)*h, lo[2] + (k + 0.5)*h}, q[3];
+            closest_point_triangle(cc, ta, ta+3, ta+6, q);
+            double dx = cc[0]-q[0], dy = cc[1]-q[1], dz = cc[2]-q[2];
+            if (dx*dx + dy*dy + dz*dz > reach*reach) continue;
             size_t c = ((size_t) i*n[1] + j)*n[2] + k;
             if (pass == 0) count[c]++;
             else items[start[c] + count[c]++] = t;

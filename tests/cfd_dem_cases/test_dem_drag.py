@@ -1,0 +1,62 @@
+"""fix gas/drag: a single particle in a uniform (still) gas reaches the Haider-Levenspiel
+terminal velocity; check against an independent force balance (predictor.drag HL
+coefficients for phi < 1, fluids.drag.Haider_Levenspiel sphere fit for phi = 1)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from cfd_dem_cases import dem
+
+pytestmark = pytest.mark.slow
+
+RHO_G, MU_G, RHO_P = 1.2, 1.81e-5, 2300.0
+
+
+def terminal(d, cd_of_re):
+    w = (RHO_P - RHO_G) * dem.G_MPS2
+    f = lambda u: 0.75 * cd_of_re(RHO_G * u * d / MU_G) * RHO_G * u * u / d - w  # noqa: E731
+    return brentq(f, 1e-6, 200.0, xtol=1e-12)
+
+
+def fall(tmp_path, d, phi, drag_every=1, t_end=6.0, dt=1e-4):
+    lo, hi = (-1.0, -1.0, -10.0), (1.0, 1.0, 100.0)
+    gas = dem.write_uniform_gas_field(tmp_path / f"gas_{phi}_{drag_every}.npz", lo, hi, (0.0, 0.0, 0.0), RHO_G, MU_G)
+    r = dem.run_validation_deck(tmp_path / f"fall_{phi}_{drag_every}", [dem.FreeParticle((0.0, 0.0, 95.0), d_m=d)],
+                                dt_s=dt, steps=int(round(t_end / dt)), box_lo=lo, box_hi=hi, plate_z_m=None,
+                                gas_npz=gas, sphericity=phi, drag_every=drag_every)
+    assert r["returncode"] == 0
+    return -r["final"][0, 6]
+
+
+@pytest.mark.parametrize("phi", [0.85, 0.63])
+def test_terminal_velocity_haider_levenspiel(tmp_path, phi):
+    from predictor.drag import drag_coefficient_hl
+
+    d = 2e-3
+    u_ref = terminal(d, lambda re: float(drag_coefficient_hl(re, phi)))
+    assert fall(tmp_path, d, phi) == pytest.approx(u_ref, rel=2e-3)
+
+
+def test_terminal_velocity_sphere_against_fluids(tmp_path):
+    """phi = 1: the sphericity form of HL (used by the fix) against fluids' HL sphere fit
+    (0.1806 / 0.6459 / 0.4251 / 6880.95): the two fits differ by 3.4 % in u_t at d = 2 mm."""
+    import fluids.drag
+    from predictor.drag import drag_coefficient_hl
+
+    d = 2e-3
+    u = fall(tmp_path, d, 1.0)
+    assert u == pytest.approx(terminal(d, lambda re: float(drag_coefficient_hl(re, 1.0))), rel=2e-3)
+    assert u == pytest.approx(terminal(d, fluids.drag.Haider_Levenspiel), rel=0.05)
+
+
+def test_drag_update_interval_keeps_terminal_velocity(tmp_path):
+    """Holding the gas force for 10 steps (N dt << relaxation time) changes nothing."""
+    from predictor.drag import drag_coefficient_hl
+
+    d, phi = 2e-3, 0.85
+    u_ref = terminal(d, lambda re: float(drag_coefficient_hl(re, phi)))
+    assert fall(tmp_path, d, phi, drag_every=10) == pytest.approx(u_ref, rel=2e-3)
