@@ -349,8 +349,16 @@ def default_stations(layout: Layout, spacing_m: float | None = None) -> np.ndarr
 
 def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, seed: int = 0,
              stations_m=None, station_spacing_m: float | None = None, breakage: bool = True,
-             progress: bool = False, psd_edges_m=None, partner_weighting: str = "number") -> OdbaResult:
-    """Run the Monte Carlo ODBA on one line (see the module docstring for the algorithm)."""
+             progress: bool = False, psd_edges_m=None, partner_weighting: str = "number",
+             fines_d_m: float | None = None) -> OdbaResult:
+    """Run the Monte Carlo ODBA on one line (see the module docstring for the algorithm).
+
+    ``fines_d_m``: fragments smaller than this go to the fines bucket (no further breakage or
+    collisions). Default: ``min_fragment_d_m``, raised to the upper edge of the lowest PSD bin
+    when that bin starts at 0 (the default fines bin below the feed range): their mass stays in
+    that bin whatever happens to them, so every PSD, ``breakage_rate`` and ``sieve_loss`` are
+    unchanged, and the cost stays bounded. Pass ``min_fragment_d_m`` to track them anyway.
+    """
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
     model: ComminutionModel = comminution_model(material)
@@ -375,6 +383,9 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     else:
         psd_edges = np.asarray(psd_edges_m, float)
     nb_bins = psd_edges.size - 1
+    if fines_d_m is None:
+        fines_d_m = max(min_frag, float(psd_edges[1])) if psd_edges[0] <= 0.0 else min_frag
+    min_frag = max(min_frag, float(fines_d_m))
     alpha_ref = float(mf.reference_solids_fraction)
     table = ResidenceTable(flow, seg_edges)
     bend_u = {int(k): float(v) for k, v in getattr(flow, "bend_inlet_u_g_mps", {}).items()}

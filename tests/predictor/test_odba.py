@@ -1,0 +1,254 @@
+"""Monte Carlo ODBA: mass balance, determinism, Monte Carlo error scaling, collision statistics."""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from predictor import odba
+from predictor.layout import parse_layout
+from predictor.machine_functions import parse_machine_functions
+from predictor.material import parse_material
+
+ALPHA_REF = 0.01
+U_G = 25.0
+
+
+def _law(coef, exp_u=0.0, exp_d=0.0, exp_theta=0.0):
+    return {"coef": coef, "exp_u": exp_u, "exp_d": exp_d, "exp_theta": exp_theta}
+
+
+def _collision(v_median, sigma, rate):
+    return {"impact_velocity": {"family": "lognormal", "params": {"median_mps": _law(v_median),
+                                                                  "sigma_ln": _law(sigma)}},
+            "waiting_time": {"family": "exponential", "params": {"rate_per_s": _law(rate)}}}
+
+
+def mf_table(cpp=1.5):
+    """Synthetic machine functions: constant laws so expected counts are known exactly."""
+    bend_wall = _collision(12.0, 0.3, 40.0)
+    if cpp is not None:
+        bend_wall["collisions_per_passage"] = _law(cpp)
+    return {"format_version": 1, "kind": "machine_functions", "provenance": {"synthetic": True},
+            "size_classes_m": [0.002, 0.01], "fitted_range": {"u_gas_mps": [10.0, 40.0]},
+            "reference_solids_fraction": ALPHA_REF,
+            "correlations": {"straight": {"wall": _collision(3.0, 0.5, 3.0), "particle": _collision(1.5, 0.6, 1.0)},
+                             "bend": {"wall": bend_wall, "particle": _collision(4.0, 0.5, 20.0)}}}
+
+
+def layout_table(straights=(10.0, 5.0), edges=(0.004, 0.006, 0.008), w=(0.5, 0.5)):
+    segs = [{"kind": "straight", "length_m": straights[0], "inclination_deg": 0.0}]
+    for L in straights[1:]:
+        segs.append({"kind": "bend", "deflection_deg": 90.0, "radius_over_D": 2.0, "plane": "horizontal"})
+        segs.append({"kind": "straight", "length_m": L})
+    return {"format_version": 1, "name": "test line", "pipe": {"diameter_m": 0.05},
+            "gas": {"superficial_velocity_mps": U_G, "pressure_Pa": 101325.0},
+            "solids": {"mass_flow_kgps": 0.5, "psd": {"edges_m": list(edges), "mass_fractions": list(w)}},
+            "segments": segs}
+
+
+def material(model="kalman", F50=600.0, tn=(2, 4, 10, 25, 50, 75), min_frag=5e-5, fatigue=0.05):
+    return parse_material({
+        "format_version": 1, "name": "test", "density_kgpm3": 2300.0, "youngs_modulus_Pa": 2.5e10,
+        "poisson_ratio": 0.25,
+        "wall": {"density_kgpm3": 7800.0, "youngs_modulus_Pa": 2.0e11, "poisson_ratio": 0.3},
+        "comminution": {"model": model,
+                        "kalman": {"strength_F50_N": F50, "strength_d_ref_m": 0.01, "strength_size_exponent": 2.0,
+                                   "strength_shape": 2.5, "equivalence": "hertz", "equivalence_prefactor": 0.3,
+                                   "fatigue_coefficient": fatigue, "fatigue_exponent": 2.0},
+                        "vogel_peukert": {"f_mat_kg_per_Jm": 0.9, "x_w_min_Jm_per_kg": 0.12},
+                        "breakage": {"t10_max": 0.4, "tn_family": list(tn), "min_fragment_d_m": min_frag}}},
+        "material.toml")
+
+
+class StubFlow:
+    """Uniform flow with the FlowSolution attributes and methods the ODBA uses."""
+
+    def __init__(self, layout, u_p=10.0, alpha_s=ALPHA_REF, u_g=U_G):
+        cl = layout.centreline()
+        self.s_m = cl.s_edges_m.astype(float)
+        self.segment_index = np.r_[np.arange(len(cl.segments)), len(cl.segments) - 1]
+        self.u_g_mps = np.full(self.s_m.size, u_g)
+        self.d_class_m = np.asarray(layout.solids.psd.mid_m)
+        self.u_p_mps = np.full((self.d_class_m.size, self.s_m.size), u_p)
+        self.alpha_s = np.full(self.s_m.size, alpha_s)
+        self.bend_inlet_u_g_mps = {i: u_g for i, g in enumerate(cl.segments) if g.kind == "bend"}
+        self._u_p, self._u_g, self._a = u_p, u_g, alpha_s
+
+    def particle_velocity(self, d_m, s_m):
+        d, _ = np.broadcast_arrays(np.asarray(d_m, float), np.asarray(s_m, float))
+        return np.full(d.shape, self._u_p)
+
+    def gas_velocity(self, s_m):
+        return np.full(np.shape(s_m), self._u_g)
+
+    def solids_fraction(self, s_m):
+        return np.full(np.shape(s_m), self._a)
+
+
+@pytest.fixture(scope="module")
+def mf():
+    return parse_machine_functions(mf_table(), "mf.json")
+
+
+@pytest.fixture(scope="module")
+def line():
+    return parse_layout(layout_table(), "line.toml")
+
+
+def test_feed_sample_reproduces_mass_fractions():
+    rng = np.random.default_rng(0)
+    edges, w = [0.002, 0.004, 0.008], [0.3, 0.7]
+    d = odba.feed_sample(rng, edges, w, 100_000)
+    mass = d ** 3
+    frac = np.array([mass[(d >= a) & (d < b)].sum() for a, b in zip(edges[:-1], edges[1:])]) / mass.sum()
+    np.testing.assert_allclose(frac, w, atol=0.003)
+    assert d.size == 100_000 and d.min() >= 0.002 and d.max() <= 0.008
+
+
+def test_mass_conserved_through_many_breakages(line, mf):
+    weak = material(F50=0.5, tn=(2, 4, 10), fatigue=0.5)
+    flow = StubFlow(line)
+    r = odba.run_odba(line, flow, mf, weak, n_particles=300, seed=3, fines_d_m=4e-4, stations_m=np.arange(0, 20, 0.5))
+    assert r.breakage_events.sum() > 5 * r.n_feed  # parents broke, then their fragments broke again
+    assert r.breakage_rate == 1.0
+    assert abs(r.mass_balance_rel_error) < 1e-12
+    np.testing.assert_allclose(r.psd_mass_kg.sum(axis=1), r.feed_mass_kg, rtol=1e-12, atol=0)
+    assert r.psd_mass_fractions[-1, 0] > 0.5  # most mass ends below the feed range
+
+
+def test_breakage_off_keeps_psd(line, mf):
+    r = odba.run_odba(line, StubFlow(line), mf, material(F50=0.5), n_particles=500, seed=1, breakage=False)
+    assert np.all(r.psd_mass_kg == r.psd_mass_kg[0])
+    assert r.breakage_rate == 0.0 and r.sieve_loss == 0.0 and r.breakage_events.sum() == 0
+    assert r.collisions_total.sum() > 0
+
+
+def test_same_seed_same_result(line, mf):
+    kw = dict(n_particles=400, stations_m=[2.0, 7.0])
+    a = odba.run_odba(line, StubFlow(line), mf, material(F50=100.0), seed=7, **kw).to_dict()
+    b = odba.run_odba(line, StubFlow(line), mf, material(F50=100.0), seed=7, **kw).to_dict()
+    c = odba.run_odba(line, StubFlow(line), mf, material(F50=100.0), seed=8, **kw).to_dict()
+    assert repr(a) == repr(b)
+    assert a["psd_mass_kg"] != c["psd_mass_kg"]
+
+
+def test_monte_carlo_error_scales_as_inverse_sqrt_n(line, mf):
+    mat = material(F50=150.0)
+    flow = StubFlow(line)
+    seeds = range(24)
+
+    def spread(n):
+        br = [odba.run_odba(line, flow, mf, mat, n_particles=n, seed=s, stations_m=[]).breakage_rate for s in seeds]
+        return np.std(br, ddof=1), np.mean(br)
+
+    s1, m1 = spread(100)
+    s16, m16 = spread(1600)
+    assert 0.05 < m16 < 0.95  # a breakage rate with room to vary
+    assert 2.5 < s1 / s16 < 6.5  # 4 expected; 24 seeds give about +-20 % on each spread
+
+
+def test_wall_collisions_in_straight_match_rate_times_residence_time(mf):
+    lay = parse_layout(layout_table(straights=(20.0,)), "straight.toml")
+    flow = StubFlow(lay, u_p=10.0)  # residence time 2 s
+    n = 4000
+    r = odba.run_odba(lay, flow, mf, material(), n_particles=n, seed=2, breakage=False,
+                      stations_m=np.arange(0.0, 20.0, 0.7))
+    expect_w = 3.0 * 2.0  # rate 3/s (straight wall law) x 2 s
+    expect_p = 1.0 * 2.0
+    assert r.collisions_wall_mean[-1] == pytest.approx(expect_w, abs=4 * np.sqrt(expect_w / n))
+    assert r.collisions_particle_mean[-1] == pytest.approx(expect_p, abs=4 * np.sqrt(expect_p / n))
+    # linear growth along the line, station by station
+    np.testing.assert_allclose(r.collisions_wall_mean, 3.0 * r.stations_m / 10.0, atol=0.1)
+    assert r.impacts_wall.sum() / n == pytest.approx(expect_w, abs=4 * np.sqrt(expect_w / n))  # number mean
+    v_mean = 3.0 * np.exp(0.5 ** 2 / 2)  # lognormal mean
+    assert np.nanmean(r.mean_impact_velocity_wall_mps[1:]) == pytest.approx(v_mean, rel=0.03)
+
+
+def test_pp_collision_rate_doubles_with_solids_fraction(mf):
+    lay = parse_layout(layout_table(straights=(20.0,)), "straight.toml")
+    kw = dict(n_particles=4000, seed=5, breakage=False, stations_m=[])
+    r1 = odba.run_odba(lay, StubFlow(lay, alpha_s=ALPHA_REF), mf, material(), **kw)
+    r2 = odba.run_odba(lay, StubFlow(lay, alpha_s=2 * ALPHA_REF), mf, material(), **kw)
+    assert r1.collisions_particle_mean[-1] == pytest.approx(2.0, rel=0.05)
+    assert r2.collisions_particle_mean[-1] / r1.collisions_particle_mean[-1] == pytest.approx(2.0, rel=0.06)
+    assert r2.collisions_wall_mean[-1] == pytest.approx(r1.collisions_wall_mean[-1], rel=0.05)
+
+
+def test_bend_wall_impacts_per_passage(line):
+    n = 4000
+    kw = dict(n_particles=n, seed=4, breakage=False)
+    mf_cpp = parse_machine_functions(mf_table(cpp=1.5), "mf.json")
+    r = odba.run_odba(line, StubFlow(line), mf_cpp, material(), **kw)
+    cl = line.centreline()
+    j0 = np.flatnonzero(np.isclose(r.stations_m, cl.s_edges_m[1]))[0]
+    j1 = np.flatnonzero(np.isclose(r.stations_m, cl.s_edges_m[2]))[0]
+    in_bend = r.collisions_wall_mean[j1] - r.collisions_wall_mean[j0]
+    assert in_bend == pytest.approx(1.5, abs=4 * np.sqrt(1.5 / n))
+    # without the per-passage law the bend uses its waiting time: rate 40/s x residence time
+    mf_wait = parse_machine_functions(mf_table(cpp=None), "mf.json")
+    r2 = odba.run_odba(line, StubFlow(line), mf_wait, material(), **kw)
+    t_bend = (cl.s_edges_m[2] - cl.s_edges_m[1]) / 10.0
+    in_bend2 = r2.collisions_wall_mean[j1] - r2.collisions_wall_mean[j0]
+    assert in_bend2 == pytest.approx(40.0 * t_bend, abs=4 * np.sqrt(40.0 * t_bend / n))
+
+
+def test_weibull_waits_keep_elapsed_time_across_segments():
+    """A Weibull renewal process split into many short segments must give the same count as
+    one long segment (elapsed time kept, residual drawn conditionally)."""
+    tab = mf_table()
+    tab["correlations"]["straight"]["wall"]["waiting_time"] = {
+        "family": "weibull", "params": {"scale_s": _law(0.3), "shape": _law(2.5)}}
+    tab["correlations"]["straight"].pop("particle")
+    tab["correlations"]["bend"].pop("particle")
+    tab["correlations"]["bend"]["wall"].pop("collisions_per_passage")
+    tab["correlations"]["bend"]["wall"]["impact_velocity"]["params"]["median_mps"] = _law(1.0)
+    mf = parse_machine_functions(tab, "mf.json")
+    one = parse_layout(layout_table(straights=(12.0,)), "one.toml")
+    # many straights in a row (the bends between them are tiny and have no wall law effect at
+    # a rate of ~0): build 6 straights with restated inclination instead
+    t = layout_table(straights=(12.0,))
+    t["segments"] = [{"kind": "straight", "length_m": 2.0, "inclination_deg": 0.0} for _ in range(6)]
+    many = parse_layout(t, "many.toml")
+    kw = dict(n_particles=6000, seed=9, breakage=False, stations_m=[])
+    r1 = odba.run_odba(one, StubFlow(one), mf, material(), **kw)
+    r6 = odba.run_odba(many, StubFlow(many), mf, material(), **kw)
+    assert r6.collisions_wall_mean[-1] == pytest.approx(r1.collisions_wall_mean[-1], rel=0.03)
+
+
+def test_residual_weibull_is_conditional():
+    tab = mf_table()
+    tab["correlations"]["straight"]["wall"]["waiting_time"] = {
+        "family": "weibull", "params": {"scale_s": _law(1.0), "shape": _law(2.0)}}
+    mf = parse_machine_functions(tab, "mf.json")
+    rng = np.random.default_rng(0)
+    n = 200_000
+    d = np.full(n, 0.005)
+    res = odba._residual_wait(rng, mf, "straight", "wall", d, 25.0, 90.0, np.full(n, 0.5), 1.0)
+    # P(T > 0.5 + x | T > 0.5) = exp(-(0.5+x)^2 + 0.25)
+    for x in (0.2, 0.6, 1.0):
+        assert np.mean(res > x) == pytest.approx(np.exp(-(0.5 + x) ** 2 + 0.25), abs=0.004)
+
+
+def test_vogel_peukert_model_runs_and_conserves_mass(line, mf):
+    mat = material(model="vogel_peukert")
+    r = odba.run_odba(line, StubFlow(line), mf, mat, n_particles=500, seed=0, fines_d_m=1e-4)
+    assert r.model == "vogel_peukert"
+    assert 0.0 < r.breakage_rate < 1.0
+    assert abs(r.mass_balance_rel_error) < 1e-12
+
+
+def test_run_odba_seeds_gives_mean_and_band(line, mf):
+    mean, ci = odba.run_odba_seeds(line, StubFlow(line), mf, material(F50=150.0), seeds=[0, 1, 2],
+                                   n_particles=300, stations_m=[])
+    assert 0.0 < mean["breakage_rate"] < 1.0 and ci["breakage_rate"] > 0.0
+    assert np.asarray(mean["outlet_mass_fractions"]).sum() == pytest.approx(1.0)
+
+
+def test_stations_frame_columns(line, mf):
+    r = odba.run_odba(line, StubFlow(line), mf, material(), n_particles=200, seed=0, station_spacing_m=2.0)
+    df = r.stations_frame()
+    assert df["s_m"].iloc[0] == 0.0 and df["s_m"].iloc[-1] == pytest.approx(line.centreline().length_m)
+    assert [c for c in df.columns if c.startswith("mass_frac_")] == ["mass_frac_0-4", "mass_frac_4-6", "mass_frac_6-8"]
+    np.testing.assert_allclose(df[[c for c in df.columns if c.startswith("mass_frac_")]].sum(axis=1), 1.0)
