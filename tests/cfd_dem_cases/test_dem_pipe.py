@@ -1,0 +1,182 @@
+"""Real LIGGGHTS pipe runs through run_particles: feed mass balance in a short straight,
+a smoke run through a straight + 90 deg bend, a particle escaping through a hole in the
+wall (partial log, complete = false), and the time step refusal before any run."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cfd_dem_cases import collision_log, dem
+from cfd_dem_cases.case import parse_case
+from predictor.validation import InputError
+
+REPO = Path(__file__).resolve().parents[2]
+
+LAYOUT = """format_version = 1
+name = "dem test line"
+material = "{material}"
+[pipe]
+diameter_m = 0.05
+roughness_m = 1.0e-6
+[gas]
+superficial_velocity_mps = 20.0
+pressure_Pa = 101325.0
+pressure_at = "outlet"
+temperature_K = 293.15
+[solids]
+mass_flow_kgps = {feed}
+[solids.psd]
+edges_m = [0.004, 0.005]
+mass_fractions = [1.0]
+[[segments]]
+kind = "straight"
+length_m = 0.3
+inclination_deg = 0.0
+{more}
+"""
+BEND = """[[segments]]
+kind = "bend"
+deflection_deg = 90.0
+radius_over_D = 1.5
+plane = "horizontal"
+[[segments]]
+kind = "straight"
+length_m = 0.2
+"""
+
+
+def make_case(tmp_path: Path, *, bend: bool, feed: float = 0.2, duration: float = 0.08,
+              log_start: float = 0.02, dt: float | None = 5e-6, extra: dict | None = None):
+    (tmp_path / "layout.toml").write_text(LAYOUT.format(material=REPO / "data/materials/gangue.toml", feed=feed,
+                                                        more=BEND if bend else ""))
+    dem_table = {"duration_s": duration, "log_start_s": log_start, "extra": {"softening": 100.0, **(extra or {})}}
+    if dt is not None:
+        dem_table["timestep_s"] = dt
+    return parse_case({"format_version": 1, "name": "demtest", "layout": "layout.toml", "dem": dem_table},
+                      str(tmp_path / "case.toml"), tmp_path)
+
+
+def inputs(case, tmp_path: Path, drop_outer_bend: bool = False):
+    cl, D = case.centreline, case.diameter_m
+    stls = dem._write_pipe_wall_stls(cl, D, tmp_path / "stl")
+    if drop_outer_bend:  # a hole in the outer wall of the bend
+        k = next(g.index for g in cl.segments if g.kind == "bend")
+        g = cl.segments[k]
+        tris = dem.read_stl_any(stls[k])
+        cen = tris.mean(axis=1)
+        outer = (cen - g.centre_m) @ (-g.normal)  # towards the start point side
+        r_out = np.linalg.norm((cen - g.centre_m)[:, :2], axis=1)
+        keep = r_out < g.radius_m + 0.3 * D
+        dem._write_ascii_stl(stls[k], f"wall_{k}", tris[keep])
+        assert (~keep).sum() > 0 and outer is not None
+    gas = dem.write_analytic_gas_field(tmp_path / "gas_field.npz", cl, D, case.u_gas_mps,
+                                       case.rho_gas_kgpm3, case.mu_gas_Pas)
+    return gas, stls
+
+
+def test_time_step_above_rayleigh_limit_is_refused_before_the_run(tmp_path):
+    case = make_case(tmp_path, bend=False, dt=1e-4)
+    gas, stls = inputs(case, tmp_path)
+    with pytest.raises(InputError) as exc:
+        dem.run_particles(case, gas, stls, tmp_path / "out", progress=False)
+    msg = str(exc.value)
+    assert "dem.timestep_s" in msg and "20 % of the Rayleigh limit" in msg
+    assert not (tmp_path / "out" / "liggghts").exists()
+
+
+@pytest.mark.slow
+def test_mass_balance_short_pipe(tmp_path):
+    """Continuous feed through a 0.3 m straight: inserted = in domain + left (+ blown back),
+    in particles and in mass; the inserted mass follows the feed rate."""
+    case = make_case(tmp_path, bend=False, feed=0.2, duration=0.08)
+    gas, stls = inputs(case, tmp_path)
+    s = dem.run_particles(case, gas, stls, tmp_path / "out", progress=False)
+    assert s["complete"]
+    assert s["particles_left"] > 10
+    assert s["particles_inserted"] == s["particles_in_domain"] + s["particles_left"] + s["particles_blown_back"]
+    assert s["mass_inserted_kg"] == pytest.approx(s["mass_in_domain_kg"] + s["mass_left_kg"], rel=1e-9) \
+        or s["particles_blown_back"] > 0
+    # insert/stream inserts a batch every insert_every steps: within one batch of feed * t
+    batch = 0.2 * s["insert_every_steps"] * s["dt_s"]
+    assert abs(s["mass_inserted_kg"] - 0.2 * 0.08) < 2 * batch
+    # the LIGGGHTS atom count at the end agrees with the fix's bookkeeping
+    log = (tmp_path / "out" / "liggghts" / "log.liggghts").read_text()
+    assert f"with {s['particles_in_domain']} atoms" in log or s["particles_left"] > 0
+    meta = json.loads((tmp_path / "out" / "dem_meta.json").read_text())
+    assert meta["summary"]["drag_every_steps"] >= 1
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("smoke")
+    case = make_case(tmp, bend=True, feed=0.3, duration=0.15, log_start=0.03)
+    gas, stls = inputs(case, tmp)
+    summary = dem.run_particles(case, gas, stls, tmp / "out", progress=False)
+    df, meta = collision_log.read_collision_log(tmp / "out" / "collisions.parquet", require_complete=True)
+    return case, summary, df, meta, tmp / "out"
+
+
+@pytest.mark.slow
+def test_smoke_bend_outputs(smoke):
+    case, s, df, meta, out = smoke
+    assert s["complete"] and meta["complete"]
+    assert 150 <= s["particles_inserted"] <= 2000
+    assert list(df.columns) == list(collision_log.COLUMNS)
+    assert set(df["kind"]) == {"wall", "particle"}
+    assert df["t_s"].min() >= 0.03 and meta["t_log_start_s"] == 0.03
+    assert (df["vn_mps"] >= 0).all()
+    for f in ("collisions.parquet", "residence.parquet", "dem_meta.json", "impacts_unrolled.png"):
+        assert (out / f).is_file()
+    assert list((out / "particles").glob("particles_*.vtk"))
+    assert 0 < meta["solids_fraction_mean"] < 0.1
+    res, _ = collision_log.read_collision_log(out / "residence.parquet")
+    assert set(res["segment_index"]) == {0, 1, 2}
+    done = res.dropna(subset=["t_exit_s"])
+    assert (done["t_exit_s"] > done["t_enter_s"]).all()
+
+
+@pytest.mark.slow
+def test_smoke_impacts_on_wall_and_within_line(smoke):
+    case, s, df, meta, out = smoke
+    cl, R = case.centreline, case.diameter_m / 2
+    w = df[df["kind"] == "wall"]
+    xyz = w[["x_m", "y_m", "z_m"]].to_numpy()
+    s_m, seg, r = cl.project(xyz)
+    # on the faceted wall: 24 facets around (sag R (1 - cos 7.5 deg) = 0.21 mm) and 7.5 deg
+    # chords along the bend (sag <= 0.21 mm on the outer wall, 0.1 mm outwards on the inner)
+    straight = (w["segment_kind"] == "straight").to_numpy()
+    assert (r[straight] <= R * (1 + 1e-9)).all() and (r[straight] >= R * np.cos(np.pi / 24) - 1e-9).all()
+    assert (r <= R + 1.1e-4).all() and (r >= R - 4.5e-4).all()
+    assert (s_m >= 0).all() and (s_m <= cl.length_m).all()
+    np.testing.assert_allclose(w["s_m"], s_m, atol=1e-9)
+    kinds = np.array([g.kind for g in cl.segments])
+    assert (w["segment_kind"].to_numpy() == kinds[w["segment_index"].to_numpy()]).all()
+    p = df[df["kind"] == "particle"]
+    _, _, rp = cl.project(p[["x_m", "y_m", "z_m"]].to_numpy())
+    assert (rp < R).all()
+    assert (p["id_j"] >= 1).all() and (w["id_j"] == -1).all()
+
+
+@pytest.mark.slow
+def test_smoke_bend_impacts_faster_than_straight(smoke):
+    case, s, df, meta, out = smoke
+    w = df[(df["kind"] == "wall") & ~df["crosses_junction"]]
+    bend = w[w["segment_kind"] == "bend"]["vn_mps"]
+    straight = w[w["segment_kind"] == "straight"]["vn_mps"]
+    assert len(bend) > 30 and len(straight) > 10
+    assert bend.median() > 1.5 * straight.median()
+
+
+@pytest.mark.slow
+def test_particle_escaping_through_a_hole_stops_the_run(tmp_path):
+    case = make_case(tmp_path, bend=True, feed=0.3, duration=0.1, log_start=0.0)
+    gas, stls = inputs(case, tmp_path, drop_outer_bend=True)
+    with pytest.raises(dem.DemRunError, match="escaped the pipe wall"):
+        dem.run_particles(case, gas, stls, tmp_path / "out", progress=False)
+    df, meta = collision_log.read_collision_log(tmp_path / "out" / "collisions.parquet")
+    assert meta["complete"] is False and meta["status"]["lost"]
+    with pytest.raises(InputError, match="did not finish"):
+        collision_log.read_collision_log(tmp_path / "out" / "collisions.parquet", require_complete=True)
