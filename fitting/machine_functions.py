@@ -265,6 +265,20 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
             g.partner_d_mean_m = float(dj.mean()) if dj.size else None
         groups.append(g)
 
+    # classes that passed through a segment kind but had no contact at all: report them too
+    seen = {(s_["segment_kind"], s_["deflection_deg"], s_["collision_kind"], s_["d_lo_m"]) for s_ in skipped}
+    seen |= {(g.segment_kind, g.deflection_deg, g.collision_kind, g.d_lo_m) for g in groups}
+    rk = pd.DataFrame({"sk": r["segment_kind"], "defl": r_defl, "cls": r_cls})[(r_cls >= 0) & (end > start)]
+    for sk, th, k in sorted(set(map(tuple, rk.drop_duplicates().to_numpy().tolist()))):
+        sk, k = int(sk), int(k)
+        th = float(th) if sk == 1 else None
+        for coll in COLLISION_KINDS:
+            key = (SEGMENT_KINDS[sk], th, coll, float(edges[k]))
+            if key not in seen:
+                skipped.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "segment_kind": SEGMENT_KINDS[sk],
+                                "deflection_deg": th, "collision_kind": coll, "d_lo_m": float(edges[k]),
+                                "d_hi_m": float(edges[k + 1]), "n_samples": 0, "n_contacts": 0,
+                                "reason": f"no {coll} contact of this class in this segment kind"})
     ratios = _velocity_ratios(log, edges, opts)
     return groups, skipped, ratios
 

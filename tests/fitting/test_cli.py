@@ -1,0 +1,132 @@
+"""Command line: bad input -> one message, exit 2, nothing written; skipped groups reported;
+same inputs + seed -> same bytes."""
+import json
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+import pytest
+
+from fitting.cli import main
+from fitting.synthetic import SyntheticCase, write_case
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory):
+    # 20 particles per class: bend particle-particle groups get fewer than 30 impacts
+    return write_case(tmp_path_factory.mktemp("small") / "c", SyntheticCase(name="small", u_gas_mps=20.0,
+                                                                           particles_per_class=20), seed=2)
+
+
+def _rewrite(src, dst_dir, meta_edit=None, drop=None):
+    dst_dir.mkdir(parents=True, exist_ok=True)
+    tab = pq.read_table(src)
+    meta = json.loads(tab.schema.metadata[b"attrition"])
+    if meta_edit:
+        meta_edit(meta)
+    if drop:
+        tab = tab.drop_columns([drop])
+    pq.write_table(tab.replace_schema_metadata({"attrition": json.dumps(meta)}), dst_dir / "collisions.parquet")
+    (dst_dir / "residence.parquet").write_bytes((src.parent / "residence.parquet").read_bytes())
+    return dst_dir / "collisions.parquet"
+
+
+def _run_bad(capsys, tmp_path, args):
+    out = tmp_path / "mf.json"
+    rc = main(["fit", *map(str, args), "--out", str(out), "--bootstrap", "20"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and err[0].startswith("fitting: error: ")
+    assert not out.exists()
+    assert not list(tmp_path.glob(".mf.json*"))
+    return err[0]
+
+
+def test_missing_column(small_log, tmp_path, capsys):
+    log = _rewrite(small_log, tmp_path / "a", drop="vn_mps")
+    assert "vn_mps" in _run_bad(capsys, tmp_path, [log])
+
+
+def test_wrong_units(small_log, tmp_path, capsys):
+    log = _rewrite(small_log, tmp_path / "a", meta_edit=lambda m: m["units"].update(vn_mps="km/h"))
+    msg = _run_bad(capsys, tmp_path, [log])
+    assert "metadata.units.vn_mps" in msg and "km/h" in msg
+
+
+def test_incomplete_log_refused(small_log, tmp_path, capsys):
+    log = _rewrite(small_log, tmp_path / "a", meta_edit=lambda m: m.update(complete=False))
+    assert "incomplete" in _run_bad(capsys, tmp_path, [log])
+
+
+def test_missing_file_and_missing_residence(small_log, tmp_path, capsys):
+    assert "does not exist" in _run_bad(capsys, tmp_path, [tmp_path / "nope.parquet"])
+    d = tmp_path / "b"
+    d.mkdir()
+    (d / "collisions.parquet").write_bytes(small_log.read_bytes())
+    assert "residence.parquet" in _run_bad(capsys, tmp_path, [d / "collisions.parquet"])
+
+
+def test_not_parquet_and_bad_classes(small_log, tmp_path, capsys):
+    bad = tmp_path / "x.parquet"
+    bad.write_text("not parquet")
+    assert "Parquet" in _run_bad(capsys, tmp_path, [bad])
+    assert "--classes" in _run_bad(capsys, tmp_path, [small_log, "--classes", "0.002,0.001"])
+
+
+def test_classes_required_when_log_has_no_edges(small_log, tmp_path, capsys):
+    def strip(m):
+        for lay in (m["case"]["layout"], m["layout"]):
+            del lay["solids"]
+    log = _rewrite(small_log, tmp_path / "a", meta_edit=strip)
+    assert "--classes" in _run_bad(capsys, tmp_path, [log])
+    out = tmp_path / "ok.json"
+    assert main(["fit", str(log), "--out", str(out), "--bootstrap", "20",
+                 "--classes", "0.0008,0.0012,0.0018,0.0027"]) == 0
+    assert json.loads(out.read_text())["size_classes_m"] == [0.0008, 0.0012, 0.0018, 0.0027]
+
+
+def test_too_few_samples_skipped_and_reported(small_log, tmp_path, capsys):
+    out = tmp_path / "mf.json"
+    assert main(["fit", str(small_log), "--out", str(out), "--bootstrap", "20"]) == 0
+    err = capsys.readouterr().err
+    doc = json.loads(out.read_text())
+    skipped = doc["skipped_groups"]
+    assert skipped and all(s["n_samples"] < 30 for s in skipped)
+    assert any(s["segment_kind"] == "bend" and s["collision_kind"] == "particle" for s in skipped)
+    assert err.count("skipped group") == len(skipped)
+    fitted_keys = {(g["segment_kind"], g["collision_kind"], g["d_lo_m"]) for g in doc["groups"]}
+    assert not fitted_keys & {(s["segment_kind"], s["collision_kind"], s["d_lo_m"]) for s in skipped}
+    assert all(g["n_samples"] >= 30 for g in doc["groups"])
+
+
+def test_deterministic_bytes_and_report(small_log, tmp_path, capsys):
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"mf{i}.json"
+        assert main(["fit", str(small_log), "--out", str(out), "--seed", "7", "--bootstrap", "30",
+                     "--deterministic"]) == 0
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+    png = tmp_path / "sheet.png"
+    assert main(["report", str(tmp_path / "mf0.json"), "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = capsys.readouterr().out
+    assert "lognormal" in table and "skipped" in table
+
+
+def test_report_of_bad_file_exits_2(tmp_path, capsys):
+    bad = tmp_path / "mf.json"
+    bad.write_text("{}")
+    assert main(["report", str(bad), "--out", str(tmp_path / "s.png")]) == 2
+    assert not (tmp_path / "s.png").exists()
+
+
+def test_entry_point_help_version_and_exit_code(tmp_path):
+    exe = [sys.executable, "-m", "fitting.cli"]
+    h = subprocess.run(exe + ["fit", "--help"], capture_output=True, text=True, check=True).stdout
+    assert "m/s" in h and "--classes" in h and "in m" in h
+    v = subprocess.run(exe + ["--version"], capture_output=True, text=True, check=True).stdout
+    assert v.startswith("fitting ")
+    r = subprocess.run(exe + ["fit", str(tmp_path / "none.parquet"), "--out", str(tmp_path / "o.json")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "does not exist" in r.stderr
