@@ -266,9 +266,10 @@ def write_slice_sources(case_dir: str | Path, slice_forces_on_gas_N: np.ndarray 
                 "vectorSemiImplicitSourceCoeffs": {
                     "timeStart": 0, "duration": 1e9, "selectionMode": "cellZone",
                     "cellZone": f"slice_{i:03d}", "volumeMode": "absolute",
-                    "injectionRateSuSp": {"U": (su, 0.0)}}}
+                    "injectionRateSuSp": {"U": [np.array(su), 0.0]}}}  # U ((Su) Sp)
     with f:
         f["dummy"] = 0  # foamlib needs one entry to create the file
+        f["FoamFile", "location"] = '"constant"'
         for k, v in entries.items():
             f[k] = v
         del f["dummy"]
@@ -334,6 +335,8 @@ def _run_solver(case: Case, case_dir: Path, start_iter: int, end_iter: int, prog
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
         logf.close()
         if bar is not None:
             bar.close()
@@ -452,6 +455,12 @@ def export_gas_field(case: Case, case_dir: str | Path, npz_path: str | Path, res
     np.savez(tmp, **arrays)
     os.replace(tmp, npz_path)
     return arrays
+
+
+def load_gas_arrays(npz_path: str | Path) -> dict:
+    """All arrays of a gas_field.npz as a dict (file closed again)."""
+    with np.load(npz_path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
 
 
 class GasField:

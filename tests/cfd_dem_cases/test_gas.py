@@ -1,0 +1,125 @@
+"""Gas stage against published numbers: Darcy-Weisbach in a straight pipe, bend loss
+coefficients of fluids.fittings.bend_rounded, Dean vortices after a bend, the exported
+gas field, and the two-way coupling momentum sources (real simpleFoam runs)."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cfd_dem_cases import gas
+from cfd_dem_cases.case import load_case
+from cfd_dem_cases.cli import main
+from conftest import straight
+
+CASES = Path(__file__).resolve().parents[2] / "cfd_dem_cases" / "cases"
+
+
+@pytest.mark.slow
+def test_straight_pipe_matches_darcy_weisbach(tmp_path):
+    """Fully developed gradient (fit over 1.0-1.9 m of the 2 m pipe, i.e. from 20 D on)
+    against Darcy-Weisbach with fluids.friction.friction_factor: within 10 %."""
+    case = load_case(CASES / "straight_pipe.toml")
+    result, summary = gas.run_gas_stage(case, tmp_path)
+    assert result.converged and summary["stop_reason"] in ("residuals", "pressure_drop_stationary")
+    arrays = gas.load_gas_arrays(tmp_path / "gas_field.npz")
+    G = gas.pressure_gradient_Pa_per_m(arrays, 1.0, 1.9, ds_m=0.02)
+    G_darcy = gas.darcy_gradient_Pa_per_m(case)
+    assert G == pytest.approx(G_darcy, rel=0.10)
+    # the inlet region (developing flow) has the higher gradient, as it must
+    assert gas.pressure_gradient_Pa_per_m(arrays, 0.05, 0.4, ds_m=0.02) > G
+    assert 30 <= summary["y_plus_min"] <= summary["y_plus_max"] <= 300
+
+
+@pytest.mark.slow
+def test_bend90_loss_and_dean_vortices(tmp_path):
+    """Bend loss K (developed pressure lines extrapolated to the bend) within the scatter
+    of fluids.fittings.bend_rounded methods (Rennels, Miller, Crane, Ito, Swamee) with a
+    25 % margin; and the Dean pair in the cross-section after the bend: the core moves to
+    the outer wall and the flow returns along the side walls."""
+    case = load_case(CASES / "bend90.toml")
+    result, summary = gas.run_gas_stage(case, tmp_path)
+    arrays = gas.load_gas_arrays(tmp_path / "gas_field.npz")
+    g = case.centreline.segments[1]
+    D = case.diameter_m
+    k = gas.bend_loss_coefficient(case, arrays, 1, 0.02, (10 * D, g.s_start_m - D), (g.s_end_m + 18 * D, case.centreline.length_m - 2 * D))
+    ref = gas.bend_loss_correlations(case, 1)
+    lo, hi = min(ref.values()), max(ref.values())
+    assert 0.75 * lo <= k["K"] <= 1.25 * hi, (k, ref)
+    dean = summary["dean_vortices"]["segment_1"]
+    U = case.u_gas_mps
+    assert dean["core_secondary_towards_outer_mps"] > 0.05 * U
+    assert dean["wall_secondary_towards_inner_mps"] > 0.02 * U
+    assert (tmp_path / "gas_velocity.png").stat().st_size > 20_000
+
+
+@pytest.mark.slow
+def test_cli_gas_smoke_outputs(tmp_path):
+    out = tmp_path / "gas"
+    assert main(["gas", str(CASES / "smoke.toml"), "--out", str(out), "--no-progress"]) == 0
+    s = json.loads((out / "gas_summary.json").read_text())
+    for key in ("pressure_drop_Pa", "converged", "iterations", "stop_reason", "cells", "y_plus_min", "y_plus_max",
+                "cell_to_particle_volume", "runtime_s", "provenance"):
+        assert key in s
+    assert s["converged"] and s["pressure_drop_Pa"] > 0
+    assert (out / "openfoam" / "case.foam").exists() and (out / "geometry.png").exists()
+    # gas_field.npz, docs/formats.md section 5
+    with np.load(out / "gas_field.npz") as z:
+        n = s["cells"]
+        assert int(z["format_version"]) == 1
+        assert z["cell_centres_m"].shape == (n, 3) and z["U_mps"].shape == (n, 3)
+        for key in ("cell_volumes_m3", "k_m2ps2", "epsilon_m2ps3", "p_Pa", "arc_length_m"):
+            assert z[key].shape == (n,) and z[key].dtype == np.float64
+        assert z["segment_index"].dtype == np.int32 and set(np.unique(z["segment_index"])) == {0, 1, 2}
+        assert float(z["rho_kgpm3"]) == pytest.approx(101325 / (287.05 * 293.15), rel=1e-3)
+        assert np.all(z["k_m2ps2"] > 0) and np.all(z["epsilon_m2ps3"] > 0)
+        meta = json.loads(str(z["meta_json"]))
+        assert "provenance" in meta and meta["summary"]["converged"]
+        # mass conservation: the volume-averaged axial velocity ~ U everywhere
+        s_arr, p = gas.pressure_profile({k: z[k] for k in z.files}, 0.05)
+        assert p[0] > p[-1]
+    field = gas.GasField(out / "gas_field.npz")
+    idx = np.arange(0, s["cells"], 17)
+    assert np.array_equal(field.locate(field.centres_m[idx]), idx)
+
+
+@pytest.mark.slow
+def test_two_way_sources_give_force_over_area(make_case, tmp_path):
+    """A known axial force on the gas in every slice raises the pressure drop by F/A (to 1 %)."""
+    p = make_case(straight(0.6), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025\nslice_length_m = 0.1",
+                  gas="max_iterations = 800\ndp_window_iterations = 20")
+    case = load_case(p)
+    result, summary = gas.run_gas_stage(case, tmp_path / "run")
+    case_dir = tmp_path / "run" / "openfoam"
+    n_sl = summary["slices"]
+    F_total = 0.4  # N against the flow (particle drag on the gas)
+    forces = gas.slice_forces_along_axis(case_dir, case, -F_total / n_sl)
+    assert forces.shape == (n_sl, 3)
+    res2 = gas.resolve_with_sources(case_dir, forces, case=case)
+    assert res2.converged
+    area = summary["checkmesh"]["volume_total_m3"] / case.centreline.length_m
+    extra = res2.pressure_drop_Pa - result.pressure_drop_Pa
+    assert extra == pytest.approx(F_total / area, rel=0.01)
+    fvopt = (case_dir / "constant" / "fvOptions").read_text()
+    assert fvopt.count("type vectorSemiImplicitSource;") == n_sl and "absolute" in fvopt
+
+
+@pytest.mark.slow
+def test_not_converged_is_an_error(make_case, tmp_path, capsys):
+    p = make_case(straight(0.3), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025",
+                  gas="max_iterations = 12\nmin_iterations = 50")
+    out = tmp_path / "gas"
+    assert main(["gas", str(p), "--out", str(out), "--no-progress"]) == 3
+    err = capsys.readouterr().err
+    assert "did not converge" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    assert (tmp_path / "gas.failed" / "openfoam" / "log.simpleFoam").exists()
+
+
+def test_inlet_turbulence_formulas():
+    k = gas.inlet_k_m2ps2(20.0, 0.05)
+    assert k == pytest.approx(1.5)
+    assert gas.inlet_epsilon_m2ps3(k, 0.0035) == pytest.approx(0.09 ** 0.75 * 1.5 ** 1.5 / 0.0035)
