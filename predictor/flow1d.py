@@ -521,15 +521,17 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
                         "raise the gas velocity or lower the solids flow")
     if not ok:
         raise FlowError(f"the flow solver failed in segment {c['seg']}: {msg}")
-    if m and np.min(Y[1:]) < 2.0 * U_STALL_MPS:
-        j = int(np.argmax(np.min(Y[1:], axis=0) < 2.0 * U_STALL_MPS))
-        k = int(np.argmin(Y[1:, j]))
+    carried = np.asarray(c["Gi"]) > 0  # classes without mass are probes: they may stall
+    if m and np.any(carried) and np.min(Y[1:][carried]) < 2.0 * U_STALL_MPS:
+        Yc = np.where(carried[:, None], Y[1:], np.inf)
+        j = int(np.argmax(np.min(Yc, axis=0) < 2.0 * U_STALL_MPS))
+        k = int(np.argmin(Yc[:, j]))
         raise FlowError(
             f"particles of {d[k] * 1e3:.3g} mm stall {sl[j]:.2f} m into segment {c['seg']} "
             f"(inclination {math.degrees(math.asin(max(-1, min(1, sin_t)))):.0f} deg): the gas cannot carry them; "
             "raise the gas velocity or lower the solids flow")
     P = P0 - Y[0]
-    U = Y[1:] if m else np.empty((0, len(sl)))
+    U = np.maximum(Y[1:], U_STALL_MPS) if m else np.empty((0, len(sl)))
     return P, U, sl
 
 
