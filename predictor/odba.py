@@ -179,7 +179,7 @@ class ResidenceTable:
 # --------------------------------------------------------------------------- population
 _FIELDS_F = ("d", "m", "cnt", "s", "tc", "tb", "tw", "tp", "lw", "lp", "cw", "cp")
 _FIELDS_I = ("row", "wl")
-_FIELDS_B = ("alive", "fines", "nb")
+_FIELDS_B = ("alive", "nb")
 
 
 class _Population:
@@ -393,11 +393,30 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     # ---- feed
     d0 = feed_sample(rng, feed_edges, layout.solids.psd.mass_fractions, n_particles)
     n0 = d0.size
-    pop = _Population(4 * n0)
-    idx = pop.add(n0, d=d0, m=sphere_mass_kg(d0, rho), cnt=1.0, alive=True, nb=True,
-                  fines=d0 < min_frag, row=table.row(d0))
-    pop.st[idx] = model.initial_state(rng, d0)
-    feed_mass = float(np.sum(pop.m[:n0]))
+    m0 = sphere_mass_kg(d0, rho)
+    feed_mass = float(np.sum(m0))
+    # fines bucket: static from their birth on, so kept as running sums, not as entities
+    fines_acc = {"psd": np.zeros(nb_bins), "n": 0.0, "ent": 0, "cw": 0.0, "cp": 0.0, "mass": 0.0,
+                 "nb": 0.0, "below": 0.0}
+
+    def add_fines(d, mass, cnt, cw, cp, nb):
+        b = np.clip(np.searchsorted(psd_edges, d, side="right") - 1, 0, nb_bins - 1)
+        fines_acc["psd"] += np.bincount(b, weights=mass, minlength=nb_bins)
+        fines_acc["n"] += float(cnt.sum())
+        fines_acc["ent"] += int(d.size)
+        fines_acc["cw"] += float((mass * cw).sum())
+        fines_acc["cp"] += float((mass * cp).sum())
+        fines_acc["mass"] += float(mass.sum())
+        fines_acc["nb"] += float(mass[nb].sum())
+        fines_acc["below"] += float(mass[d < feed_edges[0]].sum())
+
+    f0 = d0 < min_frag
+    if f0.any():
+        add_fines(d0[f0], m0[f0], np.ones(f0.sum()), np.zeros(f0.sum()), np.zeros(f0.sum()), np.ones(f0.sum(), bool))
+    d0t = d0[~f0]
+    pop = _Population(4 * d0t.size)
+    idx = pop.add(d0t.size, d=d0t, m=m0[~f0], cnt=1.0, alive=True, nb=True, row=table.row(d0t))
+    pop.st[idx] = model.initial_state(rng, d0t)
 
     S = stations.size
     psd = np.zeros((S, nb_bins))
@@ -417,12 +436,12 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         al = pop.alive[:n]
         d, mass = pop.d[:n][al], (pop.m[:n] * pop.cnt[:n])[al]
         b = np.clip(np.searchsorted(psd_edges, d, side="right") - 1, 0, nb_bins - 1)
-        psd[j] = np.bincount(b, weights=mass, minlength=nb_bins)
-        n_part[j] = pop.cnt[:n][al].sum()
-        n_ent[j] = al.sum()
-        tot = mass.sum()
-        cw_mean[j] = (mass * pop.cw[:n][al]).sum() / tot
-        cp_mean[j] = (mass * pop.cp[:n][al]).sum() / tot
+        psd[j] = np.bincount(b, weights=mass, minlength=nb_bins) + fines_acc["psd"]
+        n_part[j] = pop.cnt[:n][al].sum() + fines_acc["n"]
+        n_ent[j] = al.sum() + fines_acc["ent"]
+        tot = mass.sum() + fines_acc["mass"]
+        cw_mean[j] = ((mass * pop.cw[:n][al]).sum() + fines_acc["cw"]) / tot
+        cp_mean[j] = ((mass * pop.cp[:n][al]).sum() + fines_acc["cp"]) / tot
         imp[j], vsum[j] = acc["imp"], acc["vsum"]
         ev_count[j], br_count[j] = acc["ev"], acc["br"]
         st_seg[j] = seg
@@ -431,6 +450,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     record(0, 0)
     j_station = 1
     total_events = 0
+    total_rounds = 0
     chunks_iter = range(nseg)
     if progress:
         from tqdm import tqdm
@@ -489,7 +509,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             if pop.n > 0 and (pop.n - np.count_nonzero(pop.alive[:pop.n])) > 0.3 * pop.n:
                 pop.compact()
             n = pop.n
-            act = np.flatnonzero(pop.alive[:n] & ~pop.fines[:n])
+            act = np.flatnonzero(pop.alive[:n])
             first = ci == 0
             if act.size:
                 s_here = np.full(act.size, a_chunk)
@@ -522,6 +542,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             a = act
             while a.size:
                 rounds += 1
+                total_rounds += 1
                 if rounds > _MAX_ROUNDS:
                     raise RuntimeError("ODBA: too many collision rounds in one chunk")
                 s = pop.s[a]
@@ -602,14 +623,19 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 fd = fr.d_m
                 s_f = se[ib][fr.parent_index]
                 fines = fd < min_frag
+                m_f = pop.m[pe] * fr.mass_fraction
+                c_f = pop.cnt[pe] * fr.multiplicity
+                if fines.any():
+                    add_fines(fd[fines], m_f[fines] * c_f[fines], c_f[fines], pop.cw[pe[fines]], pop.cp[pe[fines]],
+                              np.zeros(int(fines.sum()), bool))
+                tr = ~fines
+                pe, fd, s_f = pe[tr], fd[tr], s_f[tr]
                 rows_f = table.row(fd)
                 tc_f = table.tau(rows_f, k, s_f)
-                new = pop.add(nf, d=fd, m=pop.m[pe] * fr.mass_fraction, cnt=pop.cnt[pe] * fr.multiplicity,
-                              s=s_f, tc=tc_f, lw=tc_f, lp=tc_f, cw=pop.cw[pe], cp=pop.cp[pe],
-                              row=rows_f, alive=True, fines=fines, nb=False)
+                live = pop.add(fd.size, d=fd, m=m_f[tr], cnt=c_f[tr], s=s_f, tc=tc_f, lw=tc_f, lp=tc_f,
+                               cw=pop.cw[pe], cp=pop.cp[pe], row=rows_f, alive=True, nb=False)
                 pop.alive[par] = False
-                pop.st[new] = model.initial_state(rng, fd)
-                live = new[~fines]
+                pop.st[live] = model.initial_state(rng, fd)
                 if live.size:
                     sl = pop.s[live]
                     pop.tb[live] = table.tau(pop.row[live], k, np.full(live.size, b))
@@ -626,9 +652,9 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     n = pop.n
     al = pop.alive[:n]
     mass_all = (pop.m[:n] * pop.cnt[:n])[al]
-    out_mass = float(mass_all.sum())
-    never = float(mass_all[pop.nb[:n][al]].sum())
-    below = float(mass_all[pop.d[:n][al] < feed_edges[0]].sum())
+    out_mass = float(mass_all.sum()) + fines_acc["mass"]
+    never = float(mass_all[pop.nb[:n][al]].sum()) + fines_acc["nb"]
+    below = float(mass_all[pop.d[:n][al] < feed_edges[0]].sum()) + fines_acc["below"]
     runtime = time.perf_counter() - t_start
     return OdbaResult(
         stations_m=stations, station_segment=st_seg, psd_edges_m=psd_edges, psd_mass_kg=psd,
@@ -643,7 +669,8 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         model=model.name if breakage else "off",
         perf={"runtime_s": runtime, "collision_events": int(total_events),
               "events_per_s": total_events / runtime if runtime > 0 else float("nan"),
-              "entities_final": int(al.sum())},
+              "entities_final": int(al.sum()) + fines_acc["ent"], "entities_tracked_final": int(al.sum()),
+              "rounds": int(total_rounds)},
     )
 
 
