@@ -65,7 +65,7 @@ def material(model="kalman", F50=600.0, tn=(2, 4, 10, 25, 50, 75), min_frag=5e-5
 class StubFlow:
     """Uniform flow with the FlowSolution attributes and methods the ODBA uses."""
 
-    def __init__(self, layout, u_p=10.0, alpha_s=ALPHA_REF, u_g=U_G):
+    def __init__(self, layout, u_p=10.0, alpha_s=ALPHA_REF, u_g=U_G, u_p_of_s=None):
         cl = layout.centreline()
         self.s_m = cl.s_edges_m.astype(float)
         self.segment_index = np.r_[np.arange(len(cl.segments)), len(cl.segments) - 1]
@@ -75,9 +75,12 @@ class StubFlow:
         self.alpha_s = np.full(self.s_m.size, alpha_s)
         self.bend_inlet_u_g_mps = {i: u_g for i, g in enumerate(cl.segments) if g.kind == "bend"}
         self._u_p, self._u_g, self._a = u_p, u_g, alpha_s
+        self._u_p_of_s = u_p_of_s
 
     def particle_velocity(self, d_m, s_m):
-        d, _ = np.broadcast_arrays(np.asarray(d_m, float), np.asarray(s_m, float))
+        d, s = np.broadcast_arrays(np.asarray(d_m, float), np.asarray(s_m, float))
+        if self._u_p_of_s is not None:
+            return self._u_p_of_s(s)
         return np.full(d.shape, self._u_p)
 
     def gas_velocity(self, s_m):
@@ -135,7 +138,7 @@ def test_same_seed_same_result(line, mf):
 
 
 def test_monte_carlo_error_scales_as_inverse_sqrt_n(line, mf):
-    mat = material(F50=150.0)
+    mat = material(F50=1500.0)  # breakage rate about 0.15
     flow = StubFlow(line)
     seeds = range(24)
 
@@ -164,6 +167,18 @@ def test_wall_collisions_in_straight_match_rate_times_residence_time(mf):
     assert r.impacts_wall.sum() / n == pytest.approx(expect_w, abs=4 * np.sqrt(expect_w / n))  # number mean
     v_mean = 3.0 * np.exp(0.5 ** 2 / 2)  # lognormal mean
     assert np.nanmean(r.mean_impact_velocity_wall_mps[1:]) == pytest.approx(v_mean, rel=0.03)
+
+
+def test_collision_positions_follow_residence_time_in_accelerating_flow(mf):
+    """u_p = 5 + s m/s: residence time to s is ln((5 + s)/5); wall collisions per particle up to
+    station s must be rate x that time (checks the time <-> position tables)."""
+    lay = parse_layout(layout_table(straights=(20.0,)), "straight.toml")
+    flow = StubFlow(lay, u_p_of_s=lambda s: 5.0 + s)
+    n = 4000
+    st = np.array([1.0, 3.0, 8.0, 14.0])
+    r = odba.run_odba(lay, flow, mf, material(), n_particles=n, seed=11, breakage=False, stations_m=st)
+    t = np.log((5.0 + r.stations_m) / 5.0)
+    np.testing.assert_allclose(r.collisions_wall_mean, 3.0 * t, atol=4 * np.sqrt(3.0 * t.max() / n) + 1e-3)
 
 
 def test_pp_collision_rate_doubles_with_solids_fraction(mf):
