@@ -97,14 +97,18 @@ def test_mass_balance_short_pipe(tmp_path):
     assert s["complete"]
     assert s["particles_left"] > 10
     assert s["particles_inserted"] == s["particles_in_domain"] + s["particles_left"] + s["particles_blown_back"]
-    assert s["mass_inserted_kg"] == pytest.approx(s["mass_in_domain_kg"] + s["mass_left_kg"], rel=1e-9) \
-        or s["particles_blown_back"] > 0
+    m_back = s["mass_inserted_kg"] - s["mass_in_domain_kg"] - s["mass_left_kg"]
+    assert m_back == pytest.approx(0.0, abs=1e-12) if s["particles_blown_back"] == 0 else m_back > 0
     # insert/stream inserts a batch every insert_every steps: within one batch of feed * t
     batch = 0.2 * s["insert_every_steps"] * s["dt_s"]
     assert abs(s["mass_inserted_kg"] - 0.2 * 0.08) < 2 * batch
     # the LIGGGHTS atom count at the end agrees with the fix's bookkeeping
+    # (particles past the outlet count as left at once; the box deletes them a few steps later)
+    import re
+
     log = (tmp_path / "out" / "liggghts" / "log.liggghts").read_text()
-    assert f"with {s['particles_in_domain']} atoms" in log or s["particles_left"] > 0
+    n_atoms = int(re.findall(r"Loop time of .* with (\d+) atoms", log)[-1])
+    assert s["particles_in_domain"] <= n_atoms <= s["particles_in_domain"] + 5
     meta = json.loads((tmp_path / "out" / "dem_meta.json").read_text())
     assert meta["summary"]["drag_every_steps"] >= 1
 
