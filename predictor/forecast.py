@@ -136,7 +136,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
         "material": material.name,
         "machine_functions": {"file": Path(mf.source).name, "synthetic": mf.synthetic,
                               "out_of_range": msgs},
-        "regime": [c.to_dict() for c in checks],
+        "regime": [{"name": c.name, "ok": bool(c.ok), "value": float(c.value), "limit": float(c.limit), "message": c.message} for c in checks],
         "settings": {"n_particles": n_particles, "seeds": seeds, "breakage": breakage,
                      "comminution_model": material.comminution.model,
                      "solids_friction_factor": solids_friction_factor},
