@@ -1,0 +1,87 @@
+"""The predictor CLI end to end: outputs, determinism, bad input, strict range checks."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from predictor.cli import main
+
+ARGS = ["--particles", "400", "--seeds", "3", "--quiet"]
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_run_writes_outputs(repo, tmp_path, capsys):
+    out = tmp_path / "demo"
+    code, so, se = run(["run", str(repo / "examples/demo_elbow.toml"), "--out", str(out), *ARGS], capsys)
+    assert code == 0, se
+    s = json.loads((out / "summary.json").read_text())
+    assert s["format_version"] == 1
+    r = s["result"]
+    assert 0.0 <= r["breakage_rate"]["mean"] <= 1.0
+    assert r["pressure_drop_Pa"] > 0
+    assert sum(r["outlet_psd"]["mass_fractions_mean"]) == pytest.approx(1.0, abs=1e-9)
+    assert s["machine_functions"]["synthetic"] is True
+    prov = s["provenance"]
+    assert set(prov["inputs_sha256"]) == {"layout", "material", "machine_functions"}
+    assert prov["seed"] == [0, 1, 2] and "liggghts" in prov["versions"]
+    assert (out / "stations.parquet").stat().st_size > 0 and (out / "report.png").stat().st_size > 0
+    assert "illustrative" in se
+
+
+def test_same_seed_same_bytes(repo, tmp_path, capsys):
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"r{k}"
+        assert run(["run", str(repo / "examples/demo_elbow.toml"), "--out", str(out), *ARGS], capsys)[0] == 0
+        outs.append(out)
+    assert (outs[0] / "stations.parquet").read_bytes() == (outs[1] / "stations.parquet").read_bytes()
+    a, b = (json.loads((o / "summary.json").read_text()) for o in outs)
+    for s in (a, b):
+        s.pop("cost")
+        s["provenance"].pop("created_utc")
+    assert a == b
+
+
+def test_bad_layout_exit_2_and_nothing_written(repo, tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    text = (repo / "examples/demo_elbow.toml").read_text().replace("radius_over_D = 1.5", "radius_over_D = 0.5")
+    bad.write_text(text.replace('"../data/', f'"{repo}/data/'))
+    out = tmp_path / "out"
+    code, so, se = run(["run", str(bad), "--out", str(out), *ARGS], capsys)
+    assert code == 2
+    assert "bad.toml" in se and "segments[1].radius_over_D" in se and "[1, 1000]" in se
+    assert not out.exists()
+    assert not any(p.name.startswith(".out") for p in tmp_path.iterdir())
+
+
+def test_strict_refuses_outside_fitted_range(repo, tmp_path, capsys):
+    lay = tmp_path / "fast.toml"
+    text = (repo / "examples/demo_elbow.toml").read_text().replace("superficial_velocity_mps = 25.0",
+                                                                 "superficial_velocity_mps = 45.0")
+    lay.write_text(text.replace('"../data/', f'"{repo}/data/'))
+    code, so, se = run(["run", str(lay), "--out", str(tmp_path / "o"), "--strict", *ARGS], capsys)
+    assert code == 2 and "fitted range" in se and "u_gas_mps" in se
+    code, so, se = run(["run", str(lay), "--out", str(tmp_path / "o2"), *ARGS], capsys)
+    assert code == 0 and "warning" in se and "outside the fitted range" in se
+
+
+def test_check_subcommand(repo, capsys):
+    code, so, se = run(["check", str(repo / "examples/demo_elbow.toml")], capsys)
+    assert code == 0 and "ok" in so
+
+
+def test_console_script_version_and_help(repo):
+    exe = repo / ".venv/bin/predictor"
+    res = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
+    assert res.returncode == 0 and res.stdout.startswith("predictor ")
+    res = subprocess.run([str(exe), "run", "--help"], capture_output=True, text=True)
+    assert "m/s" in res.stdout and "Pa" in res.stdout
