@@ -170,7 +170,10 @@ def ks_distance(family: str, params: dict, x: np.ndarray, event: np.ndarray | No
     sample) or the Kaplan-Meier estimate (censored sample)."""
     dist = frozen(family, params)
     if event is None:
-        return float(stats.kstest(x, dist.cdf).statistic)
+        f = dist.cdf(np.sort(x))
+        n = f.size
+        i = np.arange(1, n + 1)
+        return float(max((i / n - f).max(), (f - (i - 1) / n).max()))
     order = np.argsort(x, kind="stable")
     xs, es = x[order], event[order]
     n = xs.size
@@ -215,6 +218,21 @@ def fit_candidates(x: np.ndarray, event: np.ndarray | None = None) -> dict[str, 
 
 
 # --------------------------------------------------------------------------- bootstrap
+BOOT_MAX_N = 20_000
+
+
+def _m_of_n(n: int) -> tuple[int, float]:
+    """Resample size m and the factor sqrt(m/n) that rescales replicate deviations: samples
+    larger than BOOT_MAX_N use an m-out-of-n bootstrap (valid for the smooth, root-n
+    estimators here; keeps a 1e6-row fit fast)."""
+    m = min(n, BOOT_MAX_N)
+    return m, float(np.sqrt(m / n))
+
+
+def _rescale(reps: np.ndarray, centre: np.ndarray, f: float) -> np.ndarray:
+    return reps if f == 1.0 else centre + (reps - centre) * f
+
+
 def _chunks(n: int, n_boot: int, max_elems: int = 4_000_000):
     per = max(1, min(n_boot, max_elems // max(n, 1)))
     done = 0
@@ -227,7 +245,7 @@ def _chunks(n: int, n_boot: int, max_elems: int = 4_000_000):
 def bootstrap_family(rng: np.random.Generator, family: str, x: np.ndarray, event: np.ndarray | None,
                      n_boot: int, point: dict | None = None) -> np.ndarray:
     """(n_boot, n_params) bootstrap replicates of the MLE, resampling the sample with
-    replacement. The censored gamma (no vectorised estimator) uses 40 m-out-of-n resamples
+    replacement (m-out-of-n above BOOT_MAX_N, see ``_m_of_n``). The censored gamma (no vectorised estimator) uses 40 m-out-of-n resamples
     (m <= 1000), rescales their log-parameter covariance by m/n and draws the ``n_boot``
     replicates from that normal approximation."""
     n = x.size
@@ -246,33 +264,40 @@ def bootstrap_family(rng: np.random.Generator, family: str, x: np.ndarray, event
         lr = np.log(np.array(reps)) - np.log(centre)
         cov = np.cov(lr.T) * (m / n)
         return centre * np.exp(rng.multivariate_normal(np.zeros(2), cov, size=n_boot))
+    m, f = _m_of_n(n)
     out = []
-    for m in _chunks(n, n_boot):
-        idx = rng.integers(0, n, size=(m, n))
+    for b in _chunks(m, n_boot):
+        idx = rng.integers(0, n, size=(b, m), dtype=np.int32 if n < 2 ** 31 else np.int64)
         ev = None if event is None else event[idx]
         if ev is not None and family == "gamma":
             ev = None  # all observed (checked above)
         out.append(fit_rows(family, x[idx], ev))
-    return np.concatenate(out, axis=0)
+    reps = np.concatenate(out, axis=0)
+    if f != 1.0:
+        centre = fit_rows(family, x[None, :], None if event is None or family == "gamma" else event[None, :])[0]
+        reps = _rescale(reps, centre, f)
+    return reps
 
 
 def bootstrap_ratio(rng: np.random.Generator, num: np.ndarray, den: np.ndarray, n_boot: int) -> np.ndarray:
     """Bootstrap of sum(num)/sum(den) resampling the (num, den) pairs (e.g. passages)."""
     n = num.size
+    m, f = _m_of_n(n)
     out = []
-    for m in _chunks(n, n_boot):
-        idx = rng.integers(0, n, size=(m, n))
+    for b in _chunks(m, n_boot):
+        idx = rng.integers(0, n, size=(b, m), dtype=np.int32)
         out.append(num[idx].sum(axis=1) / den[idx].sum(axis=1))
-    return np.concatenate(out)
+    return _rescale(np.concatenate(out), num.sum() / den.sum(), f)
 
 
 def bootstrap_mean(rng: np.random.Generator, x: np.ndarray, n_boot: int) -> np.ndarray:
     n = x.size
+    m, f = _m_of_n(n)
     out = []
-    for m in _chunks(n, n_boot):
-        idx = rng.integers(0, n, size=(m, n))
+    for b in _chunks(m, n_boot):
+        idx = rng.integers(0, n, size=(b, m), dtype=np.int32)
         out.append(x[idx].mean(axis=1))
-    return np.concatenate(out)
+    return _rescale(np.concatenate(out), x.mean(), f)
 
 
 def ci95(reps: np.ndarray) -> list[float]:

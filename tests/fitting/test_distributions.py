@@ -93,3 +93,14 @@ def test_ks_of_kaplan_meier_small_for_true_law():
     ks = dist.ks_distance("exponential", {"rate_per_s": 20.0}, t, e)
     ks_wrong = dist.ks_distance("exponential", {"rate_per_s": 30.0}, t, e)
     assert ks < 0.03 < ks_wrong
+
+
+def test_m_out_of_n_bootstrap_matches_analytic_standard_error():
+    # n above BOOT_MAX_N: the rescaled m-out-of-n replicates must give se(mu_ln) = sigma / sqrt(n)
+    n = 4 * dist.BOOT_MAX_N
+    x = np.exp(0.3 + 0.5 * np.random.default_rng(9).standard_normal(n))
+    reps = dist.bootstrap_family(np.random.default_rng(10), "lognormal", x, None, 400)
+    se = np.log(reps[:, 0]).std()
+    assert se == pytest.approx(0.5 / np.sqrt(n), rel=0.15)
+    se_sigma = reps[:, 1].std()
+    assert se_sigma == pytest.approx(0.5 / np.sqrt(2 * n), rel=0.15)

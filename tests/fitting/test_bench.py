@@ -1,0 +1,11 @@
+"""The benchmark function writes its result file (no timing asserted)."""
+import json
+
+from fitting.bench import run
+
+
+def test_bench_writes_result(tmp_path):
+    r = run(tmp_path, rows=20_000, n_boot=20)
+    doc = json.loads((tmp_path / "fitting.json").read_text())
+    assert doc["rows"] == r["rows"] and 10_000 < doc["rows"] < 40_000
+    assert doc["groups"] > 0 and doc["tracemalloc_peak_MB"] > 0 and doc["max_rss_MB"] > 0
