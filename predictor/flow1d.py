@@ -210,7 +210,7 @@ def solve_flow(layout: Layout, material, *, bend_velocity_ratio: Callable | None
                solids_friction_factor: float = 1.0, d_class_m=None, max_step_m: float | None = None,
                voidage_exponent: float = 2.65, inlet_particle_velocity_ratio: float = 0.1,
                max_inlet_solids_fraction: float = 0.2, bend_loss_method: str = "Rennels",
-               station_spacing_m: float | None = None, method: str = "odeint", rtol: float = 1e-6) -> FlowSolution:
+               station_spacing_m: float | None = None, method: str = "odeint", rtol: float = 1e-5) -> FlowSolution:
     """Solve the steady 1D gas-solid flow of ``layout`` (see the module docstring for the model).
 
     ``material`` may be None only when there are no size classes (gas-only line). Raises
@@ -241,14 +241,16 @@ def solve_flow(layout: Layout, material, *, bend_velocity_ratio: Callable | None
 
 
 def _shoot(layout: Layout, P_out: float, opts: dict) -> FlowSolution:
-    """Inlet pressure such that the outlet pressure is P_out: secant iteration on the march
-    (from a gas-only Darcy estimate; the guess is raised while the march runs out of pressure),
-    brentq on a bracket as fallback."""
-    def resid(P_in):
-        sol = _march(layout, P_in, opts)
+    """Inlet pressure such that the outlet pressure is P_out. Secant iteration on the march,
+    first with coarse marches (rtol 1e-3) until the residual is within their accuracy, then
+    with the requested rtol; the start is a gas-only Darcy estimate on the high side (raised
+    while the march runs out of pressure); brentq on a bracket is the fallback."""
+    coarse = dict(opts, rtol=max(opts["rtol"], 1e-3))
+
+    def resid(P_in, fine=True):
+        sol = _march(layout, P_in, opts if fine else coarse)
         return sol.P_Pa[-1] - P_out, sol
 
-    # first guess: incompressible gas-only loss at the outlet density, times (1 + SLR/2)
     D, A = layout.pipe.diameter_m, layout.pipe.area_m2
     rho = layout.gas.density_kgpm3(P_out)
     m_g = layout.gas_mass_flow_kgps(P_out)
@@ -256,41 +258,42 @@ def _shoot(layout: Layout, P_out: float, opts: dict) -> FlowSolution:
     fD = gas_friction_factor_darcy(m_g * D / (A * layout.gas.viscosity_Pas), layout.pipe.roughness_m, D)
     n_bends = sum(isinstance(sg, Bend) for sg in layout.segments)
     slr = float(np.sum(opts["m_class"])) / m_g
-    dp = (fD * opts["cl"].length_m / D + 0.3 * n_bends) * 0.5 * rho * u * u * (1.0 + 0.5 * slr)
-    x0 = P_out + dp
-    while True:
+    # start on the high side: far from the sonic limit P_out(P_in) is nearly linear
+    dp = 2.0 * (fD * opts["cl"].length_m / D + 0.3 * n_bends) * 0.5 * rho * u * u * (1.0 + 0.5 * slr)
+    x = P_out + dp
+    hist: list[tuple[float, float, bool]] = []
+    fine = coarse["rtol"] == opts["rtol"]
+    slope = None
+    for _ in range(60):
         try:
-            r0, s0 = resid(x0)
-            break
+            r, sol = resid(x, fine)
         except _OutOfPressure as exc:
-            if x0 > 100.0 * P_out:
-                raise FlowError(f"no inlet pressure up to {x0:.3g} Pa carries this flow to the outlet pressure "
+            good = [h for h in hist if h[0] > x]
+            if good:  # step back towards the last inlet pressure that worked
+                x = 0.5 * (x + min(h[0] for h in good))
+                continue
+            if x > 100.0 * P_out:
+                raise FlowError(f"no inlet pressure up to {x:.3g} Pa carries this flow to the outlet pressure "
                                 f"{P_out:.6g} Pa ({exc}): lower the gas velocity or the solids flow, or use a wider or shorter pipe") from None
             dp = 2.0 * dp + 0.05 * P_out
-            x0 = P_out + dp
-    tol = max(1e-9 * P_out, 1e-7 * abs(x0 - P_out))
-    if abs(r0) <= tol:
-        return s0
-    # first step with the isothermal slope dP_out/dP_in = P_in/P_out at fixed gas mass flow
-    # (capped at 3); 1 when the inlet velocity is fixed
-    P1 = r0 + P_out
-    slope = min(x0 / max(P1, 1e-9), 3.0) if layout.gas.mass_flow_kgps is not None else 1.0
-    x1 = x0 - r0 / max(slope, 1e-3)
-    for _ in range(30):
-        try:
-            r1, s1 = resid(x1)
-        except _OutOfPressure:
-            x1 = 0.5 * (x1 + x0) if x1 < x0 else x0 + 2.0 * (x1 - x0)
+            x = P_out + dp
             continue
-        tol = max(1e-9 * P_out, 1e-7 * abs(x1 - P_out))
-        if abs(r1) <= tol:
-            return s1
-        if r1 == r0:
-            break
-        x0, r0, x1 = x1, r1, x1 - r1 * (x1 - x0) / (r1 - r0)
-        x1 = max(x1, P_out)
+        hist.append((x, r, fine))
+        drop = abs(x - P_out)
+        if fine and abs(r) <= max(1e-9 * P_out, 0.5 * opts["rtol"] * drop):
+            return sol
+        same = [h for h in hist if h[2] == fine]  # never mix coarse and fine residuals in a secant
+        if len(same) >= 2 and same[-1][1] != same[-2][1]:
+            (xa, ra, _), (xb, rb, _) = same[-2], same[-1]
+            slope = (rb - ra) / (xb - xa)
+        elif slope is None:
+            # first step: dP_out/dP_in ~ P_in/P_out at fixed gas mass flow (capped), ~1 at fixed inlet velocity
+            slope = min(x / max(r + P_out, 1e-9), 3.0) if layout.gas.mass_flow_kgps is not None else 1.0
+        if not fine and abs(r) <= 5.0 * coarse["rtol"] * drop:
+            fine = True
+        x = max(x - r / slope, P_out * (1.0 + 1e-9))
     # fallback: bracket and brentq
-    lo, hi = P_out, x0
+    lo, hi = P_out, max(h[0] for h in hist) if hist else P_out + dp
     while True:
         try:
             if resid(hi)[0] > 0:
@@ -407,6 +410,8 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
     yang = k_y > 0.0
     hA, hB, hC, hD = haider_levenspiel_coefficients(phi) if phi < 1.0 else (0.1806, 0.6459, 0.4251, 6880.95)
     Gi_rp = [float(x) / rho_p for x in c["Gi"]]
+    P0, RT, mu, Gg, rho_p = float(P0), float(RT), float(mu), float(Gg), float(rho_p)
+    g_sin, fwg = float(g_sin), float(fwg)
     dl = [float(x) for x in d]
     re_k = [x / mu for x in dl]              # Re = rho |slip| d / mu
     dr_k = [0.75 / (rho_p * x) for x in dl]  # drag per unit solids mass: 3/4 C_D rho |slip| slip / (rho_p d)
@@ -419,52 +424,50 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
     P_min = 1e-3 * P0
 
     def rhs(s, y):
-        P = P0 - y[0]
+        yl = y.tolist()  # plain floats: numpy scalar arithmetic is several times slower
+        P = P0 - yl[0]
         if P < P_min:  # only on trial states; checked on the output
             P = P_min
         rho = P / RT
+        uu = yl[1:]
         a_tot = 0.0
-        alpha = [0.0] * m
-        uu = [0.0] * m
         for i in rng:
-            ui = y[i + 1]
-            if ui < u_floor:
-                ui = u_floor
-            uu[i] = ui
-            alpha[i] = Gi_rp[i] / ui
-            a_tot += alpha[i]
+            if uu[i] < u_floor:
+                uu[i] = u_floor
+            a_tot += Gi_rp[i] / uu[i]
         eps = 1.0 - a_tot
         if eps < 0.05:  # only reached on trial states of the solver; checked on the output
             eps = 0.05
         v = Gg / (rho * eps)
         vf = eps ** (-n_void) if n_void else 1.0
-        if yang and a_tot > 0.0:
+        use_y = yang and a_tot > 0.0
+        if use_y:
             d_star_k = (G_MPS2 * rho * dr / (mu * mu)) ** (1.0 / 3.0)
             ut_k = (mu * G_MPS2 * dr / (rho * rho)) ** (1.0 / 3.0)
-            fy0 = a_tot / eps ** 3
+            fy0 = k_y * a_tot / (eps * eps * eps)
         sum_drag = 0.0
         cc = 0.0
         e = 0.0
-        a_l = [0.0] * m
+        out = [0.0] * (m + 1)
+        rho_vf = rho * vf
         for i in rng:
             ui = uu[i]
             slip = v - ui
-            aslip = abs(slip)
+            aslip = slip if slip >= 0.0 else -slip
             if aslip > 0.0:
                 Re = rho * re_k[i] * aslip
-                cd = 24.0 / Re * (1.0 + hA * Re ** hB) + hC / (1.0 + hD / Re)
-                fdr = dr_k[i] * cd * rho * aslip * slip * vf
+                fdr = dr_k[i] * (24.0 / Re * (1.0 + hA * Re ** hB) + hC / (1.0 + hD / Re)) * rho_vf * aslip * slip
             else:
                 fdr = 0.0
             fw = k_ks * ui
-            if yang and a_tot > 0.0:
+            if use_y:
                 ds_ = dl[i] * d_star_k
                 ut = ut_k / (18.0 / (ds_ * ds_) + kl / math.sqrt(ds_))
-                fw += k_y * fy0 * (a_tot * ut / max(aslip, 1e-9)) ** -0.979 * ui * ui
+                fw += fy0 * (a_tot * ut / (aslip if aslip > 1e-9 else 1e-9)) ** -0.979 * ui * ui
             inv = 1.0 / ui
             ai = (fdr - fw - g_sin) * inv
-            a_l[i] = ai
-            al = alpha[i]
+            out[i + 1] = ai
+            al = Gi_rp[i] * inv
             sum_drag += al * fdr
             cc += al * ai * inv
             e -= al * inv * inv
@@ -475,10 +478,10 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
         if den < 1e-3:  # near the sonic limit; checked on the output
             den = 1e-3
         Pp = (-R + Gv * cc / eps) / den
-        out = [-Pp]
+        out[0] = -Pp
         bfac = -Pp / rho_p
         for i in rng:
-            out.append(a_l[i] + bfac / uu[i])
+            out[i + 1] += bfac / uu[i]
         return out
 
     y0 = np.concatenate(([0.0], u0))

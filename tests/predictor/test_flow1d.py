@@ -75,7 +75,7 @@ def test_short_line_matches_darcy_weisbach():
 def test_long_line_matches_isothermal_compressible_formula():
     D, L, m_g, P1 = 0.1, 1000.0, 0.35, 3.0e5
     lay = make_layout([straight(L)], D=D, m_g=m_g, P=P1, rough=2e-5)
-    flow = solve_flow(lay, MATERIAL)
+    flow = solve_flow(lay, MATERIAL, rtol=1e-8)
     rho1, mu = gas_props(lay, P1)
     A = math.pi * D * D / 4
     fD = friction_factor(m_g * D / (A * mu), eD=2e-5 / D, Method="Colebrook")
@@ -83,6 +83,8 @@ def test_long_line_matches_isothermal_compressible_formula():
     assert (P1 - P2) / P1 > 0.1  # really compressible
     assert flow.outlet_pressure_Pa == pytest.approx(P2, rel=1e-6)
     assert flow.pressure_drop_Pa == pytest.approx(P1 - P2, rel=1e-5)
+    # the default tolerance (rtol 1e-5) stays within 1e-4 of the pressure drop
+    assert solve_flow(lay, MATERIAL).pressure_drop_Pa == pytest.approx(P1 - P2, rel=1e-4)
     # the incompressible formula would be clearly off
     assert abs(darcy_weisbach_pressure_drop_Pa(L, D, rho1, m_g / (rho1 * A), fD) - (P1 - P2)) > 0.05 * (P1 - P2)
 
@@ -163,13 +165,14 @@ def test_particles_stall_when_gas_is_slower_than_terminal_velocity():
 def test_pressure_target_at_outlet_and_inlet():
     segs = [straight(10.0), bend(), straight(5.0, None), bend(90.0, 2.0, "horizontal"), straight(8.0)]
     out = make_layout(segs, u=22.0, m_s=0.5, at="outlet", P=1.5e5, edges=(1e-3, 2e-3, 4e-3, 8e-3), fractions=(0.3, 0.4, 0.3))
-    f_out = solve_flow(out, MATERIAL)
-    assert f_out.outlet_pressure_Pa == pytest.approx(1.5e5, rel=1e-8)
+    f_out = solve_flow(out, MATERIAL, rtol=1e-7)
+    # the shooting meets the target to half the march tolerance of the pressure drop
+    assert f_out.outlet_pressure_Pa == pytest.approx(1.5e5, abs=0.5e-7 * f_out.pressure_drop_Pa + 1e-6)
     # the same line with the shot inlet pressure given at the inlet reproduces it
     inl = replace(out, gas=replace(out.gas, pressure_Pa=f_out.inlet_pressure_Pa, pressure_at="inlet"))
-    f_in = solve_flow(inl, MATERIAL)
+    f_in = solve_flow(inl, MATERIAL, rtol=1e-7)
     assert f_in.inlet_pressure_Pa == f_out.inlet_pressure_Pa
-    assert f_in.outlet_pressure_Pa == pytest.approx(1.5e5, rel=1e-7)
+    assert f_in.outlet_pressure_Pa == pytest.approx(1.5e5, abs=1e-6 * f_out.pressure_drop_Pa)
     assert np.allclose(f_in.u_p_mps[:, -1], f_out.u_p_mps[:, -1], rtol=1e-4)
 
 
@@ -177,7 +180,8 @@ def test_pressure_target_with_gas_mass_flow():
     lay = make_layout([straight(200.0), bend(), straight(200.0)], D=0.08, m_g=0.12, at="outlet",
                       m_s=0.6, edges=(1e-3, 3e-3))
     f = solve_flow(lay, MATERIAL)
-    assert f.outlet_pressure_Pa == pytest.approx(101325.0, rel=1e-8)
+    assert f.outlet_pressure_Pa == pytest.approx(101325.0, abs=0.5e-5 * f.pressure_drop_Pa)
+    assert f.pressure_drop_Pa > 1e4
     assert f.gas_mass_flow_kgps == pytest.approx(0.12)
 
 
