@@ -1,6 +1,7 @@
 """Benchmark of ``fitting fit`` on a synthetic log of about 1e6 rows: wall time and peak memory.
 
-``run(out_dir)`` writes ``out_dir/fitting.json`` (used by ``make bench`` via workflows.bench);
+``bench_fitting(quick)`` is the part run by ``make bench`` (workflows.bench writes
+``bench/results/fitting.json``); ``run(out_dir)`` measures and writes that file itself;
 ``python -m fitting.bench [--rows N] [--out DIR]`` runs it alone. Peak memory is reported two
 ways: the tracemalloc peak of Python/numpy allocations during the fit, and the process peak
 resident set size (``resource.getrusage``, includes the interpreter and libraries).
@@ -24,9 +25,8 @@ from predictor.provenance import provenance, write_json_atomic
 ROWS_PER_PARTICLE = 8.3    # events per particle of the default synthetic case at u = 20 m/s (measured)
 
 
-def run(out_dir: str | Path = "bench/results", rows: int = 1_000_000, n_boot: int = 200, seed: int = 1,
-        traced: bool = True) -> dict:
-    out_dir = Path(out_dir)
+def measure(rows: int = 1_000_000, n_boot: int = 200, seed: int = 1, traced: bool = True) -> dict:
+    """Generate a synthetic log of about ``rows`` rows, fit it, return time and memory."""
     with tempfile.TemporaryDirectory(prefix="fitting_bench_") as tmp:
         per_class = int(rows / ROWS_PER_PARTICLE / 3) + 1
         case = SyntheticCase(name="bench", u_gas_mps=20.0, particles_per_class=per_class)
@@ -53,9 +53,20 @@ def run(out_dir: str | Path = "bench/results", rows: int = 1_000_000, n_boot: in
         "tracemalloc_peak_MB": round(peak / 2 ** 20, 1) if peak is not None else None,
         "max_rss_MB": round(rss / 2 ** 20, 1),
         "note": "tracemalloc adds some overhead to fit_s; max_rss covers the whole process",
-        "provenance": provenance("fitting.bench", seed=seed, deterministic=False),
     }
-    write_json_atomic(out_dir / "fitting.json", result)
+    return result
+
+
+def bench_fitting(quick: bool = False) -> dict:
+    """Entry point of ``make bench`` (workflows.bench writes bench/results/fitting.json)."""
+    return measure(rows=200_000 if quick else 1_000_000)
+
+
+def run(out_dir: str | Path = "bench/results", rows: int = 1_000_000, n_boot: int = 200, seed: int = 1) -> dict:
+    """Measure and write ``out_dir/fitting.json``."""
+    result = measure(rows, n_boot, seed)
+    write_json_atomic(Path(out_dir) / "fitting.json",
+                      {"format_version": 1, **result, "provenance": provenance("fitting.bench", seed=seed)})
     return result
 
 
