@@ -1,0 +1,88 @@
+"""Each method walked to the edge where it fails: the tool must say so clearly (exit 2, one
+message that names the field and what to change) and never print a silently wrong number."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from predictor.cli import main as predictor_main
+
+
+def _layout(tmp_path: Path, repo: Path, **replace) -> Path:
+    text = (repo / "examples/demo_elbow.toml").read_text().replace('"../data/', f'"{repo}/data/')
+    for old, new in replace.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    p = tmp_path / "layout.toml"
+    p.write_text(text)
+    return p
+
+
+def _run(argv, capsys):
+    code = predictor_main(argv)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+FAST = ["--particles", "300", "--seeds", "2", "--quiet"]
+
+
+def test_gas_slower_than_pickup(tmp_path, repo, capsys):
+    lay = _layout(tmp_path, repo, **{"superficial_velocity_mps = 25.0": "superficial_velocity_mps = 6.0"})
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
+    assert code == 2
+    assert re.search(r"pick-?up", err, re.I) and "m/s" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_loading_too_dense_for_dilute_phase(tmp_path, repo, capsys):
+    lay = _layout(tmp_path, repo, **{"mass_flow_kgps = 1.0": "mass_flow_kgps = 12.0"})
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
+    assert code == 2 and "solids loading ratio" in err and "dilute" in err
+    # the explicit override runs, and the summary records the failed check
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o2"), "--override-regime", *FAST], capsys)
+    import json
+
+    s = json.loads((tmp_path / "o2/summary.json").read_text())
+    assert any(not c["ok"] and "loading" in c["name"] for c in s["regime"])
+
+
+def test_bend_tighter_than_r_over_d_1(tmp_path, repo, capsys):
+    lay = _layout(tmp_path, repo, **{"radius_over_D = 1.5": "radius_over_D = 0.8"})
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
+    assert code == 2 and "radius_over_D" in err and "[1, 1000]" in err
+
+
+def test_machine_functions_outside_fitted_range(tmp_path, repo, capsys):
+    lay = _layout(tmp_path, repo, **{"edges_m = [0.009, 0.011]": "edges_m = [0.017, 0.019]"})
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), "--strict", *FAST], capsys)
+    assert code == 2 and "d_m" in err and "fitted range" in err
+
+
+def test_too_few_particles_band_exceeds_signal(tmp_path, repo, capsys):
+    lay = _layout(tmp_path, repo)
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), "--particles", "3", "--seeds", "3",
+                           "--quiet"], capsys)
+    assert code == 0
+    assert "Monte Carlo noise" in err and "--particles" in err
+    import json
+
+    assert json.loads((tmp_path / "o/summary.json").read_text())["result"]["resolved"] is False
+
+
+def test_cfd_cells_smaller_than_particles(tmp_path, repo, capsys):
+    from cfd_dem_cases.cli import main as cfd_main
+
+    case = (repo / "cfd_dem_cases/cases/smoke.toml").read_text()
+    case = case.replace('layout = "layouts/smoke.toml"', f'layout = "{repo}/cfd_dem_cases/cases/layouts/smoke.toml"')
+    case = re.sub(r"cells_across = \d+", "cells_across = 16", case)
+    case = re.sub(r"axial_cell_m = [0-9.e-]+", "axial_cell_m = 0.002", case)
+    p = tmp_path / "tiny_cells.toml"
+    p.write_text(case)
+    code = cfd_main(["mesh", str(p), "--out", str(tmp_path / "m")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "particle volume" in err or "cell" in err
+    assert not (tmp_path / "m").exists()
