@@ -27,15 +27,23 @@ What the stock solver does (v1912, all dictionaries written with foamlib):
 - DEM sub-step: OpenFOAM sub-cycles the collisions ``ceil(dt_fluid / dt_c)`` times per fluid
   step, with dt_c = 5.43 R_min (rho / (E* sqrt(U_max)))^0.4 / collisionResolutionSteps. The
   fluid step is set to an integer multiple of the DEM time step and collisionResolutionSteps
-  of each model so that dt_c equals the DEM time step at U_max = inlet gas velocity; the
-  realised mean sub-step is reported (``dem_dt_s``) next to the target (``dem_dt_target_s``).
+  of each model so that dt_c equals the DEM time step when the fastest particle moves at the
+  feed velocity (faster particles refine the sub-step as U^-0.2: never coarser than LIGGGHTS);
+  the realised mean sub-step is reported (``dem_dt_s``) next to the target (``dem_dt_target_s``).
 
 Particle-steps are the sum over all collision sub-steps of the particles in the domain,
 taken per fluid step as n_sub * (N_start + N_end) / 2 (N_start = N at the end of the previous
 step plus the parcels injected in this step).
 
-Representative bench run (this machine, 2 shared cores, -np 1, 2026-12-13): see
-``BENCH_RESULT`` below (filled from the run recorded in the helper's report).
+Representative bench run (2026-12-13, this machine: 2 cores shared with other jobs, -np 1,
+``run_dpmfoam(load_case("cfd_dem_cases/cases/smoke.toml"), out)``, full 0.3 s, real gangue
+stiffness E = 2.5e10 Pa, no softening): 1584 cells, DEM step target 2.464e-7 s (LIGGGHTS
+rule), realised mean sub-step 2.398e-7 s, fluid step 2.18e-4 s, 1377 fluid steps with 909
+collision sub-cycles each on average (850-933), 39 particles injected, 23 escaped at the
+outlet, 16 in the domain at the end, 1.45e7 particle-steps in 84.2 s wall time:
+1.72e5 particle-steps/s. The same line with the full layout feed (feed_fraction = 1,
+50 g/s, 0.05 s): 141 particles injected, 874 sub-cycles per fluid step, 1.41e7
+particle-steps in 50.8 s: 2.77e5 particle-steps/s. (``BENCH_RESULT`` holds the first run.)
 """
 from __future__ import annotations
 
@@ -57,7 +65,11 @@ PARTICLE_PATCH = "inlet_particles"
 G_MPS2 = 9.81
 OF_HERTZ_TIME_COEFF = 5.429675   # pi^(7/5) (5/4)^(2/5), OpenFOAM's collision time prefactor
 
-BENCH_RESULT: dict = {}
+BENCH_RESULT: dict = {   # smoke.toml, 0.3 s, -np 1 (see the module docstring)
+    "particle_steps_per_s": 1.72e5, "fluid_steps": 1377, "collision_subcycles_per_fluid_step": 909.2,
+    "particles_injected": 39, "particles_in_domain_end": 16, "particles_escaped": 23,
+    "wall_time_s": 84.2, "dem_dt_s": 2.398e-7, "dem_dt_target_s": 2.464e-7, "cells": 1584,
+}
 
 
 # --------------------------------------------------------------------------- contact physics
@@ -151,11 +163,14 @@ def dem_parameters(case: Case, end_time_s: float | None = None) -> dict:
     n_sub = max(1, int(math.floor(dt_fluid_max / dt)))
     dt_fluid = n_sub * dt
     t_end = math.ceil(t_end / dt_fluid - 1e-9) * dt_fluid   # whole fluid steps
-    # collisionResolutionSteps so that OpenFOAM's collision time / steps = dt at U_max = u_gas
+    # collisionResolutionSteps so that OpenFOAM's collision time / steps = dt when the fastest
+    # particle moves at the feed velocity; faster particles give a finer sub-step (t_c ~ U^-0.2),
+    # so the DPMFoam sub-step is never coarser than the LIGGGHTS step
+    u_ref = s.feed_velocity_fraction * u_gas
     e_pp = pair_e_star_Pa(E_p, mat.poisson_ratio)
     e_pw = wall_e_star_Pa(E_p, mat.poisson_ratio, E_w, mat.wall.poisson_ratio)
-    crs_pair = openfoam_collision_time_s(d_min / 4, mat.density_kgpm3, e_pp, 2 * u_gas) / dt
-    crs_wall = openfoam_collision_time_s(d_min / 2, mat.density_kgpm3, e_pw, u_gas) / dt
+    crs_pair = openfoam_collision_time_s(d_min / 4, mat.density_kgpm3, e_pp, 2 * u_ref) / dt
+    crs_wall = openfoam_collision_time_s(d_min / 2, mat.density_kgpm3, e_pw, u_ref) / dt
     rates = [feed * w / particle_mass_kg(d, mat.density_kgpm3) for d, w in templates]
     duration = t_end
     if s.max_particles is not None:
@@ -531,6 +546,10 @@ def run_dpmfoam(case: Case, out_dir: Path, *, end_time_s: float | None = None, n
         raise FoamError(f"no cloud statistics in {case_dir / 'log.DPMFoam'}")
     ps = particle_steps(steps)
     n_sub_total = sum(st["n_sub"] for st in steps)
+    # realised DEM sub-step over the fluid steps that moved particles (an empty cloud is not sub-cycled)
+    busy = [st for st, n0 in zip(steps, [0] + [st["n_parcels"] for st in steps[:-1]])
+            if st["n_parcels"] > 0 or n0 > 0]
+    dem_dt = (par["fluid_dt_s"] * len(busy) / sum(st["n_sub"] for st in busy)) if busy else None
     t_sim = steps[-1]["t"]
     escaped = steps[-1]["escaped"]
     m_ct = re.findall(r"ClockTime\s*=\s*(" + _NUM + ")", log)
@@ -540,18 +559,19 @@ def run_dpmfoam(case: Case, out_dir: Path, *, end_time_s: float | None = None, n
     summary = {
         "particle_steps_per_s": ps / wall if wall > 0 else None,
         "fluid_steps": len(steps),
-        "collision_subcycles_per_fluid_step": n_sub_total / len(steps),
+        "collision_subcycles_per_fluid_step": (sum(st["n_sub"] for st in busy) / len(busy)) if busy else 1.0,
+        "collision_subcycles_total": n_sub_total,
         "particles_injected": steps[-1]["added"],
         "particles_in_domain_end": steps[-1]["n_parcels"],
         "particles_escaped": int(escaped.get("system", sum(v for k, v in escaped.items() if k != "system"))),
         "particles_escaped_per_patch": escaped,
         "wall_time_s": wall,
         "solver_clock_time_s": float(m_ct[-1]) if m_ct else None,
-        "dem_dt_s": t_sim / n_sub_total,
+        "dem_dt_s": dem_dt,
         "dem_dt_target_s": par["dem_dt_s"],
         "fluid_dt_s": par["fluid_dt_s"],
         "target_subcycles_per_fluid_step": par["target_subcycles"],
-        "subcycles_min_max": [min(st["n_sub"] for st in steps), max(st["n_sub"] for st in steps)],
+        "subcycles_min_max": [min(st["n_sub"] for st in busy), max(st["n_sub"] for st in busy)] if busy else [1, 1],
         "particle_steps": ps,
         "t_end_s": t_sim,
         "cells": mesh.n_cells,
