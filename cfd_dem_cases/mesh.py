@@ -40,6 +40,7 @@ def foam_env() -> dict:
     env = dict(os.environ)
     env.setdefault("WM_PROJECT_DIR", FOAM_DIR)
     env.setdefault("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
+    env.setdefault("OMPI_MCA_mpi_yield_when_idle", "1")  # shared cores: do not busy-poll
     return env
 
 
