@@ -195,6 +195,7 @@ class _Population:
         for f in _FIELDS_B:
             setattr(self, f, np.zeros(cap, dtype=bool))
         self.st = np.zeros((cap, 2))
+        self.cache = np.zeros((cap, 8))
 
     def _grow(self, need: int) -> None:
         cap = self.d.size
@@ -209,6 +210,9 @@ class _Population:
         st = np.zeros((new, 2))
         st[:self.n] = self.st[:self.n]
         self.st = st
+        c = np.zeros((new, 8))
+        c[:self.n] = self.cache[:self.n]
+        self.cache = c
 
     def add(self, k: int, **vals) -> np.ndarray:
         """Append k entities; returns their indices. Unnamed fields start at 0/False."""
@@ -227,6 +231,7 @@ class _Population:
             a = getattr(self, f)
             a[:keep.size] = a[keep]
         self.st[:keep.size] = self.st[keep]
+        self.cache[:keep.size] = self.cache[keep]
         self.n = keep.size
 
 
@@ -301,6 +306,76 @@ class OdbaResult:
             out[k] = v.tolist() if isinstance(v, np.ndarray) else v
         out["outlet_mass_fractions"] = self.outlet_mass_fractions.tolist()
         return out
+
+
+# --------------------------------------------------------------------------- cached laws
+class SegmentLaws:
+    """The machine-function laws of one segment with their size and deflection parts cached per
+    particle: p = [coef (d/1 mm)^exp_d (theta/90)^exp_theta] (u/1 m/s)^exp_u, sampled exactly as
+    :class:`~predictor.machine_functions.MachineFunctions` samples (same draws, same order).
+    Columns of the cache: 4 j + (0, 1) impact-velocity parameters, 4 j + (2, 3) waiting-time
+    parameters, j = 0 wall, 1 particle. Falls back to the MachineFunctions methods when the
+    object has no ``laws`` table."""
+
+    _V_ORDER = {"lognormal": ("median_mps", "sigma_ln"), "weibull": ("scale_mps", "shape"),
+                "gamma": ("shape", "scale_mps")}
+    _W_ORDER = {"exponential": ("rate_per_s",), "weibull": ("scale_s", "shape"), "gamma": ("shape", "scale_s")}
+
+    def __init__(self, mf, sk: str, th: float):
+        self.mf, self.sk, self.th = mf, sk, th
+        self.fast = hasattr(mf, "laws") and isinstance(getattr(mf, "laws"), dict)
+        self.kinds = {}
+        if not self.fast:
+            return
+        for j, ck in enumerate(("wall", "particle")):
+            if not mf.has(sk, ck):
+                continue
+            cl = mf.laws[(sk, ck)]
+            vf, wf = cl.impact_velocity.family, cl.waiting_time.family
+            v = [cl.impact_velocity.params[n] for n in self._V_ORDER[vf]]
+            w = [cl.waiting_time.params[n] for n in self._W_ORDER[wf]]
+            terms = lambda laws: [(p.coef * (th / 90.0) ** p.exp_theta, p.exp_d, p.exp_u) for p in laws]  # noqa: E731
+            self.kinds[ck] = (j, vf, terms(v), wf, terms(w))
+
+    def base(self, d_m) -> np.ndarray:
+        d = np.asarray(d_m, float) / 1e-3
+        out = np.ones((d.size, 8))
+        for j, _vf, vt, _wf, wt in self.kinds.values():
+            for c, (coef, ed, _eu) in enumerate(vt):
+                out[:, 4 * j + c] = coef * d ** ed
+            for c, (coef, ed, _eu) in enumerate(wt):
+                out[:, 4 * j + 2 + c] = coef * d ** ed
+        return out
+
+    @staticmethod
+    def _param(b, eu, u):
+        if eu == 0.0:
+            return np.maximum(b, 1e-300)
+        return np.maximum(b * (u if eu == 1.0 else u ** eu), 1e-300)
+
+    def velocity(self, rng, ck, d_m, base, u):
+        if not self.fast:
+            return self.mf.sample_impact_velocity(rng, self.sk, ck, d_m, u, self.th)
+        j, vf, vt, _wf, _wt = self.kinds[ck]
+        p0 = self._param(base[:, 4 * j], vt[0][2], u)
+        p1 = self._param(base[:, 4 * j + 1], vt[1][2], u)
+        if vf == "lognormal":
+            return p0 * np.exp(p1 * rng.standard_normal(p0.shape))
+        if vf == "weibull":
+            return p0 * rng.weibull(p1)
+        return rng.gamma(p0, p1)
+
+    def wait(self, rng, ck, d_m, base, u):
+        if not self.fast:
+            return self.mf.sample_waiting_time(rng, self.sk, ck, d_m, u, self.th)
+        j, _vf, _vt, wf, wt = self.kinds[ck]
+        p0 = self._param(base[:, 4 * j + 2], wt[0][2], u)
+        if wf == "exponential":
+            return rng.exponential(1.0, p0.shape) / p0
+        p1 = self._param(base[:, 4 * j + 3], wt[1][2], u)
+        if wf == "weibull":
+            return p0 * rng.weibull(p1)
+        return rng.gamma(p0, p1)
 
 
 # --------------------------------------------------------------------------- waiting times
@@ -479,11 +554,13 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         def speedup(s):
             return np.asarray(flow.solids_fraction(s), float) / alpha_ref
 
+        laws = SegmentLaws(mf, sk, th)
+
         def draw_wall(ix, s_at, elapsed=None):
             """Next wall clock for entities ix at positions s_at (fresh, or residual given elapsed)."""
             d, u = pop.d[ix], u_gas(s_at)
             if elapsed is None:
-                w = mf.sample_waiting_time(rng, sk, "wall", d, u, th)
+                w = laws.wait(rng, "wall", d, pop.cache[ix], u)
             else:
                 w = _residual_wait(rng, mf, sk, "wall", d, u, th, elapsed, 1.0)
             return pop.tc[ix] + w
@@ -491,7 +568,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         def draw_pp(ix, s_at, elapsed=None):
             d, u, g = pop.d[ix], u_gas(s_at), speedup(s_at)
             if elapsed is None:
-                w = _scale_wait(mf.sample_waiting_time(rng, sk, "particle", d, u, th), g)
+                w = _scale_wait(laws.wait(rng, "particle", d, pop.cache[ix], u), g)
             else:
                 w = _residual_wait(rng, mf, sk, "particle", d, u, th, elapsed, g)
             return pop.tc[ix] + w
@@ -517,6 +594,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 pop.tc[act] = table.tau(pop.row[act], k, s_here)
                 pop.tb[act] = table.tau(pop.row[act], k, np.full(act.size, b))
                 if first:
+                    pop.cache[act] = laws.base(pop.d[act])
                     init_bend_walls(act, s_here)
                 # clocks
                 if has_w and not cpp_law:
@@ -588,9 +666,9 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 iw = np.flatnonzero(wall)
                 ip = np.flatnonzero(~wall)
                 if iw.size:
-                    v[iw] = mf.sample_impact_velocity(rng, sk, "wall", d[iw], ug[iw], th)
+                    v[iw] = laws.velocity(rng, "wall", d[iw], pop.cache[a[iw]], ug[iw])
                 if ip.size:
-                    v[ip] = mf.sample_impact_velocity(rng, sk, "particle", d[ip], ug[ip], th)
+                    v[ip] = laws.velocity(rng, "particle", d[ip], pop.cache[a[ip]], ug[ip])
                     pick = np.searchsorted(pool_c, rng.random(ip.size) * pool_c[-1], side="right")
                     partner[ip] = pool_d[np.minimum(pick, pool_d.size - 1)]
                 acc["imp"] += (cnt[iw].sum(), cnt[ip].sum())
@@ -638,6 +716,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 pop.st[live] = model.initial_state(rng, fd)
                 if live.size:
                     sl = pop.s[live]
+                    pop.cache[live] = laws.base(fd)
                     pop.tb[live] = table.tau(pop.row[live], k, np.full(live.size, b))
                     init_bend_walls(live, sl)
                     pop.tw[live] = draw_wall(live, sl) if (has_w and not cpp_law) else np.inf

@@ -267,3 +267,27 @@ def test_stations_frame_columns(line, mf):
     assert df["s_m"].iloc[0] == 0.0 and df["s_m"].iloc[-1] == pytest.approx(line.centreline().length_m)
     assert [c for c in df.columns if c.startswith("mass_frac_")] == ["mass_frac_0-4", "mass_frac_4-6", "mass_frac_6-8"]
     np.testing.assert_allclose(df[[c for c in df.columns if c.startswith("mass_frac_")]].sum(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("vfam,wfam", [("lognormal", "exponential"), ("weibull", "weibull"), ("gamma", "gamma")])
+def test_cached_segment_laws_sample_like_machine_functions(vfam, wfam):
+    tab = mf_table()
+    v = {"lognormal": {"median_mps": _law(0.5, 1.0, -0.2, 0.3), "sigma_ln": _law(0.4, 0.0, 0.1)},
+         "weibull": {"scale_mps": _law(0.5, 1.0, -0.2, 0.3), "shape": _law(2.0, 0.1)},
+         "gamma": {"shape": _law(3.0, 0.0, 0.2), "scale_mps": _law(0.2, 1.0, -0.2, 0.3)}}[vfam]
+    w = {"exponential": {"rate_per_s": _law(1.2, 1.0, -0.3, 0.5)},
+         "weibull": {"scale_s": _law(0.1, -1.0, 0.2), "shape": _law(1.5)},
+         "gamma": {"shape": _law(2.0), "scale_s": _law(0.05, -1.0, 0.3, 0.2)}}[wfam]
+    tab["correlations"]["bend"]["particle"] = {"impact_velocity": {"family": vfam, "params": v},
+                                               "waiting_time": {"family": wfam, "params": w}}
+    mf = parse_machine_functions(tab, "mf.json")
+    laws = odba.SegmentLaws(mf, "bend", 60.0)
+    d = np.geomspace(1e-3, 1e-2, 1000)
+    u = np.linspace(15.0, 35.0, 1000)
+    base = laws.base(d)
+    a = laws.velocity(np.random.default_rng(1), "particle", d, base, u)
+    b = mf.sample_impact_velocity(np.random.default_rng(1), "bend", "particle", d, u, 60.0)
+    np.testing.assert_allclose(a, b, rtol=1e-12)
+    a = laws.wait(np.random.default_rng(2), "particle", d, base, u)
+    b = mf.sample_waiting_time(np.random.default_rng(2), "bend", "particle", d, u, 60.0)
+    np.testing.assert_allclose(a, b, rtol=1e-12)
