@@ -80,3 +80,11 @@ def test_archimedes():
 def test_bad_sphericity():
     with pytest.raises(ValueError):
         drag.haider_levenspiel_coefficients(1.2)
+
+
+@pytest.mark.parametrize("d", [1e-4, 1e-3, 1e-2])
+def test_sphere_terminal_velocity_matches_fluids(d):
+    from fluids.drag import v_terminal
+
+    ut = drag.terminal_velocity_mps(d, 2300.0, 1.2, 1.81e-5, 1.0)
+    assert ut == pytest.approx(v_terminal(d, 2300.0, 1.2, 1.81e-5, Method="Haider_Levenspiel"), rel=1e-9)
