@@ -579,7 +579,8 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
     deck.append(f"fix grav all gravity {G_MPS2} vector 0 0 -1")
     deck.append(f"fix drag all gas/drag field gas.bin rho {rho_g:.9g} mu {mu_g:.9g} sphericity "
                 f"{mat.sphericity:.9g} every {drag_every} dispersion {'yes' if s.dispersion else 'no'} "
-                f"pressure_gradient {'yes' if s.pressure_gradient else 'no'} seed {sd[-1]}")
+                f"pressure_gradient {'yes' if s.pressure_gradient else 'no'} seed {sd[-1]} "
+                f"binsize {cell_m:.9g}")
     deck.append("fix integr all nve/sphere")
     deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {R:.9g} "
                 f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every}")

@@ -179,6 +179,10 @@ void FixAttritionLog::wall_contacts(double t, bool logging)
     for (int k = 0; k < nt; k++) {
       const int tt = list[k];
       const double *a = &walls.tri[9*tt];
+      // quick reject: the distance to the triangle is at least the distance to its plane
+      const double *tn = &walls.tnorm[3*tt];
+      const double dpl = (x[i][0]-a[0])*tn[0] + (x[i][1]-a[1])*tn[1] + (x[i][2]-a[2])*tn[2];
+      if (dpl >= r || dpl <= -r) continue;
       double q[3];
       attrition::closest_point_triangle(x[i], a, a+3, a+6, q);
       double dx = x[i][0]-q[0], dy = x[i][1]-q[1], dz = x[i][2]-q[2];

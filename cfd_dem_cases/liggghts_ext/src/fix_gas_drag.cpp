@@ -2,7 +2,7 @@
 
 Syntax:
   fix ID group gas/drag field FILE rho RHO mu MU sphericity PHI every N
-      [dispersion yes|no] [pressure_gradient yes|no] [seed S] [eddy_factor C]
+      [dispersion yes|no] [pressure_gradient yes|no] [seed S] [eddy_factor C] [binsize H]
 
   FILE  binary gas field written by cfd_dem_cases/dem.py from gas_field.npz: int64 ncell,
         then float64 blocks cell centres (ncell x 3), U (ncell x 3), k (ncell), epsilon
@@ -10,7 +10,8 @@ Syntax:
   N     the force is evaluated every N steps and held constant in between (N dt must be
         small against the particle relaxation time; dem.py chooses and records it)
 
-Each particle takes the gas state of the nearest cell centre (uniform bins of the centres).
+Each particle takes the gas state of the nearest cell centre (uniform bins of the centres,
+bin size H, default: about two centres per bin of the bounding box).
 Drag: F = 1/2 rho C_D (pi d^2 / 4) |u - v| (u - v), u = U + u', with the Haider and
 Levenspiel (1989) correlation for sphericity phi:
   C_D = 24/Re (1 + A Re^B) + C / (1 + D/Re), Re = rho |u - v| d / mu,
@@ -50,6 +51,7 @@ FixGasDrag::FixGasDrag(LAMMPS *lmp, int narg, char **arg)
   pgrad = false;
   eddy_factor = 0.3;
   long seed = 12345;
+  bh_request = 0.0;
   for (int iarg = 3; iarg < narg; iarg += 2) {
     if (iarg + 1 >= narg) error->all(FLERR, "fix gas/drag: keyword without value");
     const char *kw = arg[iarg], *v = arg[iarg+1];
@@ -62,6 +64,7 @@ FixGasDrag::FixGasDrag(LAMMPS *lmp, int narg, char **arg)
     else if (strcmp(kw, "pressure_gradient") == 0) pgrad = strcmp(v, "yes") == 0;
     else if (strcmp(kw, "seed") == 0) seed = atol(v);
     else if (strcmp(kw, "eddy_factor") == 0) eddy_factor = atof(v);
+    else if (strcmp(kw, "binsize") == 0) bh_request = atof(v);
     else error->all(FLERR, "fix gas/drag: unknown keyword");
   }
   if (!file || rho_g <= 0.0 || mu_g <= 0.0 || phi <= 0.0 || phi > 1.0 || every < 1)
@@ -111,10 +114,11 @@ void FixGasDrag::load_field(const char *file)
   double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
   for (int c = 0; c < ncell; c++)
     for (int d = 0; d < 3; d++) { lo[d] = std::min(lo[d], xc[3*c+d]); hi[d] = std::max(hi[d], xc[3*c+d]); }
-  // bins holding about 2 centres each (volume of the bounding box over the cell count)
+  // bin size: requested (typical cell size, from dem.py) or about 2 centres per bin of the
+  // bounding box
   double vol = 1.0;
   for (int d = 0; d < 3; d++) vol *= std::max(hi[d] - lo[d], 1e-6);
-  bh = std::cbrt(2.0*vol/ncell);
+  bh = bh_request > 0.0 ? bh_request : std::cbrt(2.0*vol/ncell);
   for (;;) {
     double nbt = 1.0;
     for (int d = 0; d < 3; d++) { blo[d] = lo[d] - 0.5*bh; nb[d] = (int) std::ceil((hi[d] - blo[d])/bh) + 1; nbt *= nb[d]; }

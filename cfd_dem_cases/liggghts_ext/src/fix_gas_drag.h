@@ -33,7 +33,7 @@ class FixGasDrag : public Fix {
   // gas field (cell centres and values) with a uniform bin index of the centres
   int ncell;
   std::vector<double> xc, U, k, eps, gradp;
-  double blo[3], bh;
+  double blo[3], bh, bh_request;
   int nb[3];
   std::vector<int> bstart, bitems;
 

@@ -94,6 +94,14 @@ bool TriangleGrid::load(const std::string &file, double inflate, std::string &er
     const double *a = &tri[9*t], *b = a+3;
     edge_sum += std::sqrt((a[0]-b[0])*(a[0]-b[0]) + (a[1]-b[1])*(a[1]-b[1]) + (a[2]-b[2])*(a[2]-b[2]));
   }
+  tnorm.resize(3*(size_t)ntri);
+  for (int t = 0; t < ntri; t++) {
+    const double *a = &tri[9*t], *b = a+3, *c = a+6;
+    double u[3] = {b[0]-a[0], b[1]-a[1], b[2]-a[2]}, v[3] = {c[0]-a[0], c[1]-a[1], c[2]-a[2]};
+    double n[3] = {u[1]*v[2]-u[2]*v[1], u[2]*v[0]-u[0]*v[2], u[0]*v[1]-u[1]*v[0]};
+    double nn = std::sqrt(n[0]*n[0] + n[1]*n[1] + n[2]*n[2]);
+    for (int d = 0; d < 3; d++) tnorm[3*t+d] = nn > 0.0 ? n[d]/nn : 0.0;
+  }
   // cell size: about the particle reach (a cell lists only triangles within reach of it)
   (void) edge_sum;
   h = 2.0*inflate;

@@ -31,6 +31,7 @@ class TriangleGrid {
  public:
   std::vector<double> tri;   // 9 per triangle
   std::vector<int> tseg;     // segment index per triangle
+  std::vector<double> tnorm; // unit normal per triangle (3 per triangle), for a quick plane test
   int nseg_mesh;
   double lo[3], h;
   int n[3];
