@@ -289,3 +289,18 @@ def test_bend_loss_any_angle(defl, rd):
     u = f.gas_mass_flow_kgps / (rho * lay.pipe.area_m2)
     assert f.bend_pressure_drop_Pa[1] == pytest.approx(0.5 * rho * u * u * f.bend_K[1])
     assert f.bend_K[1] > 0
+
+
+@pytest.mark.parametrize("incl", [0.0, 90.0])
+def test_mixture_momentum_balance(incl):
+    # summing gas and solids momentum: P0 - P1 = d(m_g v + sum m_i u_i)/A + int F_wg ds + int (eps rho_g + alpha rho_p) g sin ds
+    lay = make_layout([straight(8.0, incl)], D=0.08, u=25.0, m_s=0.6, edges=(1e-3, 2e-3, 4e-3), fractions=(0.5, 0.5))
+    f = solve_flow(lay, MATERIAL, solids_friction_factor=0.0, rtol=1e-9, station_spacing_m=0.02)
+    A = lay.pipe.area_m2
+    v = f.u_g_interstitial_mps
+    flux = f.gas_mass_flow_kgps * v + f.solids_mass_flow_class_kgps @ f.u_p_mps
+    wall = f.friction_factor_darcy * f.rho_g_kgpm3 * v * v / (2 * lay.pipe.diameter_m)
+    weight = ((1 - f.alpha_s) * f.rho_g_kgpm3 + f.alpha_s * MATERIAL.density_kgpm3) * G_MPS2 * math.sin(math.radians(incl))
+    rhs = (flux[-1] - flux[0]) / A + np.trapezoid(wall + weight, f.s_m)
+    assert f.pressure_drop_Pa == pytest.approx(rhs, rel=2e-4)
+    assert (flux[-1] - flux[0]) / A > 0.3 * f.pressure_drop_Pa  # the acceleration zone matters here
