@@ -458,6 +458,9 @@ def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) ->
             wparams[name] = _correlate(wg, lambda g: g.wait[wfam].params[name] * scale(g),
                                        [_boot(g, "wait", wfam, opts)[:, i] * scale(g) for g in wg], deflected)
         out["waiting_time"] = {"family": wfam, "params": wparams}
+    else:
+        out["waiting_time"] = {"family": "exponential", "params": {"rate_per_s": out["rate_per_s"]},
+                               "note": "no passage-resolved waiting times: rate = impacts / residence time"}
     cg = [g for g in groups if g.passages_counts is not None and g.passages_counts.size]
     if cg:
         out["collisions_per_passage"] = _correlate(cg, lambda g: g.passages_counts.mean(),
@@ -509,9 +512,6 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
     for i, log in enumerate(logs):
         if names.count(log.name) > 1:
             log.name = f"{log.name}#{i}"
-    for log in logs:
-        for note in log.notes:
-            warn(f"fitting: {log.path}: {note}")
     phi_ref = float(np.mean([log.solids_fraction for log in logs]))
 
     groups, skipped, ratios = [], [], []
@@ -521,12 +521,16 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         skipped += s
         ratios += r
         log.ev = log.res = None  # free memory early
-    for s in skipped:
-        warn(f"fitting: skipped group {s['case']} {s['segment_kind']} {s['collision_kind']} "
-             f"d=[{s['d_lo_m']:g}, {s['d_hi_m']:g}] m: {s['reason']} (n={s['n_samples']})")
     if not groups:
         raise InputError(", ".join(map(str, paths)), "groups", 0,
                          f"no group has at least {opts.min_samples} impacts: nothing to fit")
+    # warnings only once the fit is known to succeed (a failure prints one message)
+    for log in logs:
+        for note in log.notes:
+            warn(f"fitting: {log.path}: {note}")
+    for s in skipped:
+        warn(f"fitting: skipped group {s['case']} {s['segment_kind']} {s['collision_kind']} "
+             f"d=[{s['d_lo_m']:g}, {s['d_hi_m']:g}] m: {s['reason']} (n={s['n_samples']})")
     for g in groups:
         _fit_group(g, opts)
 

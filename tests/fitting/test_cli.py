@@ -130,3 +130,45 @@ def test_entry_point_help_version_and_exit_code(tmp_path):
     r = subprocess.run(exe + ["fit", str(tmp_path / "none.parquet"), "--out", str(tmp_path / "o.json")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "does not exist" in r.stderr
+
+
+def test_bad_values_and_layout(small_log, tmp_path, capsys):
+    import numpy as np
+    import pyarrow as pa
+
+    tab = pq.read_table(small_log)
+    meta = tab.schema.metadata
+    vn = tab.column("vn_mps").to_numpy().copy()
+    vn[5] = np.nan
+    d = tmp_path / "nan"
+    d.mkdir()
+    pq.write_table(tab.set_column(tab.schema.get_field_index("vn_mps"), "vn_mps", pa.array(vn))
+                   .replace_schema_metadata(meta), d / "collisions.parquet")
+    (d / "residence.parquet").write_bytes((small_log.parent / "residence.parquet").read_bytes())
+    assert "vn_mps[5]" in _run_bad(capsys, tmp_path, [d / "collisions.parquet"])
+
+    def no_bend(m):
+        for lay in (m["case"]["layout"], m["layout"]):
+            lay["segments"][1].pop("deflection_deg")
+    log = _rewrite(small_log, tmp_path / "nb", meta_edit=no_bend)
+    assert "deflection" in _run_bad(capsys, tmp_path, [log])
+    log = _rewrite(small_log, tmp_path / "u", meta_edit=lambda m: m.update(u_gas_mps=-3))
+    assert "u_gas_mps" in _run_bad(capsys, tmp_path, [log])
+    log = _rewrite(small_log, tmp_path / "phi", meta_edit=lambda m: m.pop("solids_fraction_mean"))
+    assert "solids_fraction_mean" in _run_bad(capsys, tmp_path, [log])
+
+
+def test_empty_log_has_nothing_to_fit(small_log, tmp_path, capsys):
+    tab = pq.read_table(small_log)
+    d = tmp_path / "empty"
+    d.mkdir()
+    pq.write_table(tab.slice(0, 0), d / "collisions.parquet")
+    (d / "residence.parquet").write_bytes((small_log.parent / "residence.parquet").read_bytes())
+    assert "nothing to fit" in _run_bad(capsys, tmp_path, [d / "collisions.parquet"])
+
+
+def test_help_explains_units(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    h = capsys.readouterr().out
+    assert "SI" in h and "m/s" in h and "d in mm" in h
