@@ -75,14 +75,16 @@ class DemSettings:
     def from_case(cls, case) -> "DemSettings":
         """Settings from a :class:`cfd_dem_cases.case.Case` (``dem`` table, ``dem.extra`` keys
         ``softening``, ``drag_every``, ``feed_velocity_fraction``, ``dispersion``,
-        ``pressure_gradient``, ``dump_interval_s``)."""
+        ``pressure_gradient``, ``dump_interval_s``, ``residence_every``, ``skin_fraction``,
+        ``sub_diameters``, ``n_procs``)."""
         d = case.dem
         extra = dict(getattr(d, "extra", {}) or {})
         src = str(getattr(case, "path", "<case>"))
         kw: dict[str, Any] = {}
         for key, typ in (("softening", float), ("drag_every", int), ("feed_velocity_fraction", float),
                          ("dispersion", bool), ("pressure_gradient", bool), ("dump_interval_s", float),
-                         ("residence_every", int), ("skin_fraction", float), ("sub_diameters", int)):
+                         ("residence_every", int), ("skin_fraction", float), ("sub_diameters", int),
+                         ("n_procs", int)):
             if key in extra:
                 v = extra.pop(key)
                 if typ is bool and not isinstance(v, bool) or typ is not bool and (
