@@ -580,6 +580,35 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             frac = np.clip((s1 - s_at) / Lk, 0.0, 1.0)
             pop.wl[ix] = rng.poisson(np.asarray(mean, float) * frac)
 
+        def make_fragments(par, d_par, s_par, P_par, b):
+            """Replace broken entities ``par`` by their fragments; returns the tracked new ones."""
+            acc["br"] += par.size
+            fr = model.fragments(rng, d_par, P_par)
+            pe = par[fr.parent_index]
+            fd = fr.d_m
+            s_f = s_par[fr.parent_index]
+            fines = fd < min_frag
+            m_f = pop.m[pe] * fr.mass_fraction
+            c_f = pop.cnt[pe] * fr.multiplicity
+            if fines.any():
+                add_fines(fd[fines], m_f[fines] * c_f[fines], c_f[fines], pop.cw[pe[fines]], pop.cp[pe[fines]],
+                          np.zeros(int(fines.sum()), bool))
+            tr = ~fines
+            pe, fd, s_f = pe[tr], fd[tr], s_f[tr]
+            rows_f = table.row(fd)
+            tc_f = table.tau(rows_f, k, s_f)
+            live = pop.add(fd.size, d=fd, m=m_f[tr], cnt=c_f[tr], s=s_f, tc=tc_f, lw=tc_f, lp=tc_f,
+                           cw=pop.cw[pe], cp=pop.cp[pe], row=rows_f, alive=True, nb=False)
+            pop.alive[par] = False
+            pop.st[live] = model.initial_state(rng, fd)
+            if live.size:
+                pop.cache[live] = laws.base(fd)
+                pop.tb[live] = table.tau(pop.row[live], k, np.full(live.size, b))
+                init_bend_walls(live, s_f)
+                pop.tw[live] = draw_wall(live, s_f) if (has_w and not cpp_law) else np.inf
+                pop.tp[live] = draw_pp(live, s_f) if has_p else np.inf
+            return live
+
         a_chunk = s0
         for ci, b in enumerate(bounds):
             b = float(b)
@@ -693,35 +722,9 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 if not broke.any():
                     continue
                 ib = np.flatnonzero(broke)
-                par = a[ib]
-                acc["br"] += ib.size
-                fr = model.fragments(rng, d[ib], P[ib])
-                pe = par[fr.parent_index]
-                nf = fr.d_m.size
-                fd = fr.d_m
-                s_f = se[ib][fr.parent_index]
-                fines = fd < min_frag
-                m_f = pop.m[pe] * fr.mass_fraction
-                c_f = pop.cnt[pe] * fr.multiplicity
-                if fines.any():
-                    add_fines(fd[fines], m_f[fines] * c_f[fines], c_f[fines], pop.cw[pe[fines]], pop.cp[pe[fines]],
-                              np.zeros(int(fines.sum()), bool))
-                tr = ~fines
-                pe, fd, s_f = pe[tr], fd[tr], s_f[tr]
-                rows_f = table.row(fd)
-                tc_f = table.tau(rows_f, k, s_f)
-                live = pop.add(fd.size, d=fd, m=m_f[tr], cnt=c_f[tr], s=s_f, tc=tc_f, lw=tc_f, lp=tc_f,
-                               cw=pop.cw[pe], cp=pop.cp[pe], row=rows_f, alive=True, nb=False)
-                pop.alive[par] = False
-                pop.st[live] = model.initial_state(rng, fd)
-                if live.size:
-                    sl = pop.s[live]
-                    pop.cache[live] = laws.base(fd)
-                    pop.tb[live] = table.tau(pop.row[live], k, np.full(live.size, b))
-                    init_bend_walls(live, sl)
-                    pop.tw[live] = draw_wall(live, sl) if (has_w and not cpp_law) else np.inf
-                    pop.tp[live] = draw_pp(live, sl) if has_p else np.inf
+                live = make_fragments(a[ib], d[ib], se[ib], P[ib], b)
                 a = np.concatenate([a[~broke], live])
+            # station at b
             # station at b
             if j_station < S and abs(stations[j_station] - b) <= tol:
                 record(j_station, k)
