@@ -75,6 +75,24 @@ class _OutOfPressure(FlowError):
 
 
 # --------------------------------------------------------------------------- pure helpers
+_CENTRELINES: dict = {}
+
+
+def centreline_of(layout: Layout):
+    """layout.centreline(), cached on the geometry (segments, diameter, heading): the fold-back check costs ~10 ms."""
+    try:
+        key = (layout.segments, layout.pipe.diameter_m, layout.heading_deg, layout.source)
+        hash(key)
+    except TypeError:
+        return layout.centreline()
+    cl = _CENTRELINES.get(key)
+    if cl is None:
+        if len(_CENTRELINES) > 64:
+            _CENTRELINES.clear()
+        cl = _CENTRELINES[key] = layout.centreline()
+    return cl
+
+
 def gas_friction_factor_darcy(Re: float, roughness_m: float, D_m: float) -> float:
     """Darcy friction factor f_D = 4 f_Fanning, Colebrook (fluids.friction.friction_factor, Method='Colebrook'; laminar 64/Re below Re = 2040)."""
     return float(friction_factor(Re, eD=roughness_m / D_m, Method="Colebrook"))
@@ -222,7 +240,7 @@ def solve_flow(layout: Layout, material, *, bend_velocity_ratio: Callable | None
         raise ValueError("solve_flow needs a material when there are particle size classes")
     if solids_friction_factor < 0:
         raise ValueError("solids_friction_factor must be >= 0")
-    cl = layout.centreline()
+    cl = centreline_of(layout)
     D = layout.pipe.diameter_m
     L_total = cl.length_m
     ds = station_spacing_m if station_spacing_m is not None else max(10.0 * D, L_total / 4000.0)

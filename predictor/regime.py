@@ -182,7 +182,9 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
     """All regime checks for ``layout`` (with ``flow`` if already solved; otherwise a gas-only
     solve gives the pressure profile, which slightly underestimates the inlet pressure)."""
     s, seg, rho, ug, slr, m_g = _gas_profile(layout, material, flow)
-    cl = layout.centreline()
+    from .flow1d import centreline_of
+
+    cl = centreline_of(layout)
     D = layout.pipe.diameter_m
     mu = layout.gas.viscosity_Pas
     rho_p, phi = material.density_kgpm3, material.sphericity
