@@ -306,7 +306,11 @@ def write_cloud_properties(case: Case, case_dir: Path, par: dict) -> None:
                 "U": "U.air",
             },
         }
-        f["cloudFunctions"] = {}
+        # diagnostic: every parcel that reaches a wall face (the contact model should keep all of
+        # them a radius off the wall; these are the ones the elastic rebound fallback caught)
+        walls = [name for name, d in _boundary(case_dir) if d["type"] == "wall"]
+        f["cloudFunctions"] = {"wallFaceHits": {"type": "patchPostProcessing", "maxStoredParcels": 1000000,
+                                                "patches": walls}}
 
 
 def write_dpm_case(case: Case, case_dir: Path, par: dict, centres_m: np.ndarray,
@@ -391,7 +395,11 @@ def write_dpm_case(case: Case, case_dir: Path, par: dict, centres_m: np.ndarray,
     if n_procs > 1:
         with FoamFile(sysd / "decomposeParDict") as dp:
             dp["numberOfSubdomains"] = n_procs
-            dp["method"] = "scotch"
+            dp["method"] = "hierarchical"   # no scotch in the Debian build; split along the line
+            ext = np.ptp(centres_m, axis=0)
+            n = [1, 1, 1]
+            n[int(np.argmax(ext))] = n_procs
+            dp["coeffs"] = {"n": n, "delta": 0.001, "order": "xyz"}
 
     # initial gas: the steady gas-stage solution if given (same mesh generator, same cell order),
     # else plug flow along the centreline
@@ -519,10 +527,9 @@ def run_dpmfoam(case: Case, out_dir: Path, *, end_time_s: float | None = None, n
     case_dir.mkdir(parents=True)
     par = dem_parameters(case, end_time_s)
     mesh = build_mesh(case, case_dir)
+    shutil.rmtree(case_dir / "0")   # cell centres/volumes of the mesh stage (C, Cx, V, ...), already read
     n_in = split_particle_inlet(case, case_dir, clearance_m=0.5 * par["d_max_m"] * 1.05)
     write_dpm_case(case, case_dir, par, mesh.centres_m, gas_field_npz, n_procs)
-    for stale in ("C", "V"):
-        (case_dir / "0" / stale).unlink(missing_ok=True)
     if n_procs > 1:
         run_foam(["decomposePar", "-force"], case_dir, "decomposePar")
     cmd = ["DPMFoam"]
@@ -556,6 +563,9 @@ def run_dpmfoam(case: Case, out_dir: Path, *, end_time_s: float | None = None, n
     times = sorted((p for p in case_dir.iterdir() if p.is_dir() and re.fullmatch(_NUM, p.name) and float(p.name) > 0),
                    key=lambda p: float(p.name))
     pos = read_cloud_positions(case_dir, times[-1].name) if times else np.zeros((0, 3))
+    hits = 0
+    for post in (case_dir / "postProcessing" / "lagrangian" / CLOUD / "wallFaceHits").glob("*/*.post"):
+        hits += sum(1 for line in post.read_text().splitlines() if line.strip() and not line.startswith("#"))
     summary = {
         "particle_steps_per_s": ps / wall if wall > 0 else None,
         "fluid_steps": len(steps),
@@ -565,6 +575,7 @@ def run_dpmfoam(case: Case, out_dir: Path, *, end_time_s: float | None = None, n
         "particles_in_domain_end": steps[-1]["n_parcels"],
         "particles_escaped": int(escaped.get("system", sum(v for k, v in escaped.items() if k != "system"))),
         "particles_escaped_per_patch": escaped,
+        "wall_face_hits": hits,
         "wall_time_s": wall,
         "solver_clock_time_s": float(m_ct[-1]) if m_ct else None,
         "dem_dt_s": dem_dt,
