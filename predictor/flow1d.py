@@ -39,8 +39,16 @@ Assumptions (paper's list plus ours, [S] = our choice):
 9. Pressure: marched from the inlet if ``layout.gas.pressure_at == "inlet"``; otherwise the
    inlet pressure is shot (secant, brentq fallback) so the outlet pressure is met.
 
-Every straight is integrated with ``scipy.integrate.solve_ivp`` on its own, so every segment
-start and end is a station; solver steps and a grid every ``station_spacing_m`` are stations.
+Numerics: every straight is integrated on its own, so every segment start and end is a
+station, with ``scipy.integrate.odeint`` (LSODA, stiff/non-stiff switching; its Fortran loop
+has no per-step Python overhead, about 2x faster than ``solve_ivp``) or, with
+``method="RK45"``/``"LSODA"``/..., ``scipy.integrate.solve_ivp``. ``max_step_m`` caps the step.
+Stations: a grid every ``station_spacing_m`` (default max(10 D, L/4000)) plus a geometric
+cluster (D/4, D/2, D, 2D, ...) at each straight's start for the acceleration zones (plus the
+solver steps with solve_ivp); bends get at least 5 stations. State y = [P_in,seg - P, u_i],
+relative tolerance ``rtol`` (default 1e-5, i.e. about 1e-5 of the pressure drop).
+Cost (2-core machine under load): 1 km, 20 bends, 5 classes: ~30 ms with the inlet pressure
+given, ~90 ms when the outlet pressure is shot (3 coarse + 1 fine march).
 """
 from __future__ import annotations
 
