@@ -69,7 +69,7 @@ from .regime import RegimeError
 
 __all__ = ["FlowSolution", "solve_flow", "gas_friction_factor_darcy", "bend_loss_coefficient",
            "gas_only_pressure_drop_Pa", "darcy_weisbach_pressure_drop_Pa", "sliding_bend_velocity_ratio",
-           "FlowError"]
+           "solids_friction_fanning", "centreline_of", "FlowError"]
 
 U_STALL_MPS = 1e-3
 
@@ -443,7 +443,6 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
     dr_k = [0.75 / (rho_p * x) for x in dl]  # drag per unit solids mass: 3/4 C_D rho |slip| slip / (rho_p d)
     # Kunii-Levenspiel explicit u_t (for Yang's vertical friction), pieces independent of rho_g
     kl = 2.335 - 1.744 * phi
-    dr = rho_p  # rho_p - rho_g ~ rho_p inside the friction correlation
     rng = range(m)
     u_floor = U_STALL_MPS
 
@@ -468,6 +467,7 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
         vf = eps ** (-n_void) if n_void else 1.0
         use_y = yang and a_tot > 0.0
         if use_y:
+            dr = rho_p - rho
             d_star_k = (G_MPS2 * rho * dr / (mu * mu)) ** (1.0 / 3.0)
             ut_k = (mu * G_MPS2 * dr / (rho * rho)) ** (1.0 / 3.0)
             fy0 = k_y * a_tot / (eps * eps * eps)

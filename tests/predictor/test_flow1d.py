@@ -15,9 +15,9 @@ from fluids.friction import friction_factor
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from predictor.drag import terminal_velocity_mps
+from predictor.drag import terminal_velocity_kunii_levenspiel_mps, terminal_velocity_mps
 from predictor.flow1d import (FlowError, bend_loss_coefficient, darcy_weisbach_pressure_drop_Pa,
-                              gas_only_pressure_drop_Pa, solve_flow)
+                              gas_only_pressure_drop_Pa, solids_friction_fanning, solve_flow)
 from predictor.layout import G_MPS2, load_layout, parse_layout
 from predictor.material import load_material
 from predictor.regime import RegimeError
@@ -291,16 +291,25 @@ def test_bend_loss_any_angle(defl, rd):
     assert f.bend_K[1] > 0
 
 
-@pytest.mark.parametrize("incl", [0.0, 90.0])
-def test_mixture_momentum_balance(incl):
-    # summing gas and solids momentum: P0 - P1 = d(m_g v + sum m_i u_i)/A + int F_wg ds + int (eps rho_g + alpha rho_p) g sin ds
+@pytest.mark.parametrize("incl", [0.0, 90.0, 30.0])
+@pytest.mark.parametrize("k_sf", [0.0, 1.0])
+def test_mixture_momentum_balance(incl, k_sf):
+    # summing gas and solids momentum: P0 - P1 = d(m_g v + sum m_i u_i)/A
+    #   + int (F_wg + sum F_wp,i) ds + int (eps rho_g + alpha rho_p) g sin ds
     lay = make_layout([straight(8.0, incl)], D=0.08, u=25.0, m_s=0.6, edges=(1e-3, 2e-3, 4e-3), fractions=(0.5, 0.5))
-    f = solve_flow(lay, MATERIAL, solids_friction_factor=0.0, rtol=1e-9, station_spacing_m=0.02)
-    A = lay.pipe.area_m2
+    f = solve_flow(lay, MATERIAL, solids_friction_factor=k_sf, rtol=1e-9, station_spacing_m=0.02)
+    A, D, rho_p = lay.pipe.area_m2, lay.pipe.diameter_m, MATERIAL.density_kgpm3
+    sin_t = math.sin(math.radians(incl))
     v = f.u_g_interstitial_mps
     flux = f.gas_mass_flow_kgps * v + f.solids_mass_flow_class_kgps @ f.u_p_mps
-    wall = f.friction_factor_darcy * f.rho_g_kgpm3 * v * v / (2 * lay.pipe.diameter_m)
-    weight = ((1 - f.alpha_s) * f.rho_g_kgpm3 + f.alpha_s * MATERIAL.density_kgpm3) * G_MPS2 * math.sin(math.radians(incl))
+    wall = f.friction_factor_darcy * f.rho_g_kgpm3 * v * v / (2 * D)
+    for i, d in enumerate(f.d_class_m):
+        u = f.u_p_mps[i]
+        alpha_i = f.solids_mass_flow_class_kgps[i] / (rho_p * u * A)
+        ut = terminal_velocity_kunii_levenspiel_mps(d, rho_p, f.rho_g_kgpm3, lay.gas.viscosity_Pas, MATERIAL.sphericity)
+        fs = np.array([solids_friction_fanning(u[j], v[j] - u[j], ut[j], 1 - f.alpha_s[j], sin_t, D) for j in range(len(u))])
+        wall = wall + k_sf * 2 * fs * rho_p * alpha_i * u * u / D
+    weight = ((1 - f.alpha_s) * f.rho_g_kgpm3 + f.alpha_s * rho_p) * G_MPS2 * sin_t
     rhs = (flux[-1] - flux[0]) / A + np.trapezoid(wall + weight, f.s_m)
     assert f.pressure_drop_Pa == pytest.approx(rhs, rel=2e-4)
-    assert (flux[-1] - flux[0]) / A > 0.3 * f.pressure_drop_Pa  # the acceleration zone matters here
+    assert (flux[-1] - flux[0]) / A > 0.2 * f.pressure_drop_Pa  # the acceleration zone matters here
