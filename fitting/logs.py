@@ -51,6 +51,7 @@ class CaseLog:
     ev: dict[str, np.ndarray] = field(repr=False)   # event columns; kind/segment_kind as codes
     res: dict[str, np.ndarray] = field(repr=False)  # residence columns
     notes: list[str] = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
 
 
 def _read_meta(path: Path) -> tuple[dict, pa.Schema]:

@@ -177,6 +177,15 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
     c = _contacts(log)
     n_cls = edges.size - 1
     cls = _classes(c["d_i_m"], edges)
+    log.summary = {"case": log.name, "u_gas_mps": log.u_gas_mps, "solids_fraction_mean": log.solids_fraction,
+                   "t_log_s": [log.t_start_s, log.t_end_s], "rows": int(log.ev["t_s"].size),
+                   "contacts_in_window": int(c["t_s"].size - c["mirror"].sum()),
+                   "contacts_outside_size_classes": int((cls < 0).sum()),
+                   "material_source": "log metadata" if log.material else "reference",
+                   "notes": log.notes}
+    if log.summary["contacts_outside_size_classes"]:
+        log.notes.append(f"{log.summary['contacts_outside_size_classes']} contacts have diameters outside "
+                         f"the size classes and are not used")
     defl = _deflection_of(c["segment_index"], c["segment_kind"], log)
     passage = _passages(log, c)
 
@@ -378,6 +387,22 @@ def _family_block(fits: dict, best: str, boot: np.ndarray, names: tuple) -> dict
             "candidate_params": {k: v.params for k, v in fits.items()}}
 
 
+def _tangential(g: Group) -> dict:
+    """Summary of the tangential velocity at the impacts, with the best family (no bootstrap)."""
+    vt = g.vt[np.isfinite(g.vt)]
+    out = {"mean_mps": float(vt.mean()) if vt.size else None,
+           "median_mps": float(np.median(vt)) if vt.size else None,
+           "std_mps": float(vt.std()) if vt.size else None,
+           "median_vt_over_vn": float(np.median(g.vt / g.vn)) if vt.size else None,
+           "n_zero": int((vt <= 0).sum())}
+    pos = vt[vt > 0]
+    if pos.size >= 30:
+        fits = dist.fit_candidates(pos)
+        best = min(fits, key=lambda f: fits[f].aic)
+        out.update({"family": best, "params": fits[best].params, "ks": fits[best].ks})
+    return out
+
+
 def _group_json(g: Group, opts: FitOptions, ratio: dict | None) -> dict:
     best = min(g.imp, key=lambda f: g.imp[f].aic)
     imp = _family_block(g.imp, best, _boot(g, "imp", best, opts), dist.IMPACT_PARAMS[best])
@@ -393,9 +418,7 @@ def _group_json(g: Group, opts: FitOptions, ratio: dict | None) -> dict:
            "n_censored": g.n_contacts - g.n_impacts,
            "censor_threshold_mps": g.threshold_mps, "censor_threshold_source": g.threshold_source,
            "impact_velocity": imp,
-           "tangential_velocity": {"mean_mps": float(g.vt.mean()), "median_mps": float(np.median(g.vt)),
-                                   "std_mps": float(g.vt.std()),
-                                   "median_vt_over_vn": float(np.median(g.vt / g.vn))},
+           "tangential_velocity": _tangential(g),
            "rate_per_s": g.rate_per_s, "rate_ci95": dist.ci95(_boot(g, "rate", "", opts)),
            "residence_time_s": g.exposure_s, "n_unmatched_to_passage": g.n_unmatched}
     if g.wait:
@@ -571,6 +594,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         "correlations": corr,
         "groups": group_docs,
         "velocity_ratios": ratios,
+        "cases": [log.summary for log in logs],
         "skipped_groups": skipped,
         "methods": {
             "censoring": "contacts with vn < v_c = 3 g t_c(v_c) (Hertz contact duration, self-consistent) are not "
