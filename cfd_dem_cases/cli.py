@@ -151,9 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"cfd-dem: error: {exc}", file=sys.stderr)
         return EXIT_INPUT_ERROR
-    except (GasError, FoamError) as exc:
+    except Exception as exc:
+        solver_error = isinstance(exc, (GasError, FoamError)) or type(exc).__name__ == "DemRunError"
+        if not solver_error:
+            raise
         where = getattr(exc, "failed_dir", None)
-        first = str(exc).splitlines()[0]
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"cfd-dem: solver error: {first}" + (f" (case kept in {where})" if where else ""), file=sys.stderr)
         return EXIT_SOLVER_ERROR
 

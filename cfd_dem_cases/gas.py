@@ -151,7 +151,7 @@ def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | Non
     else:
         U0 = None
 
-    def field_file(name: str, cls: str, dims, internal, bcs: dict) -> None:
+    def field_file(name: str, dims, internal, bcs: dict) -> None:
         ff = FoamFieldFile(zero / name)
         if ff.path.exists():
             ff.path.unlink()
@@ -159,7 +159,6 @@ def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | Non
             ff["dimensions"] = dims
             ff["internalField"] = internal
             ff["boundaryField"] = bcs
-        del cls
 
     def bc(kind: str, inlet: dict, outlet: dict, wall: dict) -> dict:
         out = {}
@@ -172,22 +171,22 @@ def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | Non
     vel = DimensionSet(length=1, time=-1)
     kin_p = DimensionSet(length=2, time=-2)
     u_in = [float(x) for x in U * t_in]
-    field_file("U", "volVectorField", vel,
+    field_file("U", vel,
                U0 if U0 is not None else np.array(u_in),
                bc("U", {"type": "fixedValue", "value": np.array(u_in)},
                   {"type": "inletOutlet", "inletValue": np.zeros(3), "value": np.zeros(3)},
                   {"type": "noSlip"}))
-    field_file("p", "volScalarField", kin_p, 0.0,
+    field_file("p", kin_p, 0.0,
                bc("p", {"type": "zeroGradient"}, {"type": "fixedValue", "value": 0.0}, {"type": "zeroGradient"}))
-    field_file("k", "volScalarField", kin_p, k_in,
+    field_file("k", kin_p, k_in,
                bc("k", {"type": "fixedValue", "value": k_in},
                   {"type": "inletOutlet", "inletValue": k_in, "value": k_in},
                   {"type": "kqRWallFunction", "value": k_in}))
-    field_file("epsilon", "volScalarField", DimensionSet(length=2, time=-3), eps_in,
+    field_file("epsilon", DimensionSet(length=2, time=-3), eps_in,
                bc("epsilon", {"type": "fixedValue", "value": eps_in},
                   {"type": "inletOutlet", "inletValue": eps_in, "value": eps_in},
                   {"type": "epsilonWallFunction", "value": eps_in}))
-    field_file("nut", "volScalarField", DimensionSet(length=2, time=-1), 0.0,
+    field_file("nut", DimensionSet(length=2, time=-1), 0.0,
                bc("nut", {"type": "calculated", "value": 0.0}, {"type": "calculated", "value": 0.0},
                   {"type": g.wall_function, "value": 0.0}))
 
@@ -657,9 +656,12 @@ def gas_summary(case: Case, result: GasResult, mesh: MeshResult, dean: dict | No
 
 
 def resolve_with_sources(case_dir: str | Path, slice_forces_N, case: Case | None = None,
-                         progress: bool = False) -> GasResult:
-    """Two-way coupling: add the particle forces on the gas (N per slice, (n_slices, 3))
-    as momentum sources and re-solve from the previous solution."""
+                         progress: bool = False, npz_path: str | Path | None = None) -> GasResult:
+    """Two-way coupling: add the particle forces on the gas (N per slice, (n_slices, 3),
+    slice k = cellZone ``slice_k``, arc-length ranges in ``case_dir/slices.json``) as
+    momentum sources and re-solve from the previous solution. With ``npz_path`` the new
+    field is exported there (gas_field.npz format). For a live exchange with a running
+    solver use :func:`write_slice_sources` (atomic; controlDict has fileModificationSkew 0)."""
     from .case import load_case
 
     case_dir = Path(case_dir)
@@ -672,7 +674,10 @@ def resolve_with_sources(case_dir: str | Path, slice_forces_N, case: Case | None
         raise ValueError(f"slice_forces_N has {len(F)} rows, the mesh has {n_slices} slices")
     write_slice_sources(case_dir, F, case.rho_gas_kgpm3)
     start = latest_time(case_dir)
-    return solve_gas(case, case_dir, progress=progress, start_iter=start, log_name=f"simpleFoam.{start}")
+    result = solve_gas(case, case_dir, progress=progress, start_iter=start, log_name=f"simpleFoam.{start}")
+    if npz_path is not None:
+        export_gas_field(case, case_dir, npz_path, result)
+    return result
 
 
 # --------------------------------------------------------------------------- analysis

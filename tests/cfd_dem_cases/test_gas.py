@@ -13,7 +13,7 @@ import pytest
 from cfd_dem_cases import gas
 from cfd_dem_cases.case import load_case
 from cfd_dem_cases.cli import main
-from conftest import straight
+from ofcase_helpers import straight
 
 CASES = Path(__file__).resolve().parents[2] / "cfd_dem_cases" / "cases"
 
@@ -87,9 +87,9 @@ def test_cli_gas_smoke_outputs(tmp_path):
 
 
 @pytest.mark.slow
-def test_two_way_sources_give_force_over_area(make_case, tmp_path):
+def test_two_way_sources_give_force_over_area(foam_case, tmp_path):
     """A known axial force on the gas in every slice raises the pressure drop by F/A (to 1 %)."""
-    p = make_case(straight(0.6), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025\nslice_length_m = 0.1",
+    p = foam_case(straight(0.6), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025\nslice_length_m = 0.1",
                   gas="max_iterations = 800\ndp_window_iterations = 20")
     case = load_case(p)
     result, summary = gas.run_gas_stage(case, tmp_path / "run")
@@ -98,18 +98,22 @@ def test_two_way_sources_give_force_over_area(make_case, tmp_path):
     F_total = 0.4  # N against the flow (particle drag on the gas)
     forces = gas.slice_forces_along_axis(case_dir, case, -F_total / n_sl)
     assert forces.shape == (n_sl, 3)
-    res2 = gas.resolve_with_sources(case_dir, forces, case=case)
+    res2 = gas.resolve_with_sources(case_dir, forces, case=case, npz_path=tmp_path / "coupled.npz")
     assert res2.converged
     area = summary["checkmesh"]["volume_total_m3"] / case.centreline.length_m
     extra = res2.pressure_drop_Pa - result.pressure_drop_Pa
     assert extra == pytest.approx(F_total / area, rel=0.01)
+    # the re-exported field carries the higher inlet pressure
+    coupled = gas.load_gas_arrays(tmp_path / "coupled.npz")
+    first = gas.load_gas_arrays(tmp_path / "run" / "gas_field.npz")
+    assert coupled["p_Pa"].max() - first["p_Pa"].max() == pytest.approx(F_total / area, rel=0.05)
     fvopt = (case_dir / "constant" / "fvOptions").read_text()
     assert fvopt.count("type vectorSemiImplicitSource;") == n_sl and "absolute" in fvopt
 
 
 @pytest.mark.slow
-def test_not_converged_is_an_error(make_case, tmp_path, capsys):
-    p = make_case(straight(0.3), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025",
+def test_not_converged_is_an_error(foam_case, tmp_path, capsys):
+    p = foam_case(straight(0.3), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025",
                   gas="max_iterations = 12\nmin_iterations = 50")
     out = tmp_path / "gas"
     assert main(["gas", str(p), "--out", str(out), "--no-progress"]) == 3

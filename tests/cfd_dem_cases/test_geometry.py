@@ -9,16 +9,16 @@ import pytest
 
 from cfd_dem_cases.case import load_case
 from cfd_dem_cases.geometry import build_ogrid, exact_frames, read_stl, wall_triangles, write_wall_stls
-from conftest import bend, straight
+from ofcase_helpers import bend, straight
 
 
-def _grid(make_case, segments, mesh=""):
-    case = load_case(make_case(segments, mesh=mesh))
+def _grid(foam_case, segments, mesh=""):
+    case = load_case(foam_case(segments, mesh=mesh))
     return case, build_ogrid(case.centreline, case.diameter_m, case.mesh)
 
 
-def test_frames_are_orthonormal_and_continuous(make_case):
-    case, _ = _grid(make_case, straight(0.2) + bend(90, 1.5, "up") + straight(0.2) + bend(60, 2.0, "down") + straight(0.3))
+def test_frames_are_orthonormal_and_continuous(foam_case):
+    case, _ = _grid(foam_case, straight(0.2) + bend(90, 1.5, "up") + straight(0.2) + bend(60, 2.0, "down") + straight(0.3))
     cl = case.centreline
     s = np.linspace(0, cl.length_m, 777)
     c, t, n1, n2 = exact_frames(cl, s)
@@ -36,8 +36,8 @@ def test_frames_are_orthonormal_and_continuous(make_case):
 
 @pytest.mark.parametrize("deflection", [5, 30, 90, 150, 180])
 @pytest.mark.parametrize("r_over_d", [1.0, 1.5, 3.0])
-def test_vertices_and_arc_points_lie_on_the_pipe(make_case, deflection, r_over_d):
-    case, grid = _grid(make_case, straight(0.1) + bend(deflection, r_over_d) + straight(0.1),
+def test_vertices_and_arc_points_lie_on_the_pipe(foam_case, deflection, r_over_d):
+    case, grid = _grid(foam_case, straight(0.1) + bend(deflection, r_over_d) + straight(0.1),
                        mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.02")
     R = case.diameter_m / 2
     cl = case.centreline
@@ -62,8 +62,8 @@ def test_vertices_and_arc_points_lie_on_the_pipe(make_case, deflection, r_over_d
     assert n_wall == 4 * len(grid.rings)
 
 
-def test_slices_cover_the_line_once(make_case):
-    case, grid = _grid(make_case, straight(0.45) + bend(90, 1.5) + straight(0.3), mesh="slice_length_m = 0.1")
+def test_slices_cover_the_line_once(foam_case):
+    case, grid = _grid(foam_case, straight(0.45) + bend(90, 1.5) + straight(0.3), mesh="slice_length_m = 0.1")
     r = grid.slice_s_m
     assert r[0, 0] == pytest.approx(0.0) and r[-1, 1] == pytest.approx(case.centreline.length_m)
     assert np.allclose(r[1:, 0], r[:-1, 1])
@@ -71,8 +71,8 @@ def test_slices_cover_the_line_once(make_case):
     assert np.all(np.diff(r, axis=1) > 0.05) and np.all(np.diff(r, axis=1) < 0.2)
 
 
-def test_stl_walls_are_on_the_pipe_with_inward_normals(make_case, tmp_path):
-    case, grid = _grid(make_case, straight(0.2) + bend(120, 1.0, "up") + straight(0.2))
+def test_stl_walls_are_on_the_pipe_with_inward_normals(foam_case, tmp_path):
+    case, grid = _grid(foam_case, straight(0.2) + bend(120, 1.0, "up") + straight(0.2))
     cl = case.centreline
     R = case.diameter_m / 2
     paths = write_wall_stls(cl, grid, case.diameter_m, tmp_path / "stl", refine=2)
@@ -96,8 +96,8 @@ def test_stl_walls_are_on_the_pipe_with_inward_normals(make_case, tmp_path):
     assert total_area == pytest.approx(2 * math.pi * R * cl.length_m * facet, rel=2e-3)
 
 
-def test_stl_contains_every_cfd_wall_vertex(make_case):
-    case, grid = _grid(make_case, straight(0.1) + bend(90, 1.5) + straight(0.1))
+def test_stl_contains_every_cfd_wall_vertex(foam_case):
+    case, grid = _grid(foam_case, straight(0.1) + bend(90, 1.5) + straight(0.1))
     from scipy.spatial import cKDTree
 
     for g in case.centreline.segments:
@@ -109,14 +109,14 @@ def test_stl_contains_every_cfd_wall_vertex(make_case):
 
 
 @pytest.mark.slow
-def test_cfd_wall_points_coincide_with_stl(make_case, tmp_path):
+def test_cfd_wall_points_coincide_with_stl(foam_case, tmp_path):
     """Real blockMesh: every CFD wall point (including blockMesh's interpolated arc points)
     is an STL vertex to a tiny fraction of a cell, and lies on the analytic pipe wall."""
     from scipy.spatial import cKDTree
 
     from cfd_dem_cases.mesh import boundary_points, build_mesh
 
-    case = load_case(make_case(straight(0.15) + bend(90, 1.5, "up") + straight(0.1, None),
+    case = load_case(foam_case(straight(0.15) + bend(90, 1.5, "up") + straight(0.1, None),
                                mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025"))
     res = build_mesh(case, tmp_path / "of", enforce_rules=False)
     pts = boundary_points(res.case_dir, "wall")

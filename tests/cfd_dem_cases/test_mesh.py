@@ -10,7 +10,7 @@ import pytest
 from cfd_dem_cases.case import load_case
 from cfd_dem_cases.cli import main
 from cfd_dem_cases.mesh import build_mesh, cell_size_rules, friction_velocity_mps, parse_checkmesh
-from conftest import bend, straight
+from ofcase_helpers import bend, straight
 
 TINY = "cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.05\nbend_cell_deg = 10.0"
 
@@ -52,8 +52,8 @@ def test_friction_velocity_matches_blasius_order():
     assert friction_velocity_mps(case) == pytest.approx(case.u_gas_mps * math.sqrt(f_blasius / 8), rel=0.03)
 
 
-def test_rules_reject_small_cells_and_bad_y_plus(make_case):
-    case = load_case(make_case(straight(0.5)))
+def test_rules_reject_small_cells_and_bad_y_plus(foam_case):
+    case = load_case(foam_case(straight(0.5)))
     V = np.full(10, 1e-6)
     ok = cell_size_rules(case, V, np.full(5, 2e-3))
     assert ok["cell_to_particle_volume"] == pytest.approx(1e-6 / (math.pi / 6 * 0.003 ** 3))
@@ -70,8 +70,8 @@ def test_rules_reject_small_cells_and_bad_y_plus(make_case):
 @pytest.mark.slow
 @pytest.mark.parametrize("deflection", [5, 30, 90, 150, 180])
 @pytest.mark.parametrize("r_over_d", [1.0, 1.5, 3.0])
-def test_bend_grid_passes_checkmesh(make_case, tmp_path, deflection, r_over_d):
-    case = load_case(make_case(straight(0.1) + bend(deflection, r_over_d) + straight(0.1), mesh=TINY))
+def test_bend_grid_passes_checkmesh(foam_case, tmp_path, deflection, r_over_d):
+    case = load_case(foam_case(straight(0.1) + bend(deflection, r_over_d) + straight(0.1), mesh=TINY))
     res = build_mesh(case, tmp_path / "of", enforce_rules=False)
     cm = res.checkmesh
     assert cm["mesh_ok"] and cm["hexahedra"] == cm["cells"] == res.grid.n_cells
@@ -87,10 +87,10 @@ def test_bend_grid_passes_checkmesh(make_case, tmp_path, deflection, r_over_d):
 
 
 @pytest.mark.slow
-def test_mixed_vertical_and_horizontal_legs(make_case, tmp_path):
+def test_mixed_vertical_and_horizontal_legs(foam_case, tmp_path):
     segs = (straight(0.2, 0.0) + bend(90, 1.5, "up") + straight(0.2) + bend(90, 2.0, "down") + straight(0.1)
             + bend(45, 1.0, "horizontal", 'turn = "right"\n') + straight(0.1))
-    case = load_case(make_case(segs, mesh=TINY))
+    case = load_case(foam_case(segs, mesh=TINY))
     res = build_mesh(case, tmp_path / "of", enforce_rules=False)
     assert res.checkmesh["mesh_ok"]
     assert len(res.wall_stls) == 7
@@ -103,8 +103,8 @@ def test_mixed_vertical_and_horizontal_legs(make_case, tmp_path):
     ("cells_radial = 16\nwall_grading = 0.3", {"edges": "[0.0005, 0.001]"}, "below the wall-function range"),
     ("cells_across = 2\ncells_radial = 1\ncore_fraction = 0.3", {"u_mps": 40.0}, "above the wall-function range"),
 ])
-def test_cli_refuses_case_violating_cell_rules(make_case, tmp_path, capsys, mesh, layout_kw, message):
-    p = make_case(straight(0.3), mesh=mesh, **layout_kw)
+def test_cli_refuses_case_violating_cell_rules(foam_case, tmp_path, capsys, mesh, layout_kw, message):
+    p = foam_case(straight(0.3), mesh=mesh, **layout_kw)
     out = tmp_path / "out_mesh"
     assert main(["mesh", str(p), "--out", str(out)]) == 2
     err = capsys.readouterr().err
