@@ -29,8 +29,13 @@ Criteria (defaults in :class:`RegimeLimits`):
   ``vertical_min_inclination_deg``), Yang (1975, AIChE J. 21, 1013):
   2 g D (eps_ch^-4.7 - 1) / (U_ch/eps_ch - u_t)^2 = 0.01 and G_s/rho_p = (U_ch/eps_ch - u_t)(1 - eps_ch),
   or Punwani et al. (1976), 0.01 -> 0.074 rho_g^0.77 (rho_g in lb/ft^3), which includes the
-  gas-density (line pressure) effect; u_t is the mass-weighted Haider-Levenspiel terminal
-  velocity of the classes. Default: Punwani.
+  gas-density (line pressure) effect (with rho_g in lb/ft^3 the constant is 0.0101 for ambient
+  air, i.e. Yang's 0.01: the reason we read the unit that way); u_t is the mass-weighted
+  Haider-Levenspiel terminal velocity of the classes. Default: Punwani.
+
+Without a flow solution the gas profile comes from a gas-only solve (solids mass flow 0):
+with the outlet pressure given this underestimates the inlet pressure, so pass the solved
+``flow`` for the exact check.
 """
 from __future__ import annotations
 

@@ -180,3 +180,12 @@ def test_limits_are_configurable(horizontal_flow):
     base = by_name(check_regime(lay, MATERIAL, flow), "saltation").limit
     strict = by_name(check_regime(lay, MATERIAL, flow, RegimeLimits(saltation_margin=1.5)), "saltation").limit
     assert strict == pytest.approx(1.5 * base)
+
+
+def test_punwani_reduces_to_yang_for_ambient_air():
+    # 0.074 rho_g^0.77 with rho_g in lb/ft^3 is Yang's 0.01 at ambient density
+    assert 0.074 * (1.2 * regime.LB_FT3_PER_KG_M3) ** 0.77 == pytest.approx(0.01, rel=0.02)
+    assert choking_velocity_mps(50.0, 0.1, 2300.0, 5.0, 1.2, "punwani") == pytest.approx(
+        choking_velocity_mps(50.0, 0.1, 2300.0, 5.0, 1.2, "yang"), rel=0.01)
+    # denser gas (higher line pressure) lowers the choking velocity
+    assert choking_velocity_mps(50.0, 0.1, 2300.0, 5.0, 7.0, "punwani") < choking_velocity_mps(50.0, 0.1, 2300.0, 5.0, 1.2, "punwani")
