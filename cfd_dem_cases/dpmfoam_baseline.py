@@ -28,8 +28,9 @@ What the stock solver does (v1912, all dictionaries written with foamlib):
   step, with dt_c = 5.43 R_min (rho / (E* sqrt(U_max)))^0.4 / collisionResolutionSteps. The
   fluid step is set to an integer multiple of the DEM time step and collisionResolutionSteps
   of each model so that dt_c equals the DEM time step when the fastest particle moves at the
-  feed velocity (faster particles refine the sub-step as U^-0.2: never coarser than LIGGGHTS);
-  the realised mean sub-step is reported (``dem_dt_s``) next to the target (``dem_dt_target_s``).
+  feed velocity (faster particles refine the sub-step as U^-0.2; it is coarser than the
+  LIGGGHTS step only while every particle is slower than the feed, by a few per cent); the
+  realised mean sub-step is reported (``dem_dt_s``) next to the target (``dem_dt_target_s``).
 
 Particle-steps are the sum over all collision sub-steps of the particles in the domain,
 taken per fluid step as n_sub * (N_start + N_end) / 2 (N_start = N at the end of the previous
@@ -40,10 +41,12 @@ Representative bench run (2026-12-13, this machine: 2 cores shared with other jo
 stiffness E = 2.5e10 Pa, no softening): 1584 cells, DEM step target 2.464e-7 s (LIGGGHTS
 rule), realised mean sub-step 2.398e-7 s, fluid step 2.18e-4 s, 1377 fluid steps with 909
 collision sub-cycles each on average (850-933), 39 particles injected, 23 escaped at the
-outlet, 16 in the domain at the end, 1.45e7 particle-steps in 84.2 s wall time:
-1.72e5 particle-steps/s. The same line with the full layout feed (feed_fraction = 1,
-50 g/s, 0.05 s): 141 particles injected, 874 sub-cycles per fluid step, 1.41e7
-particle-steps in 50.8 s: 2.77e5 particle-steps/s. (``BENCH_RESULT`` holds the first run.)
+outlet, 16 in the domain at the end, no parcel reached a wall face (the contact model held
+them all), 1.45e7 particle-steps in 84.2 s wall time: 1.72e5 particle-steps/s (a repeat gave
+identical counts in 107.3 s, 1.35e5 /s, at load average 4-5 on the 2 cores). The same line
+with the full layout feed (feed_fraction = 1, 50 g/s, 0.05 s): 141 particles injected, 874
+sub-cycles per fluid step, 1.41e7 particle-steps in 50.8 s: 2.77e5 particle-steps/s.
+(``BENCH_RESULT`` holds the first run.)
 """
 from __future__ import annotations
 
@@ -68,7 +71,7 @@ OF_HERTZ_TIME_COEFF = 5.429675   # pi^(7/5) (5/4)^(2/5), OpenFOAM's collision ti
 BENCH_RESULT: dict = {   # smoke.toml, 0.3 s, -np 1 (see the module docstring)
     "particle_steps_per_s": 1.72e5, "fluid_steps": 1377, "collision_subcycles_per_fluid_step": 909.2,
     "particles_injected": 39, "particles_in_domain_end": 16, "particles_escaped": 23,
-    "wall_time_s": 84.2, "dem_dt_s": 2.398e-7, "dem_dt_target_s": 2.464e-7, "cells": 1584,
+    "wall_face_hits": 0, "wall_time_s": 84.2, "dem_dt_s": 2.398e-7, "dem_dt_target_s": 2.464e-7, "cells": 1584,
 }
 
 
@@ -164,8 +167,7 @@ def dem_parameters(case: Case, end_time_s: float | None = None) -> dict:
     dt_fluid = n_sub * dt
     t_end = math.ceil(t_end / dt_fluid - 1e-9) * dt_fluid   # whole fluid steps
     # collisionResolutionSteps so that OpenFOAM's collision time / steps = dt when the fastest
-    # particle moves at the feed velocity; faster particles give a finer sub-step (t_c ~ U^-0.2),
-    # so the DPMFoam sub-step is never coarser than the LIGGGHTS step
+    # particle moves at the feed velocity; faster particles give a finer sub-step (t_c ~ U^-0.2)
     u_ref = s.feed_velocity_fraction * u_gas
     e_pp = pair_e_star_Pa(E_p, mat.poisson_ratio)
     e_pw = wall_e_star_Pa(E_p, mat.poisson_ratio, E_w, mat.wall.poisson_ratio)
