@@ -209,8 +209,9 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
     u_in = layout.inlet_gas_velocity_mps(None if flow is None else float(flow.P_Pa[0]))
     checks: list[RegimeCheck] = []
 
-    def scale_hint(ratio):
-        return (f"raise the gas velocity by {100 * (ratio - 1):.1f} % or more "
+    def scale_hint(lim, val):
+        ratio = lim / val
+        return (f"raise the gas velocity above {lim:.2f} m/s there, i.e. by {100 * (ratio - 1):.1f} % or more "
                 f"(inlet superficial velocity >= {u_in * ratio:.2f} m/s)")
 
     # pick-up
@@ -226,7 +227,7 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
                f"of {d_cls[i] * 1e3:.3g} mm particles (Kalman et al. 2005, D50 = {limits.pickup_D50_m} m, "
                f"sphericity {phi:g})")
         if not ok:
-            msg += f": particles would settle; {scale_hint(lim / val)}, raise the line pressure, or convey smaller particles"
+            msg += f": particles would settle; {scale_hint(lim, val)}, raise the line pressure, or convey smaller particles"
         checks.append(RegimeCheck("pickup", ok, val, lim, msg))
     else:
         checks.append(RegimeCheck("pickup", True, float("nan"), float("nan"), "pick-up: no horizontal sections or no solids"))
@@ -242,7 +243,7 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
         msg = (f"saltation: gas velocity {val:.2f} m/s at s = {s[horiz][j]:.2f} m vs {limits.saltation_margin:g} x "
                f"saltation velocity {V[j]:.2f} m/s ({limits.saltation_method}, mass-mean d = {d_mean * 1e3:.3g} mm)")
         if not ok:
-            msg += f": solids would drop out of suspension; {scale_hint(lim / val)} or lower the solids flow"
+            msg += f": solids would drop out of suspension; {scale_hint(lim, val)} or lower the solids flow"
         checks.append(RegimeCheck("saltation", ok, val, lim, msg))
     else:
         checks.append(RegimeCheck("saltation", True, float("nan"), float("nan"), "saltation: no horizontal sections or no solids"))
@@ -270,7 +271,7 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
         msg = (f"choking: gas velocity {val:.2f} m/s at s = {s[idx][j]:.2f} m (vertical leg, segment {int(seg[idx][j])}) "
                f"vs choking velocity {lim:.2f} m/s ({limits.choking_method})")
         if not ok:
-            msg += f": the riser would choke; {scale_hint(lim / val)} or lower the solids flow"
+            msg += f": the riser would choke; {scale_hint(lim, val)} or lower the solids flow"
         checks.append(RegimeCheck("choking", ok, val, lim, msg))
     else:
         checks.append(RegimeCheck("choking", True, float("nan"), float("nan"), "choking: no vertical up-flow legs or no solids"))
