@@ -541,9 +541,13 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
     alpha_n = (np.asarray(c["Gi"])[:, None] / (rho_p * np.maximum(Y[1:], U_STALL_MPS))).sum(axis=0) if m else 0.0 * Pn
     eps_n = 1.0 - alpha_n
     v_n = Gg / (rho_n * np.maximum(eps_n, 0.05))
-    if np.any(Pn <= 0.02 * P0) or np.any(eps_n - Gg * v_n / np.maximum(Pn, P_min) < 0.02):
-        raise _OutOfPressure(f"the gas reaches the isothermal sonic limit in segment {c['seg']} (v = {np.max(v_n):.0f} m/s, "
-                             f"P = {max(np.min(Pn), 0.0):.0f} Pa): lower the gas velocity, raise the pressure or shorten the line")
+    bad = (Pn <= 0.02 * P0) | (eps_n - Gg * v_n / np.maximum(Pn, P_min) < 0.02)
+    if np.any(bad):
+        j = int(np.argmax(bad))
+        raise _OutOfPressure(
+            f"the line runs out of pressure {sl[j]:.1f} m into segment {c['seg']} (the gas would pass the isothermal "
+            f"sonic velocity sqrt(R T) = {math.sqrt(RT):.0f} m/s or the pressure would fall below zero): raise the inlet "
+            "pressure, lower the gas velocity or the solids flow, or use a wider or shorter pipe")
     if m and np.max(alpha_n) > 0.3:
         j = int(np.argmax(alpha_n))
         raise FlowError(f"solids volume fraction {alpha_n[j]:.2f} at {sl[j]:.2f} m into segment {c['seg']}: not dilute phase; "

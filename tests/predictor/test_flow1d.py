@@ -313,3 +313,11 @@ def test_mixture_momentum_balance(incl, k_sf):
     rhs = (flux[-1] - flux[0]) / A + np.trapezoid(wall + weight, f.s_m)
     assert f.pressure_drop_Pa == pytest.approx(rhs, rel=2e-4)
     assert (flux[-1] - flux[0]) / A > 0.2 * f.pressure_drop_Pa  # the acceleration zone matters here
+
+
+def test_line_that_runs_out_of_pressure_is_a_regime_error():
+    lay = make_layout([straight(300.0), bend(), straight(300.0)], D=0.05, u=25.0, m_s=1.0, P=7e5, at="inlet")
+    with pytest.raises(FlowError, match="runs out of pressure") as exc:
+        solve_flow(lay, MATERIAL)
+    assert isinstance(exc.value, RegimeError)
+    assert "raise the inlet pressure" in str(exc.value)
