@@ -1,5 +1,7 @@
-"""Report on a machine-functions file: a PNG sheet (per group: histogram of the normal impact
-velocity with the fitted pdf, and a Q-Q plot) and a text table.
+"""Report on a machine-functions file: a PNG sheet and a text table. The sheet has, first, per
+segment kind and collision kind the correlated impact-velocity parameter and collision rate
+against gas velocity (points: groups, lines: power law), then per group the histogram of the
+normal impact velocity with the fitted pdf and a Q-Q plot.
 
 The sheet is drawn from what the JSON keeps per group (40-bin histogram, 100 quantiles), so it
 needs no access to the logs.
@@ -68,12 +70,49 @@ def sheet(doc: dict, out: str | Path) -> None:
         raise InputError("machine functions", "groups", 0, "no fitted group to draw")
     n = len(groups)
     ncol = 2 * min(3, n)
-    nrow = math.ceil(n / (ncol // 2))
+    kinds = [(sk, ck) for sk in ("straight", "bend") for ck in ("wall", "particle")
+             if isinstance(doc.get("correlations", {}).get(sk, {}).get(ck), dict)]
+    corr_rows = math.ceil(2 * len(kinds) / ncol)
+    nrow = corr_rows + math.ceil(n / (ncol // 2))
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False)
     for ax in axes.flat:
         ax.set_visible(False)
+    for j, (sk, ck) in enumerate(kinds):
+        corr = doc["correlations"][sk][ck]
+        fam = corr["impact_velocity"]["family"]
+        pname = sorted(corr["impact_velocity"]["params"])[0] if fam != "lognormal" else "median_mps"
+        panels = [("impact_velocity", pname, corr["impact_velocity"]["params"][pname],
+                   lambda g: g["impact_velocity"]["candidate_params"][fam][pname]),
+                  ("rate_per_s", "rate_per_s", corr.get("rate_per_s"), lambda g: g["rate_per_s"])]
+        for q, (what, name, law, get) in enumerate(panels):
+            k = 2 * j + q
+            ax = axes[k // ncol, k % ncol]
+            if law is None:
+                continue
+            ax.set_visible(True)
+            gs = [g for g in groups if g["segment_kind"] == sk and g["collision_kind"] == ck]
+            series = sorted({(g["d_lo_m"], g.get("deflection_deg") or 90.0) for g in gs})
+            for i_s, (d_lo, th) in enumerate(series):
+                pts = sorted((g["u_gas_mps"], get(g), g["d_rep_m"]) for g in gs
+                             if g["d_lo_m"] == d_lo and (g.get("deflection_deg") or 90.0) == th)
+                u = np.array([p[0] for p in pts])
+                col = f"C{i_s % 10}"
+                ax.plot(u, [p[1] for p in pts], "o", color=col, ms=3,
+                        label=f"d={d_lo * 1e3:.3g}mm" + (f" {th:g}deg" if sk == "bend" else ""))
+                uu = np.linspace(u.min() * 0.9, u.max() * 1.1, 20)
+                ax.plot(uu, law["coef"] * uu ** law["exp_u"] * (pts[0][2] / 1e-3) ** law["exp_d"]
+                        * (th / 90.0) ** law["exp_theta"], "-", color=col, lw=0.8)
+            ax.set_title(f"{sk} {ck}: {name}", fontsize=7)
+            ax.text(0.02, 0.98, f"{law['coef']:.3g} u^{law['exp_u']:.2f} (d/mm)^{law['exp_d']:.2f} "
+                    f"(th/90)^{law['exp_theta']:.2f}\nR2 = {law.get('r2', float('nan')):.3f}",
+                    transform=ax.transAxes, fontsize=5, va="top")
+            ax.set_xlabel("u_gas (m/s)", fontsize=7)
+            ax.set_ylabel(name, fontsize=7)
+            ax.tick_params(labelsize=6)
+            ax.legend(fontsize=5, loc="lower right")
     for i, g in enumerate(groups):
         r, c = divmod(i, ncol // 2)
+        r += corr_rows
         ah, aq = axes[r, 2 * c], axes[r, 2 * c + 1]
         ah.set_visible(True)
         aq.set_visible(True)
