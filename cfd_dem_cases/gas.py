@@ -79,8 +79,11 @@ def _patches(case_dir: Path) -> list[tuple[str, str]]:
     return [(name, d["type"]) for name, d in FoamFile(case_dir / "constant" / "polyMesh" / "boundary")[None]]
 
 
-def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | None = None) -> None:
-    """Write constant/, system/ and 0/ of the simpleFoam case (mesh must exist)."""
+def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | None = None,
+                   n_slices: int | None = None) -> None:
+    """Write constant/, system/ and 0/ of the simpleFoam case (mesh must exist). With
+    ``n_slices`` every slice gets a (zero) momentum source from the start: a running solver
+    re-reads the values of existing fvOptions entries but does not create new ones."""
     from foamlib import FoamFieldFile, FoamFile
 
     case_dir = Path(case_dir)
@@ -141,7 +144,10 @@ def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | Non
             dp["numberOfSubdomains"] = g.n_procs
             dp["method"] = "hierarchical"
             dp["coeffs"] = {"n": [g.n_procs, 1, 1], "delta": 0.001, "order": "xyz"}
-    write_slice_sources(case_dir, None)
+    if n_slices:
+        write_slice_sources(case_dir, np.zeros((n_slices, 3)), case.rho_gas_kgpm3)
+    else:
+        write_slice_sources(case_dir, None)
 
     zero = case_dir / "0"
     zero.mkdir(exist_ok=True)
@@ -351,6 +357,33 @@ def _run_solver(case: Case, case_dir: Path, start_iter: int, end_iter: int, prog
     return log, last, res
 
 
+def start_gas_solver(case: Case, case_dir: str | Path, iterations: int, log_name: str = "simpleFoam.live") -> subprocess.Popen:
+    """Live two-way coupling: start serial simpleFoam from the latest time for up to
+    ``iterations`` more iterations (no stop criterion is active) and return the process; update its momentum sources with :func:`write_slice_sources` while it runs
+    (fvOptions is re-read within an iteration or two) and read the inlet pressure with
+    :func:`inlet_pressure_history`. The caller ends the process (``terminate()``)."""
+    case_dir = Path(case_dir)
+    start = latest_time(case_dir)
+    write_control_dict(case, case_dir, end_iteration=start + iterations, start_iteration=start + iterations)
+    _set_residual_control(case_dir, None)
+    log = open(case_dir / f"log.{log_name}", "w")
+    try:
+        return subprocess.Popen(["simpleFoam"], cwd=case_dir, env=foam_env(), stdout=log, stderr=subprocess.STDOUT)
+    finally:
+        log.close()
+
+
+def _set_residual_control(case_dir: Path, case: Case | None) -> None:
+    """The case's SIMPLE residual targets, or (None) targets that are never met."""
+    from foamlib import FoamFile
+
+    g = case.gas if case is not None else None
+    with FoamFile(case_dir / "system" / "fvSolution") as fv:
+        fv["SIMPLE", "residualControl"] = {
+            "p": g.residual_p if g else 0.0, "U": g.residual_U if g else 0.0,
+            '"(k|epsilon)"': g.residual_k_epsilon if g else 0.0}
+
+
 def _stop_reason(log: str, last: int, end_iter: int) -> str:
     if "SIMPLE solution converged" in log:
         return "residuals"
@@ -395,6 +428,7 @@ def solve_gas(case: Case, case_dir: str | Path, progress: bool = False, start_it
     t0 = time.perf_counter()
     end_iter = start_iter + case.gas.max_iterations
     write_control_dict(case, case_dir, end_iteration=end_iter, start_iteration=start_iter)
+    _set_residual_control(case_dir, case)
     log, last, res = _run_solver(case, case_dir, start_iter, end_iter, progress, log_name)
     reason = _stop_reason(log, last, end_iter)
     hist = inlet_pressure_history(case_dir)
@@ -619,7 +653,7 @@ def run_gas_stage(case: Case, out_dir: str | Path, progress: bool = False,
         mesh = build_mesh(case, case_dir, stl_dir=out_dir / "stl")
     (case_dir / "slices.json").write_text(json.dumps({"slice_s_m": mesh.grid.slice_s_m.tolist()}))
     (case_dir / "case_ref.json").write_text(json.dumps({"case_path": str(Path(case.path).resolve())}))
-    write_gas_case(case, case_dir, mesh.centres_m)
+    write_gas_case(case, case_dir, mesh.centres_m, n_slices=mesh.grid.n_slices)
     (case_dir / "case.foam").touch()
     result = solve_gas(case, case_dir, progress=progress)
     arrays = export_gas_field(case, case_dir, out_dir / "gas_field.npz", result, mesh.centres_m, mesh.volumes_m3)

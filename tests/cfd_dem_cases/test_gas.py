@@ -127,3 +127,40 @@ def test_inlet_turbulence_formulas():
     k = gas.inlet_k_m2ps2(20.0, 0.05)
     assert k == pytest.approx(1.5)
     assert gas.inlet_epsilon_m2ps3(k, 0.0035) == pytest.approx(0.09 ** 0.75 * 1.5 ** 1.5 / 0.0035)
+
+
+@pytest.mark.slow
+def test_running_solver_picks_up_new_sources(foam_case, tmp_path):
+    """Live coupling: sources written atomically while simpleFoam runs are re-read
+    (fileModificationSkew 0) and raise the inlet pressure by F/A."""
+    import time
+
+    p = foam_case(straight(0.6), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025\nslice_length_m = 0.1",
+                  gas="dp_window_iterations = 20")
+    case = load_case(p)
+    gas.run_gas_stage(case, tmp_path / "run")
+    case_dir = tmp_path / "run" / "openfoam"
+    base = gas.inlet_pressure_history(case_dir)[-1, 1] * case.rho_gas_kgpm3
+    n_sl = len(json.loads((case_dir / "slices.json").read_text())["slice_s_m"])
+    proc = gas.start_gas_solver(case, case_dir, iterations=100000)
+    try:
+        def iteration() -> float:
+            h = gas.inlet_pressure_history(case_dir)
+            return h[-1, 0] if len(h) else 0.0
+
+        deadline = time.monotonic() + 120
+        start = iteration()
+        while iteration() < start + 30 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        F_total = 0.4
+        gas.write_slice_sources(case_dir, gas.slice_forces_along_axis(case_dir, case, -F_total / n_sl), case.rho_gas_kgpm3)
+        it_written = iteration()
+        while iteration() < it_written + 400 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        assert proc.poll() is None, "solver ended early"
+    finally:
+        proc.terminate()
+        proc.wait()
+    new = gas.inlet_pressure_history(case_dir)[-1, 1] * case.rho_gas_kgpm3
+    area = (case.diameter_m / 2) ** 2 * 0.5 * 16 * math.sin(2 * math.pi / 16)  # 16-gon cross-section
+    assert new - base == pytest.approx(F_total / area, rel=0.02)
