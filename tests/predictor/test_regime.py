@@ -13,7 +13,7 @@ from fluids.saltation import Rizk
 from predictor import regime
 from predictor.drag import archimedes_number
 from predictor.flow1d import solve_flow
-from predictor.layout import G_MPS2, load_layout, parse_layout
+from predictor.layout import G_MPS2, parse_layout
 from predictor.material import load_material
 from predictor.regime import (RegimeError, RegimeLimits, check_regime, choking_velocity_mps, enforce,
                               pickup_velocity_mps)
