@@ -139,6 +139,10 @@ def solids_friction_fanning(u_p_mps, slip_mps, u_t_mps, eps: float, sin_theta: f
 # --------------------------------------------------------------------------- solution
 @dataclass(frozen=True)
 class FlowSolution:
+    """Stations along the line (strictly increasing s; a junction station belongs to the
+    segment that starts there, the line end to the last segment) with the gas state, the
+    particle velocity of each size class and the bend data. Interpolate with the methods."""
+
     s_m: np.ndarray              # stations (n,), include every segment start/end
     segment_index: np.ndarray    # (n,) int
     P_Pa: np.ndarray             # (n,) absolute pressure

@@ -1,7 +1,6 @@
 """Drag coefficient, terminal velocity and relaxation time (predictor.drag)."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 from fluids.drag import Haider_Levenspiel
