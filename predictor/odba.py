@@ -75,6 +75,17 @@ from scipy import special
 from .comminution import ComminutionModel, comminution_model, sphere_mass_kg
 from .layout import Bend, Layout
 
+try:  # optional compiled engine (same algorithm, one particle at a time)
+    import numba as _numba
+
+    _njit = _numba.njit(cache=True, nogil=True)
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - numba is a dependency, but keep the numpy engine usable
+    HAVE_NUMBA = False
+
+    def _njit(f):
+        return f
+
 _U_P_FLOOR_MPS = 0.05
 _GRID_DS_M = 0.02
 _GRID_MIN, _GRID_MAX = 33, 2049
@@ -127,6 +138,8 @@ class ResidenceTable:
         self.total = total
         self.F = np.empty((R, total))
         self.Sinv = np.empty((R, total))
+        self.U = np.empty(total)  # gas velocity and solids fraction on the same grid (compiled engine)
+        self.A = np.empty(total)
         self.T0 = np.empty((R, L.size))
         self.DT = np.empty((R, L.size))
         tau0 = np.zeros(R)
@@ -142,6 +155,8 @@ class ResidenceTable:
                 tau[r] = tau0[r] + np.concatenate([[0.0], np.cumsum(inc)])
             sl = slice(self.off[k], self.off[k] + self.npts[k])
             self.F[:, sl] = tau
+            self.U[sl] = np.asarray(flow.gas_velocity(s_eval), float)
+            self.A[sl] = np.asarray(flow.solids_fraction(s_eval), float)
             for r in range(R):
                 tg = np.linspace(tau[r, 0], tau[r, -1], self.npts[k])
                 self.Sinv[r, sl] = np.interp(tg, tau[r], s)
@@ -413,6 +428,224 @@ def _scale_wait(w, g):
         return np.where(g > 0, w / np.where(g > 0, g, 1.0), np.inf)
 
 
+# --------------------------------------------------------------------------- compiled engine
+# The same marching as the numpy rounds in run_odba, written per particle for numba: each
+# tracked particle of the batch is followed through the chunk until it leaves it or breaks
+# (broken ones are handed back to Python for the fragment function). The physics duplicates
+# predictor.comminution and SegmentLaws in scalar form; tests check that both agree.
+_V_CODE = {"lognormal": 0, "weibull": 1, "gamma": 2}
+_W_CODE = {"exponential": 0, "weibull": 1, "gamma": 2}
+_MODEL_CODE = {"none": 0, "kalman_hertz": 1, "kalman_power_law": 2, "vogel_peukert": 3}
+
+
+@_njit
+def _k_lerp(flat, fo, x0, dx, npts, x):
+    y = (x - x0) / dx
+    i = int(math.floor(y)) if y == y else 0
+    if i < 0:
+        i = 0
+    elif i > npts - 2:
+        i = npts - 2
+    f = y - i
+    if f < 0.0:
+        f = 0.0
+    elif f > 1.0:
+        f = 1.0
+    return flat[fo + i] * (1.0 - f) + flat[fo + i + 1] * f
+
+
+@_njit
+def _k_param(c, eu, u):
+    x = c
+    if eu == 1.0:
+        x = c * u
+    elif eu != 0.0:
+        x = c * u ** eu
+    return x if x > 1e-300 else 1e-300
+
+
+@_njit
+def _k_sample_v(rng, fam, p0, p1):
+    if fam == 0:
+        return p0 * math.exp(p1 * rng.standard_normal())
+    if fam == 1:
+        return p0 * rng.weibull(p1)
+    return rng.gamma(p0, p1)
+
+
+@_njit
+def _k_sample_w(rng, fam, p0, p1):
+    if fam == 0:
+        return rng.standard_exponential() / p0
+    if fam == 1:
+        return p0 * rng.weibull(p1)
+    return rng.gamma(p0, p1)
+
+
+@_njit
+def _k_hertz(rho, E, d, v, pd):
+    m = rho * math.pi * d ** 3 / 6.0
+    if pd != pd:  # wall
+        R = 0.5 * d
+        M = m
+    else:
+        r1, r2 = 0.5 * d, 0.5 * pd
+        R = r1 * r2 / (r1 + r2)
+        m2 = rho * math.pi * pd ** 3 / 6.0
+        M = m * m2 / (m + m2)
+    dmax = (15.0 * M * v * v / (16.0 * E * math.sqrt(R))) ** 0.4
+    return 4.0 / 3.0 * E * math.sqrt(R) * dmax ** 1.5
+
+
+@_njit
+def _k_impact(code, cp, d, st0, st1, v, pd):
+    """One impact: (broke, new st0, new st1, P). cp: see _comminution_params."""
+    if code == 0:
+        return False, st0, st1, 0.0
+    if code == 3:  # Vogel-Peukert
+        W = 0.5 * v * v
+        if pd == pd:
+            W = W / (1.0 + (d / pd) ** 3)
+        ex = W - cp[14] / d
+        if ex > 0.0:
+            st1 = st1 + ex
+        S = -math.expm1(-cp[13] * d * st1)
+        return S >= st0, st0, st1, S
+    rho, E_pw, E_pp = cp[0], cp[1], cp[2]
+    if code == 1:
+        F = cp[3] * _k_hertz(rho, E_pw if pd != pd else E_pp, d, v, pd)
+    else:
+        F = cp[4] * max(v, 0.0) ** cp[5] * (d / cp[7]) ** cp[6]
+        if pd == pd:
+            F = F * _k_hertz(rho, E_pp, d, 1.0, pd) / _k_hertz(rho, E_pw, d, 1.0, np.nan)
+    F50 = cp[8] * (d / cp[7]) ** cp[9]
+    P = 1.0 / (1.0 + (F50 / F) ** cp[10]) if F > 0.0 else 0.0
+    if F >= st0:
+        return True, st0, st1, P
+    if cp[11] > 0.0:
+        ratio = min(max(F / st0, 0.0), 1.0)
+        st0 = st0 * max(1.0 - cp[11] * ratio ** cp[12], 0.0)
+    return False, st0, st1, P
+
+
+@_njit
+def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_arr, st_arr, cw_arr, cp_arr,
+             d_arr, cnt_arr, row_arr, cache_arr, Fflat, Sflat, total, off_k, s0_k, ds_k, npts_k, T0_k, DT_k,
+             b, s1, cpp, lfam, leu, ub, Uflat, Aflat, alpha_ref, pool_d, pool_c,
+             code, cpar, breakage, out_broke, out_P, acc):
+    inf = np.inf
+    npool = pool_d.size
+    for q in range(idx.size):
+        i = idx[q]
+        s = s_arr[i]
+        tc = tc_arr[i]
+        tb = tb_arr[i]
+        row = row_arr[i]
+        d = d_arr[i]
+        cnt = cnt_arr[i]
+        fo = row * total + off_k
+        while True:
+            sw = inf
+            if cpp:
+                tw = inf
+                r = wl_arr[i]
+                if r > 0:
+                    uu = 1.0 - rng.random()
+                    sw = s + (s1 - s) * (1.0 - uu ** (1.0 / r))
+                    if sw < b:
+                        tw = max(_k_lerp(Fflat, fo, s0_k, ds_k, npts_k, sw), tc)
+            else:
+                tw = tw_arr[i]
+            tp = tp_arr[i]
+            te = min(tw, tp)
+            if te >= tb:
+                s = b
+                tc = tb
+                break
+            wall = tw <= tp
+            if cpp and wall:
+                se = sw
+            else:
+                se = _k_lerp(Sflat, fo, T0_k[row], DT_k[row], npts_k, te)
+            se = min(max(se, s), b)
+            s = se
+            tc = te
+            ug = ub if ub == ub else _k_lerp(Uflat, off_k, s0_k, ds_k, npts_k, se)
+            kk = 0 if wall else 1
+            v = _k_sample_v(rng, lfam[kk, 0], _k_param(cache_arr[i, 4 * kk], leu[kk, 0], ug),
+                            _k_param(cache_arr[i, 4 * kk + 1], leu[kk, 1], ug))
+            pd = np.nan
+            if not wall:
+                x = rng.random() * pool_c[npool - 1]
+                lo, hi = 0, npool  # first index with pool_c > x
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if pool_c[mid] > x:
+                        hi = mid
+                    else:
+                        lo = mid + 1
+                pd = pool_d[min(lo, npool - 1)]
+            acc[kk] += cnt
+            acc[2 + kk] += cnt * v
+            acc[4] += 1.0
+            w0 = _k_param(cache_arr[i, 4 * kk + 2], leu[kk, 2], ug)
+            w1 = _k_param(cache_arr[i, 4 * kk + 3], leu[kk, 3], ug)
+            if wall:
+                cw_arr[i] += 1.0
+                if cpp:
+                    wl_arr[i] -= 1
+                else:
+                    tw_arr[i] = te + _k_sample_w(rng, lfam[0, 1], w0, w1)
+                    lw_arr[i] = te
+            else:
+                cp_arr[i] += 1.0
+                g = _k_lerp(Aflat, off_k, s0_k, ds_k, npts_k, se) / alpha_ref
+                wt = _k_sample_w(rng, lfam[1, 1], w0, w1)
+                tp_arr[i] = te + wt / g if g > 0.0 else inf
+                lp_arr[i] = te
+            if breakage:
+                br, a0, a1, P = _k_impact(code, cpar, d, st_arr[i, 0], st_arr[i, 1], v, pd)
+                st_arr[i, 0] = a0
+                st_arr[i, 1] = a1
+                if br:
+                    out_broke[q] = True
+                    out_P[q] = P
+                    break
+        s_arr[i] = s
+        tc_arr[i] = tc
+
+
+def _comminution_params(model: ComminutionModel) -> tuple[int, np.ndarray]:
+    """Model code and parameter vector for :func:`_k_impact`."""
+    cp = np.zeros(15)
+    mat = model.material
+    cp[0] = mat.density_kgpm3
+    if model.name == "kalman":
+        p = model.p
+        cp[1], cp[2] = model.E_pw, model.E_pp
+        cp[3] = p.equivalence_prefactor
+        cp[4], cp[5], cp[6] = p.equivalence_power_a_N, p.equivalence_power_b, p.equivalence_power_k
+        cp[7], cp[8], cp[9], cp[10] = p.strength_d_ref_m, p.strength_F50_N, p.strength_size_exponent, p.strength_shape
+        cp[11], cp[12] = p.fatigue_coefficient, p.fatigue_exponent
+        return (_MODEL_CODE["kalman_hertz"] if p.equivalence == "hertz" else _MODEL_CODE["kalman_power_law"]), cp
+    if model.name == "vogel_peukert":
+        cp[13], cp[14] = model.p.f_mat_kg_per_Jm, model.p.x_w_min_Jm_per_kg
+        return _MODEL_CODE["vogel_peukert"], cp
+    return _MODEL_CODE["none"], cp
+
+
+def _law_codes(laws: SegmentLaws) -> tuple[np.ndarray, np.ndarray]:
+    lfam = np.zeros((2, 2), dtype=np.int64)
+    leu = np.zeros((2, 4))
+    for j, vf, vt, wf, wt in laws.kinds.values():
+        lfam[j, 0], lfam[j, 1] = _V_CODE[vf], _W_CODE[wf]
+        for c, (_coef, _ed, eu) in enumerate(vt):
+            leu[j, c] = eu
+        for c, (_coef, _ed, eu) in enumerate(wt):
+            leu[j, 2 + c] = eu
+    return lfam, leu
+
+
 # --------------------------------------------------------------------------- main
 def default_stations(layout: Layout, spacing_m: float | None = None) -> np.ndarray:
     cl = layout.centreline()
@@ -425,7 +658,7 @@ def default_stations(layout: Layout, spacing_m: float | None = None) -> np.ndarr
 def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, seed: int = 0,
              stations_m=None, station_spacing_m: float | None = None, breakage: bool = True,
              progress: bool = False, psd_edges_m=None, partner_weighting: str = "number",
-             fines_d_m: float | None = None) -> OdbaResult:
+             fines_d_m: float | None = None, engine: str = "auto") -> OdbaResult:
     """Run the Monte Carlo ODBA on one line (see the module docstring for the algorithm).
 
     ``fines_d_m``: fragments smaller than this go to the fines bucket (no further breakage or
@@ -433,6 +666,12 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     when that bin starts at 0 (the default fines bin below the feed range): their mass stays in
     that bin whatever happens to them, so every PSD, ``breakage_rate`` and ``sieve_loss`` are
     unchanged, and the cost stays bounded. Pass ``min_fragment_d_m`` to track them anyway.
+
+    ``engine``: "numpy" (vectorised rounds over particles), "numba" (the same algorithm compiled,
+    one particle at a time; needs numba and MachineFunctions laws; it reads the gas velocity and
+    solids fraction from the residence-time grid, linear between its points, about 2 cm apart)
+    or "auto" (numba when possible). The two engines draw random numbers in
+    a different order: each is deterministic, they agree statistically.
     """
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -463,6 +702,13 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     min_frag = max(min_frag, float(fines_d_m))
     alpha_ref = float(mf.reference_solids_fraction)
     table = ResidenceTable(flow, seg_edges)
+    if engine not in ("auto", "numpy", "numba"):
+        raise ValueError(f"engine must be 'auto', 'numpy' or 'numba', not {engine!r}")
+    use_kernel = engine != "numpy" and HAVE_NUMBA and isinstance(getattr(mf, "laws", None), dict)
+    if engine == "numba" and not use_kernel:
+        raise ValueError("engine='numba' needs numba and MachineFunctions with a laws table")
+    if use_kernel:
+        k_code, k_cpar = _comminution_params(model)
     bend_u = {int(k): float(v) for k, v in getattr(flow, "bend_inlet_u_g_mps", {}).items()}
 
     # ---- feed
@@ -555,6 +801,10 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             return np.asarray(flow.solids_fraction(s), float) / alpha_ref
 
         laws = SegmentLaws(mf, sk, th)
+        if use_kernel:
+            k_lfam, k_leu = _law_codes(laws)
+            k_T0 = np.ascontiguousarray(table.T0[:, k])
+            k_DT = np.ascontiguousarray(table.DT[:, k])
 
         def draw_wall(ix, s_at, elapsed=None):
             """Next wall clock for entities ix at positions s_at (fresh, or residual given elapsed)."""
@@ -645,8 +895,34 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 wts = pop.cnt[act] if partner_weighting == "number" else pop.cnt[act] * pop.m[act]
                 pool_d = pop.d[act].copy()
                 pool_c = np.cumsum(wts)
+            if use_kernel:
+                a = act
+                if not has_p or not act.size:
+                    pool_d, pool_c = np.zeros(1), np.ones(1)
+                while a.size:
+                    total_rounds += 1
+                    ob = np.zeros(a.size, dtype=bool)
+                    oP = np.zeros(a.size)
+                    kacc = np.zeros(5)
+                    _k_chunk(a, rng, pop.s, pop.tc, pop.tb, pop.tw, pop.tp, pop.lw, pop.lp, pop.wl, pop.st,
+                             pop.cw, pop.cp, pop.d, pop.cnt, pop.row, pop.cache, table.Fflat, table.Sflat,
+                             table.total, int(table.off[k]), s0, float(table.ds[k]), int(table.npts[k]), k_T0, k_DT,
+                             b, s1, bool(cpp_law), k_lfam, k_leu, float(ub) if ub is not None else np.nan,
+                             table.U, table.A, alpha_ref, pool_d, pool_c, k_code, k_cpar,
+                             bool(breakage), ob, oP, kacc)
+                    acc["imp"] += kacc[0:2]
+                    acc["vsum"] += kacc[2:4]
+                    acc["ev"] += int(kacc[4])
+                    total_events += int(kacc[4])
+                    ib = np.flatnonzero(ob)
+                    if ib.size == 0:
+                        break
+                    par = a[ib]
+                    a = make_fragments(par, pop.d[par], pop.s[par].copy(), oP[ib], b)
+                a = act[:0]
             rounds = 0
-            a = act
+            if not use_kernel:
+                a = act
             while a.size:
                 rounds += 1
                 total_rounds += 1

@@ -12,6 +12,7 @@ from predictor.machine_functions import parse_machine_functions
 from predictor.material import parse_material
 
 ALPHA_REF = 0.01
+ENGINES = ["numpy", "numba"] if odba.HAVE_NUMBA else ["numpy"]
 U_G = 25.0
 
 
@@ -110,10 +111,11 @@ def test_feed_sample_reproduces_mass_fractions():
     assert d.size == 100_000 and d.min() >= 0.002 and d.max() <= 0.008
 
 
-def test_mass_conserved_through_many_breakages(line, mf):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_mass_conserved_through_many_breakages(line, mf, engine):
     weak = material(F50=0.5, tn=(2, 4, 10), fatigue=0.5)
     flow = StubFlow(line)
-    r = odba.run_odba(line, flow, mf, weak, n_particles=300, seed=3, fines_d_m=4e-4, stations_m=np.arange(0, 20, 0.5))
+    r = odba.run_odba(line, flow, mf, weak, n_particles=300, seed=3, engine=engine, fines_d_m=4e-4, stations_m=np.arange(0, 20, 0.5))
     assert r.breakage_events.sum() > 5 * r.n_feed  # parents broke, then their fragments broke again
     assert r.breakage_rate == 1.0
     assert abs(r.mass_balance_rel_error) < 1e-12
@@ -121,15 +123,18 @@ def test_mass_conserved_through_many_breakages(line, mf):
     assert r.psd_mass_fractions[-1, 0] > 0.5  # most mass ends below the feed range
 
 
-def test_breakage_off_keeps_psd(line, mf):
-    r = odba.run_odba(line, StubFlow(line), mf, material(F50=0.5), n_particles=500, seed=1, breakage=False)
+@pytest.mark.parametrize("engine", ENGINES)
+def test_breakage_off_keeps_psd(line, mf, engine):
+    r = odba.run_odba(line, StubFlow(line), mf, material(F50=0.5), n_particles=500, seed=1, breakage=False,
+                      engine=engine)
     assert np.all(r.psd_mass_kg == r.psd_mass_kg[0])
     assert r.breakage_rate == 0.0 and r.sieve_loss == 0.0 and r.breakage_events.sum() == 0
     assert r.collisions_total.sum() > 0
 
 
-def test_same_seed_same_result(line, mf):
-    kw = dict(n_particles=400, stations_m=[2.0, 7.0])
+@pytest.mark.parametrize("engine", ENGINES)
+def test_same_seed_same_result(line, mf, engine):
+    kw = dict(n_particles=400, stations_m=[2.0, 7.0], engine=engine)
     a = odba.run_odba(line, StubFlow(line), mf, material(F50=100.0), seed=7, **kw).to_dict()
     b = odba.run_odba(line, StubFlow(line), mf, material(F50=100.0), seed=7, **kw).to_dict()
     c = odba.run_odba(line, StubFlow(line), mf, material(F50=100.0), seed=8, **kw).to_dict()
@@ -137,26 +142,29 @@ def test_same_seed_same_result(line, mf):
     assert a["psd_mass_kg"] != c["psd_mass_kg"]
 
 
-def test_monte_carlo_error_scales_as_inverse_sqrt_n(line, mf):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_monte_carlo_error_scales_as_inverse_sqrt_n(line, mf, engine):
     mat = material(F50=1500.0)  # breakage rate about 0.15
     flow = StubFlow(line)
-    seeds = range(24)
+    seeds = range(48)
 
     def spread(n):
-        br = [odba.run_odba(line, flow, mf, mat, n_particles=n, seed=s, stations_m=[]).breakage_rate for s in seeds]
+        br = [odba.run_odba(line, flow, mf, mat, n_particles=n, seed=s, stations_m=[], engine=engine).breakage_rate
+              for s in seeds]
         return np.std(br, ddof=1), np.mean(br)
 
     s1, m1 = spread(100)
     s16, m16 = spread(1600)
     assert 0.05 < m16 < 0.95  # a breakage rate with room to vary
-    assert 2.5 < s1 / s16 < 6.5  # 4 expected; 24 seeds give about +-20 % on each spread
+    assert 2.5 < s1 / s16 < 6.5  # 4 expected; 48 seeds give about +-10 % on each spread
 
 
-def test_wall_collisions_in_straight_match_rate_times_residence_time(mf):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_wall_collisions_in_straight_match_rate_times_residence_time(mf, engine):
     lay = parse_layout(layout_table(straights=(20.0,)), "straight.toml")
     flow = StubFlow(lay, u_p=10.0)  # residence time 2 s
     n = 4000
-    r = odba.run_odba(lay, flow, mf, material(), n_particles=n, seed=2, breakage=False,
+    r = odba.run_odba(lay, flow, mf, material(), n_particles=n, seed=2, breakage=False, engine=engine,
                       stations_m=np.arange(0.0, 20.0, 0.7))
     expect_w = 3.0 * 2.0  # rate 3/s (straight wall law) x 2 s
     expect_p = 1.0 * 2.0
@@ -169,21 +177,24 @@ def test_wall_collisions_in_straight_match_rate_times_residence_time(mf):
     assert np.nanmean(r.mean_impact_velocity_wall_mps[1:]) == pytest.approx(v_mean, rel=0.03)
 
 
-def test_collision_positions_follow_residence_time_in_accelerating_flow(mf):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_collision_positions_follow_residence_time_in_accelerating_flow(mf, engine):
     """u_p = 5 + s m/s: residence time to s is ln((5 + s)/5); wall collisions per particle up to
     station s must be rate x that time (checks the time <-> position tables)."""
     lay = parse_layout(layout_table(straights=(20.0,)), "straight.toml")
     flow = StubFlow(lay, u_p_of_s=lambda s: 5.0 + s)
     n = 4000
     st = np.array([1.0, 3.0, 8.0, 14.0])
-    r = odba.run_odba(lay, flow, mf, material(), n_particles=n, seed=11, breakage=False, stations_m=st)
+    r = odba.run_odba(lay, flow, mf, material(), n_particles=n, seed=11, breakage=False, stations_m=st,
+                      engine=engine)
     t = np.log((5.0 + r.stations_m) / 5.0)
     np.testing.assert_allclose(r.collisions_wall_mean, 3.0 * t, atol=4 * np.sqrt(3.0 * t.max() / n) + 1e-3)
 
 
-def test_pp_collision_rate_doubles_with_solids_fraction(mf):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_pp_collision_rate_doubles_with_solids_fraction(mf, engine):
     lay = parse_layout(layout_table(straights=(20.0,)), "straight.toml")
-    kw = dict(n_particles=4000, seed=5, breakage=False, stations_m=[])
+    kw = dict(n_particles=4000, seed=5, breakage=False, stations_m=[], engine=engine)
     r1 = odba.run_odba(lay, StubFlow(lay, alpha_s=ALPHA_REF), mf, material(), **kw)
     r2 = odba.run_odba(lay, StubFlow(lay, alpha_s=2 * ALPHA_REF), mf, material(), **kw)
     assert r1.collisions_particle_mean[-1] == pytest.approx(2.0, rel=0.05)
@@ -191,9 +202,10 @@ def test_pp_collision_rate_doubles_with_solids_fraction(mf):
     assert r2.collisions_wall_mean[-1] == pytest.approx(r1.collisions_wall_mean[-1], rel=0.05)
 
 
-def test_bend_wall_impacts_per_passage(line):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_bend_wall_impacts_per_passage(line, engine):
     n = 4000
-    kw = dict(n_particles=n, seed=4, breakage=False)
+    kw = dict(n_particles=n, seed=4, breakage=False, engine=engine)
     mf_cpp = parse_machine_functions(mf_table(cpp=1.5), "mf.json")
     r = odba.run_odba(line, StubFlow(line), mf_cpp, material(), **kw)
     cl = line.centreline()
@@ -209,7 +221,8 @@ def test_bend_wall_impacts_per_passage(line):
     assert in_bend2 == pytest.approx(40.0 * t_bend, abs=4 * np.sqrt(40.0 * t_bend / n))
 
 
-def test_weibull_waits_keep_elapsed_time_across_segments():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_weibull_waits_keep_elapsed_time_across_segments(engine):
     """A Weibull renewal process split into many short segments must give the same count as
     one long segment (elapsed time kept, residual drawn conditionally)."""
     tab = mf_table()
@@ -226,7 +239,7 @@ def test_weibull_waits_keep_elapsed_time_across_segments():
     t = layout_table(straights=(12.0,))
     t["segments"] = [{"kind": "straight", "length_m": 2.0, "inclination_deg": 0.0} for _ in range(6)]
     many = parse_layout(t, "many.toml")
-    kw = dict(n_particles=6000, seed=9, breakage=False, stations_m=[])
+    kw = dict(n_particles=6000, seed=9, breakage=False, stations_m=[], engine=engine)
     r1 = odba.run_odba(one, StubFlow(one), mf, material(), **kw)
     r6 = odba.run_odba(many, StubFlow(many), mf, material(), **kw)
     assert r6.collisions_wall_mean[-1] == pytest.approx(r1.collisions_wall_mean[-1], rel=0.03)
@@ -246,9 +259,10 @@ def test_residual_weibull_is_conditional():
         assert np.mean(res > x) == pytest.approx(np.exp(-(0.5 + x) ** 2 + 0.25), abs=0.004)
 
 
-def test_vogel_peukert_model_runs_and_conserves_mass(line, mf):
+@pytest.mark.parametrize("engine", ENGINES)
+def test_vogel_peukert_model_runs_and_conserves_mass(line, mf, engine):
     mat = material(model="vogel_peukert")
-    r = odba.run_odba(line, StubFlow(line), mf, mat, n_particles=500, seed=0, fines_d_m=1e-4)
+    r = odba.run_odba(line, StubFlow(line), mf, mat, n_particles=500, seed=0, fines_d_m=1e-4, engine=engine)
     assert r.model == "vogel_peukert"
     assert 0.0 < r.breakage_rate < 1.0
     assert abs(r.mass_balance_rel_error) < 1e-12
@@ -291,3 +305,31 @@ def test_cached_segment_laws_sample_like_machine_functions(vfam, wfam):
     a = laws.wait(np.random.default_rng(2), "particle", d, base, u)
     b = mf.sample_waiting_time(np.random.default_rng(2), "bend", "particle", d, u, 60.0)
     np.testing.assert_allclose(a, b, rtol=1e-12)
+
+
+@pytest.mark.skipif(not odba.HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("model,equivalence", [("kalman", "hertz"), ("kalman", "power_law"), ("vogel_peukert", "hertz")])
+def test_compiled_impact_matches_comminution_module(model, equivalence):
+    from dataclasses import replace
+
+    from predictor.comminution import comminution_model
+
+    mat = material(model=model, F50=300.0, fatigue=0.2)
+    if equivalence == "power_law":
+        mat = replace(mat, comminution=replace(mat.comminution, kalman=replace(
+            mat.comminution.kalman, equivalence="power_law", equivalence_power_a_N=3.0)))
+    cm = comminution_model(mat)
+    code, cpar = odba._comminution_params(cm)
+    rng = np.random.default_rng(0)
+    n = 500
+    d = rng.uniform(1e-3, 1e-2, n)
+    st = cm.initial_state(rng, d)
+    st[:, 1] = rng.uniform(0, 50, n)
+    v = rng.uniform(0.5, 30.0, n)
+    pd = np.where(rng.random(n) < 0.5, np.nan, rng.uniform(1e-3, 1e-2, n))
+    broke, st2, P = cm.impact(rng, d, st, v, pd)
+    for i in range(n):
+        b, a0, a1, p = odba._k_impact(code, cpar, d[i], st[i, 0], st[i, 1], v[i], pd[i])
+        assert b == broke[i]
+        assert a0 == pytest.approx(st2[i, 0], rel=1e-12) and a1 == pytest.approx(st2[i, 1], rel=1e-12, abs=1e-300)
+        assert p == pytest.approx(P[i], rel=1e-12, abs=1e-300)
