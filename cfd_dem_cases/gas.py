@@ -496,10 +496,43 @@ def load_gas_arrays(npz_path: str | Path) -> dict:
         return {k: z[k] for k in z.files}
 
 
-class GasField:
-    """A loaded gas_field.npz with a KD-tree locator on the cell centres."""
+def cell_face_planes(case_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Face centres and outward area normals of every cell, (N, 6, 3) each, from
+    constant/polyMesh (all-hex mesh: six faces per cell; normals by Newell's method)."""
+    from foamlib import FoamFile
 
-    def __init__(self, npz_path: str | Path):
+    poly = Path(case_dir) / "constant" / "polyMesh"
+    pts = np.asarray(FoamFile(poly / "points")[None], dtype=float).reshape(-1, 3)
+    faces = FoamFile(poly / "faces")[None]
+    if isinstance(faces, tuple) and len(faces) == 2 and np.ndim(faces[0]) == 1:
+        offsets, flat = np.asarray(faces[0]), np.asarray(faces[1])
+        if not np.all(np.diff(offsets) == 4):
+            raise ValueError("exact locate needs an all-hex mesh (quad faces)")
+        quads = flat.reshape(-1, 4)
+    else:
+        quads = np.asarray([list(f) for f in faces], dtype=int).reshape(-1, 4)
+    owner = np.asarray(FoamFile(poly / "owner")[None], dtype=int)
+    neigh = np.asarray(FoamFile(poly / "neighbour")[None], dtype=int)
+    q = pts[quads]                                   # (F, 4, 3)
+    fc = q.mean(axis=1)
+    n = np.cross(q, np.roll(q, -1, axis=1)).sum(axis=1) * 0.5  # owner -> neighbour
+    cells = np.concatenate([owner, neigh])
+    sign = np.concatenate([np.ones(len(owner)), -np.ones(len(neigh))])
+    face = np.concatenate([np.arange(len(owner)), np.arange(len(neigh))])
+    order = np.argsort(cells, kind="stable")
+    n_cells = int(owner.max()) + 1
+    if len(order) != 6 * n_cells:
+        raise ValueError("exact locate needs an all-hex mesh (six faces per cell)")
+    f = face[order].reshape(n_cells, 6)
+    sg = sign[order].reshape(n_cells, 6, 1)
+    return fc[f], n[f] * sg
+
+
+class GasField:
+    """A loaded gas_field.npz with a KD-tree locator on the cell centres; with the
+    OpenFOAM case folder (``case_dir``) also an exact point-in-cell locator."""
+
+    def __init__(self, npz_path: str | Path, case_dir: str | Path | None = None):
         from scipy.spatial import cKDTree
 
         with np.load(npz_path, allow_pickle=False) as z:
@@ -510,12 +543,27 @@ class GasField:
         self.centres_m = self.data["cell_centres_m"]
         self.tree = cKDTree(self.centres_m)
         self.meta = json.loads(str(self.data["meta_json"]))
+        self.faces = cell_face_planes(case_dir) if case_dir is not None else None
 
-    def locate(self, xyz_m) -> np.ndarray:
-        """Index of the cell whose centre is nearest to each point (exact for points well
-        inside hex cells of moderate aspect ratio; a fast approximation near faces)."""
-        _, idx = self.tree.query(np.atleast_2d(xyz_m))
-        return idx
+    def locate(self, xyz_m, exact: bool = False, candidates: int = 27) -> np.ndarray:
+        """Cell index of each point: nearest cell centre (fast; can be a neighbour of the
+        true cell near faces of stretched cells), or with ``exact`` the cell whose six face
+        planes enclose the point among the ``candidates`` nearest centres (-1: outside)."""
+        x = np.atleast_2d(np.asarray(xyz_m, dtype=float))
+        if not exact:
+            _, idx = self.tree.query(x)
+            return idx
+        if self.faces is None:
+            raise ValueError("exact locate needs GasField(npz, case_dir=...)")
+        fc, fn = self.faces
+        _, cand = self.tree.query(x, k=candidates)           # (n, k)
+        rel = x[:, None, None, :] - fc[cand]                  # (n, k, 6, 3)
+        scale = np.linalg.norm(fn[cand], axis=-1)             # face areas
+        inside = np.all(np.sum(rel * fn[cand], axis=-1) <= 1e-9 * scale, axis=-1)  # (n, k)
+        first = np.argmax(inside, axis=1)
+        out = cand[np.arange(len(x)), first]
+        out[~inside.any(axis=1)] = -1
+        return out
 
     def velocity_mps(self, xyz_m) -> np.ndarray:
         return self.data["U_mps"][self.locate(xyz_m)]

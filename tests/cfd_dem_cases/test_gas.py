@@ -81,9 +81,15 @@ def test_cli_gas_smoke_outputs(tmp_path):
         # mass conservation: the volume-averaged axial velocity ~ U everywhere
         s_arr, p = gas.pressure_profile({k: z[k] for k in z.files}, 0.05)
         assert p[0] > p[-1]
-    field = gas.GasField(out / "gas_field.npz")
+    field = gas.GasField(out / "gas_field.npz", case_dir=out / "openfoam")
     idx = np.arange(0, s["cells"], 17)
     assert np.array_equal(field.locate(field.centres_m[idx]), idx)
+    # exact locate: points 90 % of the way from a cell centre to one of its face centres
+    fc, _ = field.faces
+    j = np.arange(len(idx)) % 6
+    x = field.centres_m[idx] + 0.9 * (fc[idx, j] - field.centres_m[idx])
+    assert np.array_equal(field.locate(x, exact=True), idx)
+    assert field.locate([[0.0, 0.0, 1.0]], exact=True)[0] == -1
 
 
 @pytest.mark.slow
