@@ -10,13 +10,13 @@ Public API of the OpenFOAM part::
 """
 from .case import Case, DemNumerics, GasNumerics, MeshNumerics, load_case
 from .gas import (GasError, GasField, GasResult, resolve_with_sources, run_gas_stage, solve_gas,
-                  write_slice_sources)
+                  start_gas_solver, write_slice_sources)
 from .geometry import build_ogrid, exact_frames, read_stl, write_wall_stls
 from .mesh import FoamError, MeshResult, build_mesh
 
 __all__ = [
     "Case", "DemNumerics", "GasNumerics", "MeshNumerics", "load_case",
     "GasError", "GasField", "GasResult", "resolve_with_sources", "run_gas_stage", "solve_gas",
-    "write_slice_sources", "build_ogrid", "exact_frames", "read_stl", "write_wall_stls",
+    "write_slice_sources", "start_gas_solver", "build_ogrid", "exact_frames", "read_stl", "write_wall_stls",
     "FoamError", "MeshResult", "build_mesh",
 ]

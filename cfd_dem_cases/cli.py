@@ -29,7 +29,7 @@ gauge pressures relative to the outlet (Pa); y+ is dimensionless.
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="cfd-dem", description=__doc__.split("\n\n")[0] + "\n\n" + UNITS_HELP,
+        prog="cfd-dem", description=__doc__.replace("``", "") + "\n" + UNITS_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"cfd-dem {PROJECT_VERSION}")
     sub = p.add_subparsers(dest="command", required=True)

@@ -721,6 +721,9 @@ def gas_summary(case: Case, result: GasResult, mesh: MeshResult, dean: dict | No
         "cells": result.cells,
         "y_plus_min": result.y_plus_min,
         "y_plus_max": result.y_plus_max,
+        "y_plus_in_wall_function_range": bool(
+            result.y_plus_min is not None and case.mesh.y_plus_min <= result.y_plus_min
+            and result.y_plus_max <= case.mesh.y_plus_max),
         "y_plus_estimate_min": mesh.rules["y_plus_estimate_min"],
         "y_plus_estimate_max": mesh.rules["y_plus_estimate_max"],
         "cell_to_particle_volume": mesh.rules["cell_to_particle_volume"],
