@@ -7,7 +7,6 @@ Everything is validated here; bad input raises :class:`predictor.validation.Inpu
 """
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from pathlib import Path

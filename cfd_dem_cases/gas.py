@@ -1,8 +1,8 @@
 """Gas stage: steady RANS of the conveying air with OpenFOAM simpleFoam.
 
 Realizable k-epsilon with wall functions (Spalding's law for nut by default: it gave the
-Darcy-Weisbach gradient to -5.5 % against -8 % for nutkWallFunction at y+ 70-120), velocity inlet (turbulence intensity and mixing
-length), fixed-pressure outlet. All case files are written with foamlib. The run stops on
+Darcy-Weisbach gradient to -5.5 % against -8 % for nutkWallFunction at y+ 70-120),
+velocity inlet (turbulence intensity and mixing length), fixed-pressure outlet. All case files are written with foamlib. The run stops on
 the first of (a) the SIMPLE residual targets, (b) a stationary pressure drop (runTimeControl
 ``average`` condition on the area-averaged inlet pressure, together with loose residuals),
 (c) ``max_iterations`` (= not converged, an error). The stop reason is recorded.
@@ -31,7 +31,7 @@ from predictor.provenance import provenance
 
 from .case import Case
 from .geometry import exact_frames
-from .mesh import FoamError, MeshResult, build_mesh, foam_env, read_cell_data, run_foam
+from .mesh import MeshResult, build_mesh, foam_env, read_cell_data, run_foam
 
 GAS_FIELD_FORMAT_VERSION = 1
 C_MU = 0.09
