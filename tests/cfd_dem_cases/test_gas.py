@@ -170,3 +170,19 @@ def test_running_solver_picks_up_new_sources(foam_case, tmp_path):
     new = gas.inlet_pressure_history(case_dir)[-1, 1] * case.rho_gas_kgpm3
     area = (case.diameter_m / 2) ** 2 * 0.5 * 16 * math.sin(2 * math.pi / 16)  # 16-gon cross-section
     assert new - base == pytest.approx(F_total / area, rel=0.02)
+
+
+@pytest.mark.slow
+def test_two_ranks_give_the_serial_answer(foam_case, tmp_path):
+    """decomposePar (hierarchical) / mpirun -np 2 / reconstructPar round trip."""
+    import dataclasses
+
+    case = load_case(foam_case(straight(0.4), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025",
+                               gas="dp_window_iterations = 20"))
+    serial, _ = gas.run_gas_stage(case, tmp_path / "np1")
+    par_case = dataclasses.replace(case, gas=dataclasses.replace(case.gas, n_procs=2))
+    par, _ = gas.run_gas_stage(par_case, tmp_path / "np2")
+    assert par.converged and par.n_procs == 2
+    assert par.pressure_drop_Pa == pytest.approx(serial.pressure_drop_Pa, rel=0.01)
+    assert not list((tmp_path / "np2" / "openfoam").glob("processor*"))
+    assert gas.load_gas_arrays(tmp_path / "np2" / "gas_field.npz")["U_mps"].shape[0] == serial.cells
