@@ -535,84 +535,114 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
              code, cpar, breakage, out_broke, out_P, acc):
     inf = np.inf
     npool = pool_d.size
+    vfw, wfw, vfp, wfp = lfam[0, 0], lfam[0, 1], lfam[1, 0], lfam[1, 1]
+    e0, e1, e2, e3 = leu[0, 0], leu[0, 1], leu[0, 2], leu[0, 3]
+    e4, e5, e6, e7 = leu[1, 0], leu[1, 1], leu[1, 2], leu[1, 3]
+    const_u = ub == ub
+    a_imp_w = 0.0
+    a_imp_p = 0.0
+    a_v_w = 0.0
+    a_v_p = 0.0
+    a_ev = 0.0
     for q in range(idx.size):
+        # everything of particle i in locals; written back once (no aliasing between arrays)
         i = idx[q]
         s = s_arr[i]
         tc = tc_arr[i]
         tb = tb_arr[i]
+        tw = tw_arr[i]
+        tp = tp_arr[i]
+        lw = lw_arr[i]
+        lp = lp_arr[i]
+        wl = wl_arr[i]
+        st0 = st_arr[i, 0]
+        st1 = st_arr[i, 1]
+        cw = cw_arr[i]
+        cpn = cp_arr[i]
         row = row_arr[i]
         d = d_arr[i]
         cnt = cnt_arr[i]
+        c0, c1, c2, c3 = cache_arr[i, 0], cache_arr[i, 1], cache_arr[i, 2], cache_arr[i, 3]
+        c4, c5, c6, c7 = cache_arr[i, 4], cache_arr[i, 5], cache_arr[i, 6], cache_arr[i, 7]
+        t0r = T0_k[row]
+        dtr = DT_k[row]
         fo = row * total + off_k
         while True:
             sw = inf
+            twe = tw
             if cpp:
-                tw = inf
-                r = wl_arr[i]
-                if r > 0:
+                twe = inf
+                if wl > 0:
                     uu = 1.0 - rng.random()
-                    sw = s + (s1 - s) * (1.0 - uu ** (1.0 / r))
+                    sw = s + (s1 - s) * (1.0 - uu ** (1.0 / wl))
                     if sw < b:
-                        tw = max(_k_lerp(Fflat, fo, s0_k, ds_k, npts_k, sw), tc)
-            else:
-                tw = tw_arr[i]
-            tp = tp_arr[i]
-            te = min(tw, tp)
+                        twe = max(_k_lerp(Fflat, fo, s0_k, ds_k, npts_k, sw), tc)
+            te = min(twe, tp)
             if te >= tb:
                 s = b
                 tc = tb
                 break
-            wall = tw <= tp
+            wall = twe <= tp
             if cpp and wall:
                 se = sw
             else:
-                se = _k_lerp(Sflat, fo, T0_k[row], DT_k[row], npts_k, te)
+                se = _k_lerp(Sflat, fo, t0r, dtr, npts_k, te)
             se = min(max(se, s), b)
             s = se
             tc = te
-            ug = ub if ub == ub else _k_lerp(Uflat, off_k, s0_k, ds_k, npts_k, se)
-            kk = 0 if wall else 1
-            v = _k_sample_v(rng, lfam[kk, 0], _k_param(cache_arr[i, 4 * kk], leu[kk, 0], ug),
-                            _k_param(cache_arr[i, 4 * kk + 1], leu[kk, 1], ug))
+            ug = ub if const_u else _k_lerp(Uflat, off_k, s0_k, ds_k, npts_k, se)
+            a_ev += 1.0
             pd = np.nan
-            if not wall:
+            if wall:
+                v = _k_sample_v(rng, vfw, _k_param(c0, e0, ug), _k_param(c1, e1, ug))
+                a_imp_w += cnt
+                a_v_w += cnt * v
+                cw += 1.0
+                if cpp:
+                    wl -= 1
+                else:
+                    tw = te + _k_sample_w(rng, wfw, _k_param(c2, e2, ug), _k_param(c3, e3, ug))
+                    lw = te
+            else:
+                v = _k_sample_v(rng, vfp, _k_param(c4, e4, ug), _k_param(c5, e5, ug))
                 x = rng.random() * pool_c[npool - 1]
                 lo, hi = 0, npool  # first index with pool_c > x
                 while lo < hi:
-                    mid = (lo + hi) // 2
+                    mid = (lo + hi) >> 1
                     if pool_c[mid] > x:
                         hi = mid
                     else:
                         lo = mid + 1
                 pd = pool_d[min(lo, npool - 1)]
-            acc[kk] += cnt
-            acc[2 + kk] += cnt * v
-            acc[4] += 1.0
-            w0 = _k_param(cache_arr[i, 4 * kk + 2], leu[kk, 2], ug)
-            w1 = _k_param(cache_arr[i, 4 * kk + 3], leu[kk, 3], ug)
-            if wall:
-                cw_arr[i] += 1.0
-                if cpp:
-                    wl_arr[i] -= 1
-                else:
-                    tw_arr[i] = te + _k_sample_w(rng, lfam[0, 1], w0, w1)
-                    lw_arr[i] = te
-            else:
-                cp_arr[i] += 1.0
+                a_imp_p += cnt
+                a_v_p += cnt * v
+                cpn += 1.0
                 g = _k_lerp(Aflat, off_k, s0_k, ds_k, npts_k, se) / alpha_ref
-                wt = _k_sample_w(rng, lfam[1, 1], w0, w1)
-                tp_arr[i] = te + wt / g if g > 0.0 else inf
-                lp_arr[i] = te
+                wt = _k_sample_w(rng, wfp, _k_param(c6, e6, ug), _k_param(c7, e7, ug))
+                tp = te + wt / g if g > 0.0 else inf
+                lp = te
             if breakage:
-                br, a0, a1, P = _k_impact(code, cpar, d, st_arr[i, 0], st_arr[i, 1], v, pd)
-                st_arr[i, 0] = a0
-                st_arr[i, 1] = a1
+                br, st0, st1, P = _k_impact(code, cpar, d, st0, st1, v, pd)
                 if br:
                     out_broke[q] = True
                     out_P[q] = P
                     break
         s_arr[i] = s
         tc_arr[i] = tc
+        tw_arr[i] = tw
+        tp_arr[i] = tp
+        lw_arr[i] = lw
+        lp_arr[i] = lp
+        wl_arr[i] = wl
+        st_arr[i, 0] = st0
+        st_arr[i, 1] = st1
+        cw_arr[i] = cw
+        cp_arr[i] = cpn
+    acc[0] += a_imp_w
+    acc[1] += a_imp_p
+    acc[2] += a_v_w
+    acc[3] += a_v_p
+    acc[4] += a_ev
 
 
 def _comminution_params(model: ComminutionModel) -> tuple[int, np.ndarray]:
