@@ -560,10 +560,14 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
     n_steps = int(round(s.duration_s / dt))
     dump_every = max(1, int(round(s.dump_interval_s / dt)))
     skin = s.skin_fraction * d_max
+    # neighbour bins: LIGGGHTS' default (half the cutoff) gives millions of empty bins in a
+    # long line and the mesh neighbour lists scan them all; D/5 is ~17x faster (measured)
+    binsize = max(d_max + skin, D / 5)
 
-    deck = [deck_header(box_lo, box_hi, skin, dt), material_block_from(mat, s.softening)]
+    deck = [deck_header(box_lo, box_hi, skin, dt, binsize_m=binsize), material_block_from(mat, s.softening)]
     for k, name in enumerate(wall_names):
-        deck.append(f"fix w{k} all mesh/surface file {name} type {WALL_TYPE}")
+        # long straight segments have slender facets: accept small element angles
+        deck.append(f"fix w{k} all mesh/surface file {name} type {WALL_TYPE} curvature 1e-4")
     deck.append("fix walls all wall/gran model hertz tangential history rolling_friction cdt mesh "
                 f"n_meshes {len(wall_names)} meshes " + " ".join(f"w{k}" for k in range(len(wall_names))))
     deck.append(f"fix inface all mesh/surface/planar file inlet.stl type {WALL_TYPE}")
