@@ -34,11 +34,12 @@ PARAM_BOUNDS = {
 
 
 def predict_scheme(rig: str, s: Scheme, material: Material, mf: MachineFunctions, *, n_particles: int,
-                   seeds: list[int], solids_friction_factor: float = 1.0, breakage: bool = True) -> dict:
+                   seeds: list[int], solids_friction_factor: float = 1.0, breakage: bool = True,
+                   rig_params=None) -> dict:
     """Predicted breakage rate (%) and pressure drop (kPa) of one scheme."""
     from .forecast import NoisyForecastWarning, OutOfRangeWarning, forecast
 
-    layout = scheme_layout(rig, s)
+    layout = scheme_layout(rig, s, rig_params)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OutOfRangeWarning)
         warnings.simplefilter("ignore", NoisyForecastWarning)  # single-seed calibration runs have no band
@@ -49,11 +50,17 @@ def predict_scheme(rig: str, s: Scheme, material: Material, mf: MachineFunctions
             "regime_failures": [c["name"] for c in fc.summary["regime"] if not c["ok"]]}
 
 
-def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_factor: float) -> float:
+def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_factor: float, rig_params=None,
+                   mf: MachineFunctions | None = None) -> float:
     """Pressure drop of one scheme from the 1D flow model alone, kPa."""
     from . import flow1d
+    from .layout import Bend
 
-    flow = flow1d.solve_flow(scheme_layout(rig, s), material, solids_friction_factor=solids_friction_factor)
+    layout = scheme_layout(rig, s, rig_params)
+    vr = None
+    if mf is not None and mf.velocity_ratio_law is not None:
+        vr = lambda d, u, th: mf.velocity_ratio(d, u, th)  # noqa: E731
+    flow = flow1d.solve_flow(layout, material, solids_friction_factor=solids_friction_factor, bend_velocity_ratio=vr)
     return flow.pressure_drop_Pa / 1e3
 
 
@@ -61,15 +68,17 @@ def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_fact
 class Calibration:
     params: dict
     solids_friction_factor: float | None
+    feed_velocity_ratio: float | None
     residuals: list  # per scheme dicts
     mean_rel_dev_pbr: float
     mean_rel_dev_dp: float | None
     loo: list | None = None
     loo_mean_rel_dev_pbr: float | None = None
+    loo_mean_rel_dev_dp: float | None = None
 
 
 def fit_breakage(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str],
-                 *, n_particles: int, seed: int, sff: float = 1.0) -> dict:
+                 *, n_particles: int, seed: int, sff: float = 1.0, rig_params=None) -> dict:
     from scipy.optimize import least_squares
 
     meas = [s for s in schemes if s.pbr_pct is not None]
@@ -88,26 +97,36 @@ def fit_breakage(rig: str, schemes: list[Scheme], material: Material, mf: Machin
     def residual(x):
         mat = material.with_comminution(**{n: float(math.exp(v)) for n, v in zip(names, x)})
         return np.array([(predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed],
-                                         solids_friction_factor=sff)["pred_pbr_pct"] - s.pbr_pct) / s.pbr_pct
-                         for s in meas])
+                                         solids_friction_factor=sff, rig_params=rig_params)["pred_pbr_pct"] - s.pbr_pct)
+                          / s.pbr_pct for s in meas])
 
     res = least_squares(residual, np.array(x0), bounds=(lb, ub), diff_step=0.05, xtol=1e-3, ftol=1e-4, max_nfev=60)
     return {n: float(math.exp(v)) for n, v in zip(names, res.x)}
 
 
-def fit_solids_friction(rig: str, schemes: list[Scheme], material: Material) -> float | None:
-    from scipy.optimize import minimize_scalar
+def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions | None = None
+                      ) -> tuple[float | None, float | None]:
+    """Fit the solids friction multiplier and the feed velocity ratio of the rig to the measured pressure drops."""
+    from dataclasses import replace
+
+    from scipy.optimize import least_squares
+
+    from .rigs import gangue_rig
 
     meas = [s for s in schemes if s.dp_kpa is not None]
     if not meas:
-        return None
+        return None, None
+    base = gangue_rig()
 
-    def cost(logf):
-        f = math.exp(logf)
-        return sum(((predict_dp_kpa(rig, s, material, f) - s.dp_kpa) / s.dp_kpa) ** 2 for s in meas)
+    def residual(x):
+        rp = replace(base, feed_velocity_ratio=float(1.0 / (1.0 + math.exp(-x[1]))))
+        return np.array([(predict_dp_kpa(rig, s, material, math.exp(x[0]), rp, mf) - s.dp_kpa) / s.dp_kpa for s in meas])
 
-    res = minimize_scalar(cost, bounds=(math.log(0.05), math.log(20.0)), method="bounded", options={"xatol": 1e-3})
-    return float(math.exp(res.x))
+    x0 = np.array([math.log(max(material.solids_friction_factor, 1e-3)),
+                   math.log(base.feed_velocity_ratio / (1.0 - base.feed_velocity_ratio))])
+    res = least_squares(residual, x0, bounds=([math.log(0.01), -6.0], [math.log(20.0), 4.0]), diff_step=1e-3,
+                        xtol=1e-6, max_nfev=200)
+    return float(math.exp(res.x[0])), float(1.0 / (1.0 + math.exp(-res.x[1])))
 
 
 def _current(material: Material, name: str) -> float:
@@ -120,14 +139,23 @@ def _current(material: Material, name: str) -> float:
 
 def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
               n_particles: int = 2000, seed: int = 0, loo: bool = False, progress: bool = False) -> Calibration:
-    sff = fit_solids_friction(rig, schemes, material)
-    params = fit_breakage(rig, schemes, material, mf, names, n_particles=n_particles, seed=seed, sff=sff or 1.0)
+    from dataclasses import replace
+
+    from .rigs import gangue_rig
+
+    def one(train: list[Scheme]):
+        sff, fvr = fit_pressure_drop(rig, train, material, mf)
+        rp = replace(gangue_rig(), feed_velocity_ratio=fvr) if fvr is not None else None
+        params = fit_breakage(rig, train, material, mf, names, n_particles=n_particles, seed=seed,
+                              sff=sff or material.solids_friction_factor, rig_params=rp)
+        return params, sff, fvr, rp
+
+    params, sff, fvr, rp = one(schemes)
     mat = material.with_comminution(**params)
-    rows = []
-    for s in schemes:
-        p = predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed], solids_friction_factor=sff or 1.0)
-        rows.append(_row(s, p))
-    cal = Calibration(params, sff, rows, _mrd(rows, "pbr"), _mrd(rows, "dp"))
+    sff_use = sff or material.solids_friction_factor
+    rows = [_row(s, predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed], solids_friction_factor=sff_use,
+                                   rig_params=rp)) for s in schemes]
+    cal = Calibration(params, sff, fvr, rows, _mrd(rows, "pbr"), _mrd(rows, "dp"))
     if loo:
         loo_rows = []
         meas = [s for s in schemes if s.pbr_pct is not None]
@@ -137,14 +165,13 @@ def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFu
 
             it = tqdm(meas, desc="leave-one-out", unit="scheme")
         for s in it:
-            rest = [t for t in schemes if t is not s]
-            sff_i = fit_solids_friction(rig, rest, material)
-            p_i = fit_breakage(rig, rest, material, mf, names, n_particles=n_particles, seed=seed, sff=sff_i or 1.0)
-            pred = predict_scheme(rig, s, material.with_comminution(**p_i), mf, n_particles=n_particles,
-                                  seeds=[seed], solids_friction_factor=sff_i or 1.0)
-            loo_rows.append({**_row(s, pred), "params": p_i, "solids_friction_factor": sff_i})
+            p_i, sff_i, fvr_i, rp_i = one([t for t in schemes if t is not s])
+            pred = predict_scheme(rig, s, material.with_comminution(**p_i), mf, n_particles=n_particles, seeds=[seed],
+                                  solids_friction_factor=sff_i or material.solids_friction_factor, rig_params=rp_i)
+            loo_rows.append({**_row(s, pred), "params": p_i, "solids_friction_factor": sff_i, "feed_velocity_ratio": fvr_i})
         cal.loo = loo_rows
         cal.loo_mean_rel_dev_pbr = _mrd(loo_rows, "pbr")
+        cal.loo_mean_rel_dev_dp = _mrd(loo_rows, "dp")
     return cal
 
 
@@ -205,15 +232,26 @@ def calibrate_cli(args) -> int:
         if cal.loo:
             write_predictions_csv(tmp / "loo.csv", cal.loo)
         (tmp / "material_calibrated.toml").write_text(_material_toml(Path(args.material), cal.params, cal.solids_friction_factor))
+        if cal.feed_velocity_ratio is not None:
+            import re as _re
+
+            from .rigs import RIG_DIR
+
+            rig_text = (RIG_DIR / args.rig / "rig.toml").read_text()
+            rig_text = _re.sub(r"(?m)^(feed_velocity_ratio\s*=\s*)[^#\n]+", lambda m: f"{m.group(1)}{cal.feed_velocity_ratio:.6g}", rig_text)
+            (tmp / "rig_calibrated.toml").write_text(rig_text)
         write_json_atomic(tmp / "calibration.json", {
             "format_version": 1, "kind": "calibration", "rig": args.rig, "params": cal.params,
-            "solids_friction_factor": cal.solids_friction_factor, "mean_rel_dev_pbr_pct": cal.mean_rel_dev_pbr,
+            "solids_friction_factor": cal.solids_friction_factor, "feed_velocity_ratio": cal.feed_velocity_ratio,
+            "mean_rel_dev_pbr_pct": cal.mean_rel_dev_pbr,
             "mean_rel_dev_dp_pct": cal.mean_rel_dev_dp, "loo_mean_rel_dev_pbr_pct": cal.loo_mean_rel_dev_pbr,
+            "loo_mean_rel_dev_dp_pct": cal.loo_mean_rel_dev_dp,
             "residuals": cal.residuals, "loo": cal.loo, "n_particles": args.particles,
             "provenance": provenance("predictor calibrate", inputs={"schemes": Path(args.schemes),
                                      "material": Path(args.material), "machine_functions": Path(args.machine_functions)},
                                      seed=args.seed)})
-    print(f"calibrated {cal.params}; solids friction multiplier {cal.solids_friction_factor}")
+    print(f"calibrated {cal.params}; solids friction multiplier {cal.solids_friction_factor}; "
+          f"feed velocity ratio {cal.feed_velocity_ratio}")
     print(f"mean relative deviation: breakage {cal.mean_rel_dev_pbr:.2f} %, pressure drop "
           f"{cal.mean_rel_dev_dp if cal.mean_rel_dev_dp is not None else float('nan'):.2f} %")
     if cal.loo_mean_rel_dev_pbr is not None:

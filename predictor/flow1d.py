@@ -238,7 +238,7 @@ def _class_setup(layout: Layout, d_class_m) -> tuple[np.ndarray, np.ndarray]:
 
 def solve_flow(layout: Layout, material, *, bend_velocity_ratio: Callable | None = None,
                solids_friction_factor: float = 1.0, d_class_m=None, max_step_m: float | None = None,
-               voidage_exponent: float = 2.65, inlet_particle_velocity_ratio: float = 0.1,
+               voidage_exponent: float = 2.65, inlet_particle_velocity_ratio: float | None = None,
                max_inlet_solids_fraction: float = 0.2, bend_loss_method: str = "Rennels",
                station_spacing_m: float | None = None, method: str = "odeint", rtol: float = 1e-5) -> FlowSolution:
     """Solve the steady 1D gas-solid flow of ``layout`` (see the module docstring for the model).
@@ -259,7 +259,8 @@ def solve_flow(layout: Layout, material, *, bend_velocity_ratio: Callable | None
     if bend_velocity_ratio is None and len(d_class):
         bend_velocity_ratio = sliding_bend_velocity_ratio(material.dem.friction_pw)
     opts = dict(d_class=d_class, m_class=m_class, cl=cl, ds=ds, eta_fn=bend_velocity_ratio,
-                k_sf=solids_friction_factor, n_void=voidage_exponent, r0=inlet_particle_velocity_ratio,
+                k_sf=solids_friction_factor, n_void=voidage_exponent,
+                r0=layout.solids.feed_velocity_ratio if inlet_particle_velocity_ratio is None else inlet_particle_velocity_ratio,
                 a0=max_inlet_solids_fraction, bend_method=bend_loss_method, method=method, rtol=rtol,
                 max_step=max_step_m if max_step_m else np.inf, material=material)
     gas = layout.gas

@@ -74,6 +74,7 @@ class PSD:
 class Solids:
     mass_flow_kgps: float
     psd: PSD
+    feed_velocity_ratio: float = 0.1  # particle velocity at the feed point / gas velocity
 
 
 @dataclass(frozen=True)
@@ -459,6 +460,7 @@ def parse_layout(table: dict, source: str = "<layout>", base_dir: Path | None = 
     so = f.sub("solids")
     ms = so.number("mass_flow_kgps", lo=0.0, hi=1e3, unit="kg/s")
     psd = _parse_psd(so.sub("psd"))
+    fvr = so.number("feed_velocity_ratio", lo=0.0, hi=1.0, lo_open=True, default=0.1)
     so.reject_unknown()
     if psd.edges_m[-1] >= D / 2.0:
         raise InputError(source, "solids.psd.edges_m", psd.edges_m[-1],
@@ -469,7 +471,7 @@ def parse_layout(table: dict, source: str = "<layout>", base_dir: Path | None = 
         raise f.error("segments", segs_raw, "must be a non-empty list of [[segments]] tables")
     segments = tuple(_parse_segment(Fields(s, source, f"segments[{k}]"), k, D) for k, s in enumerate(segs_raw))
     f.reject_unknown()
-    layout = Layout(name, Pipe(D, rough), gas, Solids(ms, psd), segments, heading,
+    layout = Layout(name, Pipe(D, rough), gas, Solids(ms, psd, fvr), segments, heading,
                     (base / mat).resolve() if mat else None, (base / mf).resolve() if mf else None, source)
     layout.centreline()  # geometric checks
     return layout
@@ -497,7 +499,7 @@ def layout_to_dict(layout: Layout) -> dict:
         "gas": {"superficial_velocity_mps": g.superficial_velocity_mps, "mass_flow_kgps": g.mass_flow_kgps,
                 "pressure_Pa": g.pressure_Pa, "pressure_at": g.pressure_at, "temperature_K": g.temperature_K,
                 "viscosity_Pas": g.viscosity_Pas, "gas_constant_JpkgK": g.gas_constant_JpkgK},
-        "solids": {"mass_flow_kgps": layout.solids.mass_flow_kgps,
+        "solids": {"mass_flow_kgps": layout.solids.mass_flow_kgps, "feed_velocity_ratio": layout.solids.feed_velocity_ratio,
                    "psd": {"edges_m": list(layout.solids.psd.edges_m),
                            "mass_fractions": list(layout.solids.psd.mass_fractions)}},
         "segments": segs,

@@ -24,8 +24,45 @@ from .validation import InputError
 
 P_ATM_PA = 101325.0
 GANGUE_COLUMNS = ("scheme", "alpha_deg", "d_lo_mm", "d_hi_mm", "va_mps", "pa_mpa", "pbr_pct", "dp_kpa")
-GANGUE_BEND_R_OVER_D = 1.5
-GANGUE_D_M = 0.05
+RIG_DIR = Path(__file__).resolve().parents[1] / "data" / "validation"
+
+
+@dataclass(frozen=True)
+class ElbowRig:
+    """Geometry and feed of a one-elbow rig (data/validation/<rig>/rig.toml)."""
+
+    diameter_m: float = 0.05
+    roughness_m: float = 1.0e-6
+    straight_before_m: float = 1.5
+    straight_after_m: float = 1.5
+    bend_radius_over_D: float = 1.5
+    solids_mass_flow_kgps: float = 1.0
+    feed_velocity_ratio: float = 0.1
+    line_pressure_is_gauge_at_feed: bool = True
+
+
+def load_rig(path: str | Path) -> ElbowRig:
+    from .validation import Fields, check_format_version, read_toml
+
+    path = Path(path)
+    f = Fields(read_toml(path), str(path))
+    check_format_version(f)
+    rig = ElbowRig(
+        diameter_m=f.number("diameter_m", lo=1e-3, hi=2.0, unit="m"),
+        roughness_m=f.number("roughness_m", lo=0.0, hi=1e-3, default=1e-6, unit="m"),
+        straight_before_m=f.number("straight_before_m", lo=0.0, hi=1e4, lo_open=True, unit="m"),
+        straight_after_m=f.number("straight_after_m", lo=0.0, hi=1e4, lo_open=True, unit="m"),
+        bend_radius_over_D=f.number("bend_radius_over_D", lo=1.0, hi=1000.0),
+        solids_mass_flow_kgps=f.number("solids_mass_flow_kgps", lo=0.0, hi=1e3, unit="kg/s"),
+        feed_velocity_ratio=f.number("feed_velocity_ratio", lo=0.0, hi=1.0, lo_open=True, default=0.1),
+        line_pressure_is_gauge_at_feed=bool(f.raw("line_pressure_is_gauge_at_feed", True)),
+    )
+    f.reject_unknown()
+    return rig
+
+
+def gangue_rig() -> ElbowRig:
+    return load_rig(RIG_DIR / "gangue_elbow" / "rig.toml")
 
 
 @dataclass(frozen=True)
@@ -41,19 +78,21 @@ class Scheme:
 
 
 def gangue_elbow_layout(alpha_deg: float, d_lo_mm: float, d_hi_mm: float, va_mps: float, pa_mpa: float,
-                        name: str | None = None) -> Layout:
+                        name: str | None = None, rig: ElbowRig | None = None) -> Layout:
     """Layout of the gangue elbow rig for one scheme (see module docstring for the assumptions)."""
+    rig = rig or gangue_rig()
+    p_abs = pa_mpa * 1e6 + P_ATM_PA if rig.line_pressure_is_gauge_at_feed else P_ATM_PA
     table = {
         "format_version": 1,
         "name": name or f"gangue elbow alpha={alpha_deg:g} deg d={d_lo_mm:g}-{d_hi_mm:g} mm va={va_mps:g} m/s Pa={pa_mpa:g} MPa",
-        "pipe": {"diameter_m": GANGUE_D_M, "roughness_m": 1.0e-6},
-        "gas": {"superficial_velocity_mps": va_mps, "pressure_Pa": pa_mpa * 1e6 + P_ATM_PA,
-                "pressure_at": "inlet", "temperature_K": 293.15},
-        "solids": {"mass_flow_kgps": 1.0, "psd": {"edges_m": [d_lo_mm * 1e-3, d_hi_mm * 1e-3], "mass_fractions": [1.0]}},
+        "pipe": {"diameter_m": rig.diameter_m, "roughness_m": rig.roughness_m},
+        "gas": {"superficial_velocity_mps": va_mps, "pressure_Pa": p_abs, "pressure_at": "inlet", "temperature_K": 293.15},
+        "solids": {"mass_flow_kgps": rig.solids_mass_flow_kgps, "feed_velocity_ratio": rig.feed_velocity_ratio,
+                   "psd": {"edges_m": [d_lo_mm * 1e-3, d_hi_mm * 1e-3], "mass_fractions": [1.0]}},
         "segments": [
-            {"kind": "straight", "length_m": 1.5, "inclination_deg": 0.0},
-            {"kind": "bend", "elbow_angle_deg": alpha_deg, "radius_over_D": GANGUE_BEND_R_OVER_D, "plane": "horizontal"},
-            {"kind": "straight", "length_m": 1.5},
+            {"kind": "straight", "length_m": rig.straight_before_m, "inclination_deg": 0.0},
+            {"kind": "bend", "elbow_angle_deg": alpha_deg, "radius_over_D": rig.bend_radius_over_D, "plane": "horizontal"},
+            {"kind": "straight", "length_m": rig.straight_after_m},
         ],
     }
     return parse_layout(table, source=table["name"])
@@ -98,7 +137,7 @@ def read_schemes(path: str | Path) -> list[Scheme]:
 RIGS = {"gangue_elbow": gangue_elbow_layout}
 
 
-def scheme_layout(rig: str, s: Scheme) -> Layout:
+def scheme_layout(rig: str, s: Scheme, rig_params: ElbowRig | None = None) -> Layout:
     if rig not in RIGS:
         raise InputError("<command line>", "rig", rig, "known rigs: " + ", ".join(RIGS))
-    return RIGS[rig](s.alpha_deg, s.d_lo_mm, s.d_hi_mm, s.va_mps, s.pa_mpa, name=f"scheme {s.scheme}")
+    return RIGS[rig](s.alpha_deg, s.d_lo_mm, s.d_hi_mm, s.va_mps, s.pa_mpa, name=f"scheme {s.scheme}", rig=rig_params)
