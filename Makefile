@@ -43,13 +43,17 @@ bench: setup
 validate: setup
 	$(PY) -m workflows.validate --out docs --bench bench/results
 
-# Calibrate the gangue comminution parameters and solids friction on the 12 published schemes,
-# with leave-one-out cross-validation; copy the calibrated material into data/materials/ by hand
-# after reading data/validation/gangue_elbow/calibration/calibration.json.
+# Calibrate the gangue comminution parameters on the 12 published breakage rates, and the solids
+# friction and feed velocity ratio on the 12 pressure drops, with leave-one-out cross-validation;
+# the calibrated material and rig files replace data/materials/gangue.toml and
+# data/validation/gangue_elbow/rig.toml (git shows the change).
+CAL_DIR := data/validation/gangue_elbow/calibration
 calibrate: setup
 	$(VENV)/bin/predictor calibrate gangue_elbow data/validation/gangue_elbow/schemes.csv \
 	  --material data/materials/gangue.toml --machine-functions data/machine_functions/$(RIG).json \
-	  --params strength_F50_N,strength_shape --loo --out data/validation/gangue_elbow/calibration
+	  --params strength_F50_N,strength_shape --loo --out $(CAL_DIR)
+	cp $(CAL_DIR)/material_calibrated.toml data/materials/gangue.toml
+	cp $(CAL_DIR)/rig_calibrated.toml data/validation/gangue_elbow/rig.toml
 
 RIG ?= gangue_elbow
 CORES ?= 2
