@@ -531,10 +531,12 @@ def _k_impact(code, cp, d, st0, st1, v, pd):
 @_njit
 def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_arr, st_arr, cw_arr, cp_arr,
              d_arr, cnt_arr, row_arr, cache_arr, Fflat, Sflat, total, off_k, s0_k, ds_k, npts_k, T0_k, DT_k,
-             b, s1, cpp, lfam, leu, ub, Uflat, Aflat, alpha_ref, pool_d, pool_c,
+             b, s1, cpp, lfam, leu, ub, Uflat, Aflat, alpha_ref, pool_d, pool_c, pool_guide,
              code, cpar, breakage, out_broke, out_P, acc):
     inf = np.inf
     npool = pool_d.size
+    nguide = pool_guide.size
+    ctot = pool_c[npool - 1]
     vfw, wfw, vfp, wfp = lfam[0, 0], lfam[0, 1], lfam[1, 0], lfam[1, 1]
     e0, e1, e2, e3 = leu[0, 0], leu[0, 1], leu[0, 2], leu[0, 3]
     e4, e5, e6, e7 = leu[1, 0], leu[1, 1], leu[1, 2], leu[1, 3]
@@ -605,15 +607,12 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
                     lw = te
             else:
                 v = _k_sample_v(rng, vfp, _k_param(c4, e4, ug), _k_param(c5, e5, ug))
-                x = rng.random() * pool_c[npool - 1]
-                lo, hi = 0, npool  # first index with pool_c > x
-                while lo < hi:
-                    mid = (lo + hi) >> 1
-                    if pool_c[mid] > x:
-                        hi = mid
-                    else:
-                        lo = mid + 1
-                pd = pool_d[min(lo, npool - 1)]
+                uq = rng.random()
+                x = uq * ctot
+                lo = pool_guide[min(int(uq * nguide), nguide - 1)]  # guide table: first index with
+                while lo < npool - 1 and pool_c[lo] <= x:              # pool_c > x, found in O(1)
+                    lo += 1
+                pd = pool_d[lo]
                 a_imp_p += cnt
                 a_v_p += cnt * v
                 cpn += 1.0
@@ -929,6 +928,8 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 a = act
                 if not has_p or not act.size:
                     pool_d, pool_c = np.zeros(1), np.ones(1)
+                pool_guide = np.searchsorted(pool_c, np.arange(pool_c.size) * (pool_c[-1] / pool_c.size),
+                                             side="right").astype(np.int64)
                 while a.size:
                     total_rounds += 1
                     ob = np.zeros(a.size, dtype=bool)
@@ -938,7 +939,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                              pop.cw, pop.cp, pop.d, pop.cnt, pop.row, pop.cache, table.Fflat, table.Sflat,
                              table.total, int(table.off[k]), s0, float(table.ds[k]), int(table.npts[k]), k_T0, k_DT,
                              b, s1, bool(cpp_law), k_lfam, k_leu, float(ub) if ub is not None else np.nan,
-                             table.U, table.A, alpha_ref, pool_d, pool_c, k_code, k_cpar,
+                             table.U, table.A, alpha_ref, pool_d, pool_c, pool_guide, k_code, k_cpar,
                              bool(breakage), ob, oP, kacc)
                     acc["imp"] += kacc[0:2]
                     acc["vsum"] += kacc[2:4]
