@@ -605,14 +605,24 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
             "provenance": provenance("cfd-dem", {"gas_field.npz": Path(gas_field_npz)}, seed=s.seed)}
     t_end = float(status.get("t_s", 0.0))
     pipe_vol = math.pi * R * R * cl.length_m
-    summary_log = collision_log.convert(work / "raw" / "attr", cl, out_dir, meta, s.log_start_s)
     _, res_rows, _ = collision_log.read_raw(work / "raw" / "attr")
     phi_mean = _mean_solids_fraction(res_rows, s.log_start_s, t_end, pipe_vol)
-    # the fraction is only known after the run: add it to the metadata of both files
-    for fname in ("collisions.parquet", "residence.parquet"):
-        df, md = collision_log.read_collision_log(out_dir / fname)
-        md["solids_fraction_mean"] = phi_mean
-        collision_log.write_parquet_atomic(df, out_dir / fname, md)
+    # steady state: logging should start after the first particles have passed the outlet
+    last = len(cl.segments) - 1
+    exits = res_rows[(res_rows[:, 2] == last) & np.isfinite(res_rows[:, 4]), 4] if len(res_rows) else np.zeros(0)
+    t_first_exit = float(exits.min()) if len(exits) else None
+    steady_note = ("" if t_first_exit is not None and t_first_exit <= s.log_start_s else
+                   "logging started before the first particle left the line: the log is not from a "
+                   "steady state (increase log_start_s / duration_s)")
+    meta.update({"solids_fraction_mean": phi_mean, "t_first_exit_s": t_first_exit,
+                 "steady_state_note": steady_note,
+                 "dem": {"dt_s": dt, "drag_every_steps": drag_every, "softening": s.softening,
+                         "youngs_modulus_used_Pa": E_p, "wall_youngs_modulus_used_Pa": E_w,
+                         "coupling": "one-way, frozen gas field", "drag": "Haider-Levenspiel",
+                         "turbulent_dispersion": s.dispersion, "pressure_gradient_force": s.pressure_gradient,
+                         "feed_kgps": feed_kgps, "feed_fraction": s.feed_fraction,
+                         "onset_velocity_error_bound": "|a| dt / 2"}})
+    summary_log = collision_log.convert(work / "raw" / "attr", cl, out_dir, meta, s.log_start_s)
 
     gas_mass_kgps = rho_g * u_gas * math.pi * R * R
     ps = float(status.get("particle_steps", 0.0))
@@ -634,6 +644,7 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
         "pressure_gradient_force": s.pressure_gradient,
         "solids_loading_ratio": feed_kgps / gas_mass_kgps,
         "solids_fraction_mean": phi_mean,
+        "t_first_exit_s": t_first_exit, "steady_state_note": steady_note,
         "feed_kgps": feed_kgps, "feed_velocity_mps": v_in, "insert_every_steps": insert_every,
         "dt_s": dt, "steps": n_steps, "drag_every_steps": drag_every, "softening": s.softening,
         "youngs_modulus_used_Pa": E_p, "wall_youngs_modulus_used_Pa": E_w,

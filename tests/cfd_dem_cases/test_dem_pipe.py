@@ -116,7 +116,7 @@ def test_mass_balance_short_pipe(tmp_path):
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("smoke")
-    case = make_case(tmp, bend=True, feed=0.3, duration=0.15, log_start=0.03)
+    case = make_case(tmp, bend=True, feed=0.3, duration=0.2, log_start=0.09)
     gas, stls = inputs(case, tmp)
     summary = dem.run_particles(case, gas, stls, tmp / "out", progress=False)
     df, meta = collision_log.read_collision_log(tmp / "out" / "collisions.parquet", require_complete=True)
@@ -130,7 +130,8 @@ def test_smoke_bend_outputs(smoke):
     assert 150 <= s["particles_inserted"] <= 2000
     assert list(df.columns) == list(collision_log.COLUMNS)
     assert set(df["kind"]) == {"wall", "particle"}
-    assert df["t_s"].min() >= 0.03 and meta["t_log_start_s"] == 0.03
+    assert df["t_s"].min() >= 0.09 and meta["t_log_start_s"] == 0.09
+    assert s["steady_state_note"] == "" and s["t_first_exit_s"] < 0.09   # first exits before logging
     assert (df["vn_mps"] >= 0).all()
     for f in ("collisions.parquet", "residence.parquet", "dem_meta.json", "impacts_unrolled.png"):
         assert (out / f).is_file()
