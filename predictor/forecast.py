@@ -122,8 +122,9 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
         stations[f"u_p_mps_{d * 1e3:.3g}mm"] = np.interp(stations["s_m"].to_numpy(), flow.s_m, flow.u_p_mps[i])
 
     br = result["breakage_rate"]
-    result["resolved"] = bool(np.isfinite(br["ci95"]) and br["ci95"] < 0.5 * max(br["mean"], 1e-300))
-    if not result["resolved"]:
+    # one seed gives no band: nothing to judge (resolved = None)
+    result["resolved"] = None if len(seeds) < 2 else bool(br["ci95"] < 0.5 * max(br["mean"], 1e-300))
+    if result["resolved"] is False:
         warnings.warn(f"the 95 % confidence band of the breakage rate (+/- {100 * br['ci95']:.3g} %) is not "
                       f"below half its value ({100 * br['mean']:.3g} %): the forecast is Monte Carlo noise; "
                       f"raise --particles (now {n_particles}) or --seeds (now {len(seeds)})",
