@@ -74,6 +74,8 @@ def bench_predictor(quick: bool = False) -> dict:
     for L in lengths:
         t = json.loads(json.dumps(table))
         t.pop("material"), t.pop("machine_functions")
+        # same gas and solids per unit pressure budget: a lighter load keeps 10 km within one line's pressure
+        t["solids"]["mass_flow_kgps"] = 0.5
         k = L / base_len
         for s in t["segments"]:
             if s["kind"] == "straight":
@@ -81,7 +83,11 @@ def bench_predictor(quick: bool = False) -> dict:
             else:
                 s["radius_over_D"] = max(1.0, s["radius_over_D"] * min(k, 1.0))
         lay = parse_layout(t, f"scaled to {L:g} m")
-        fc, dt = _timed_forecast(lay, material, mf, 10000, [0])
+        try:
+            fc, dt = _timed_forecast(lay, material, mf, 10000, [0])
+        except Exception as exc:  # e.g. a line that runs out of pressure
+            rows.append({"length_m": lay.centreline().length_m, "error": str(exc)[:300]})
+            continue
         rows.append({"length_m": lay.centreline().length_m, "runtime_s": dt,
                      "monte_carlo_s": fc.summary["cost"]["monte_carlo_s"], "events": fc.summary["cost"]["collision_events"]})
     res["length_scaling"] = rows
@@ -156,7 +162,7 @@ def draw_charts(results: dict, docs: Path) -> None:
 
     if "length_scaling" in p:
         fig, ax = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-        ls = p["length_scaling"]
+        ls = [r for r in p["length_scaling"] if "runtime_s" in r]
         ax[0].loglog([r["length_m"] for r in ls], [r["runtime_s"] for r in ls], "o-")
         ax[0].set_xlabel("line length (m)")
         ax[0].set_ylabel("runtime, 10,000 particles (s)")
