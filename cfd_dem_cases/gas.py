@@ -2,9 +2,13 @@
 
 Realizable k-epsilon with wall functions (Spalding's law for nut by default: it gave the
 Darcy-Weisbach gradient to -5.5 % against -8 % for nutkWallFunction at y+ 70-120),
-velocity inlet (turbulence intensity and mixing length), fixed-pressure outlet. All case files are written with foamlib. The run stops on
-the first of (a) the SIMPLE residual targets, (b) a stationary pressure drop (runTimeControl
-``average`` condition on the area-averaged inlet pressure, together with loose residuals),
+velocity inlet (turbulence intensity and mixing length), fixed-pressure outlet. All case
+files are written with foamlib. The run stops on
+the first of (a) the SIMPLE residual targets, (b) a stationary pressure drop: the mean
+area-averaged inlet pressure (surfaceFieldValue) of the last ``dp_window_iterations``
+differs from the window before by less than ``dp_rel_tolerance`` with p and U residuals
+below 1e-3 (checked from the solver output every 5 iterations after ``min_iterations``;
+the run is then ended with ``stopAt writeNow`` in an atomically rewritten controlDict),
 (c) ``max_iterations`` (= not converged, an error). The stop reason is recorded.
 
 Exports ``gas_field.npz`` (docs/formats.md section 5) and offers a fast cell locator and the
@@ -54,6 +58,7 @@ class GasResult:
     runtime_s: float
     residuals: dict = field(default_factory=dict)
     n_procs: int = 1
+    stop_info: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         d = asdict(self)
@@ -197,7 +202,7 @@ def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | Non
                   {"type": g.wall_function, "value": 0.0}))
 
 
-def write_control_dict(case: Case, case_dir: Path, end_iteration: int, start_iteration: int = 0) -> None:
+def write_control_dict(case: Case, case_dir: Path, end_iteration: int) -> None:
     """controlDict with the stop criteria (residualControl lives in fvSolution)."""
     from foamlib import FoamFile
 
@@ -227,16 +232,6 @@ def write_control_dict(case: Case, case_dir: Path, end_iteration: int, start_ite
             "pInlet": {"type": "surfaceFieldValue", "libs": ["fieldFunctionObjects"], "writeControl": "timeStep",
                        "writeInterval": 1, "log": False, "writeFields": False, "regionType": "patch",
                        "name": "inlet", "operation": "areaAverage", "fields": ["p"]},
-            "dpSteady": {"type": "runTimeControl", "libs": ["utilityFunctionObjects"],
-                         "timeStart": int(start_iteration + g.min_iterations),
-                         "conditions": {
-                             "dpAverage": {"type": "average", "functionObject": "pInlet",
-                                           "fields": ["areaAverage(inlet,p)"], "tolerance": g.dp_rel_tolerance,
-                                           "window": g.dp_window_iterations, "windowType": "approximate"},
-                             "looseResiduals": {"type": "equationInitialResidual", "fields": ["p", "U"],
-                                                "value": max(1e-3, 10 * g.residual_p), "mode": "maximum"},
-                         },
-                         "satisfiedAction": "end"},
             "yPlus": {"type": "yPlus", "libs": ["fieldFunctionObjects"], "writeControl": "writeTime",
                       "executeControl": "writeTime", "log": True},
             "wallShearStress": {"type": "wallShearStress", "libs": ["fieldFunctionObjects"],
@@ -313,6 +308,9 @@ def _run_solver(case: Case, case_dir: Path, start_iter: int, end_iter: int, prog
     last = start_iter
     res: dict[str, float] = {}
     lines = []
+    g = case.gas
+    stop: dict = {}
+    loose = max(1e-3, 10 * g.residual_p)
     logf = open(case_dir / f"log.{log_name}", "w")
     proc = subprocess.Popen(cmd, cwd=case_dir, env=foam_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, bufsize=1)
@@ -328,6 +326,12 @@ def _run_solver(case: Case, case_dir: Path, start_iter: int, end_iter: int, prog
                     if res:
                         bar.set_postfix({k: f"{v:.1e}" for k, v in res.items() if k in ("Ux", "p", "k")}, refresh=False)
                 last = it
+                if not stop and it - start_iter >= g.min_iterations and it % 5 == 0:
+                    info = _dp_stationarity(case_dir, start_iter, g.dp_window_iterations)
+                    u_res = max([v for k, v in res.items() if k in ("Ux", "Uy", "Uz", "p")] or [1.0])
+                    if info is not None and info["rel_change"] < g.dp_rel_tolerance and u_res < loose:
+                        stop = {**info, "iteration": it, "max_p_U_residual": u_res}
+                        _set_control(case_dir, "stopAt", "writeNow")
                 continue
             m = _RES_RE.search(line)
             if m:
@@ -354,7 +358,36 @@ def _run_solver(case: Case, case_dir: Path, start_iter: int, end_iter: int, prog
         run_foam(["reconstructPar", "-latestTime"], case_dir, "reconstructPar")
         for d in case_dir.glob("processor*"):
             shutil.rmtree(d)
-    return log, last, res
+    return log, last, res, stop
+
+
+def _dp_stationarity(case_dir: Path, start_iter: int, window: int) -> dict | None:
+    """Relative change of the mean area-averaged inlet pressure between the last two
+    windows of this run (None while fewer than two windows exist)."""
+    h = inlet_pressure_history(case_dir)
+    if len(h) == 0:
+        return None
+    h = h[h[:, 0] > start_iter]
+    if len(h) < 2 * window:
+        return None
+    m1 = float(np.mean(h[-window:, 1]))
+    m0 = float(np.mean(h[-2 * window:-window, 1]))
+    return {"rel_change": abs(m1 - m0) / max(abs(m1), 1e-30), "window": window,
+            "p_inlet_mean_kinematic": m1}
+
+
+def _set_control(case_dir: Path, key: str, value) -> None:
+    """Change one controlDict entry atomically (a running solver re-reads it)."""
+    from foamlib import FoamFile
+
+    target = case_dir / "system" / "controlDict"
+    tmpdir = Path(tempfile.mkdtemp(dir=target.parent, prefix=".controlDict.", suffix=".tmp"))
+    tmp = tmpdir / "controlDict"
+    shutil.copy2(target, tmp)
+    with FoamFile(tmp) as f:
+        f[key] = value
+    os.replace(tmp, target)
+    tmpdir.rmdir()
 
 
 def start_gas_solver(case: Case, case_dir: str | Path, iterations: int, log_name: str = "simpleFoam.live") -> subprocess.Popen:
@@ -364,7 +397,7 @@ def start_gas_solver(case: Case, case_dir: str | Path, iterations: int, log_name
     :func:`inlet_pressure_history`. The caller ends the process (``terminate()``)."""
     case_dir = Path(case_dir)
     start = latest_time(case_dir)
-    write_control_dict(case, case_dir, end_iteration=start + iterations, start_iteration=start + iterations)
+    write_control_dict(case, case_dir, end_iteration=start + iterations)
     _set_residual_control(case_dir, None)
     log = open(case_dir / f"log.{log_name}", "w")
     try:
@@ -384,10 +417,10 @@ def _set_residual_control(case_dir: Path, case: Case | None) -> None:
             '"(k|epsilon)"': g.residual_k_epsilon if g else 0.0}
 
 
-def _stop_reason(log: str, last: int, end_iter: int) -> str:
+def _stop_reason(log: str, stop: dict) -> str:
     if "SIMPLE solution converged" in log:
         return "residuals"
-    if "condition satisfied" in log and "Stopping calculation" in log:
+    if stop:
         return "pressure_drop_stationary"
     return "max_iterations"
 
@@ -427,10 +460,10 @@ def solve_gas(case: Case, case_dir: str | Path, progress: bool = False, start_it
     case_dir = Path(case_dir)
     t0 = time.perf_counter()
     end_iter = start_iter + case.gas.max_iterations
-    write_control_dict(case, case_dir, end_iteration=end_iter, start_iteration=start_iter)
+    write_control_dict(case, case_dir, end_iteration=end_iter)
     _set_residual_control(case_dir, case)
-    log, last, res = _run_solver(case, case_dir, start_iter, end_iter, progress, log_name)
-    reason = _stop_reason(log, last, end_iter)
+    log, last, res, stop = _run_solver(case, case_dir, start_iter, end_iter, progress, log_name)
+    reason = _stop_reason(log, stop)
     hist = inlet_pressure_history(case_dir)
     dp = float(hist[-1, 1] * case.rho_gas_kgpm3) if len(hist) else float("nan")
     ylog = log
@@ -439,7 +472,7 @@ def solve_gas(case: Case, case_dir: str | Path, progress: bool = False, start_it
     ymin, ymax = parse_y_plus(ylog)
     result = GasResult(case_dir, reason != "max_iterations", reason, last - start_iter, dp,
                        int(_n_cells(case_dir)), ymin, ymax, time.perf_counter() - t0,
-                       {k: v for k, v in res.items()}, case.gas.n_procs)
+                       {k: v for k, v in res.items()}, case.gas.n_procs, stop)
     if not result.converged:
         raise GasError(f"simpleFoam did not converge in {case.gas.max_iterations} iterations "
                        f"(last initial residuals {', '.join(f'{k} {v:.2e}' for k, v in res.items())}); "
