@@ -737,11 +737,13 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
                         box_lo=(-0.1, -0.1, -0.05), box_hi=(0.1, 0.1, 0.5), plate_z_m: float | None = 0.0,
                         plate_half_m: float = 0.05, gravity: bool = True, gas_npz: Path | None = None,
                         drag_every: int = 1, sphericity: float = 1.0, dispersion: bool = False,
-                        contact: dict | None = None, log_start_s: float = 0.0) -> dict:
+                        contact: dict | None = None, log_start_s: float = 0.0,
+                        plate_split_x_m: float | None = None) -> dict:
     """Small LIGGGHTS run with the production contact model and fixes, for validation tests:
     a few particles, an optional horizontal plate (wall mesh, segment 0) at ``plate_z_m``,
-    gravity and an optional gas field. Returns the raw events (n, 16), the status and the
-    final particle states (id, x, v) from a text dump of the last step."""
+    gravity and an optional gas field. With ``plate_split_x_m`` the plate is two meshes
+    (segments 0 and 1) meeting at that x (a segment junction). Returns the raw events
+    (n, 16), the status and the final particle states (id, x, v) from a dump of the last step."""
     work_dir = Path(work_dir)
     if work_dir.exists():
         shutil.rmtree(work_dir)
@@ -756,8 +758,15 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
     if plate_z_m is None:  # far outside the particles' reach: only to satisfy the fix
         plate = plate * 0.01 + np.array([lo[0] + 0.01 * (hi[0] - lo[0]), lo[1] + 0.01 * (hi[1] - lo[1]), 0]) \
             + np.array([0, 0, lo[2] + 0.01 * (hi[2] - lo[2]) - plate[0, 0, 2] * 0.01])
-    _write_ascii_stl(work_dir / "plate.stl", "plate", plate)
-    write_wall_table([plate], work_dir / "walls.txt")
+    if plate_z_m is not None and plate_split_x_m is not None:
+        xs = plate_split_x_m
+        plates = [np.array([[[-h, -h, z], [xs, -h, z], [xs, h, z]], [[-h, -h, z], [xs, h, z], [-h, h, z]]]),
+                  np.array([[[xs, -h, z], [h, -h, z], [h, h, z]], [[xs, -h, z], [h, h, z], [xs, h, z]]])]
+    else:
+        plates = [plate]
+    for k, pl in enumerate(plates):
+        _write_ascii_stl(work_dir / f"plate{k}.stl", f"plate{k}", pl)
+    write_wall_table(plates, work_dir / "walls.txt")
     L = float(np.max(hi - lo)) * 10
     (work_dir / "line.txt").write_text(f"1 {2 * L:.9g}\n0 0 {2 * L:.9g} {-L:.9g} 0 0 1 0 0\n")
     rmax = max(p.d_m for p in particles) / 2
@@ -765,9 +774,10 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
             material_block(c["E_p"], c["nu_p"], c["E_w"], c["nu_w"], c["e_pp"], c["e_pw"], c["mu_pp"],
                            c["mu_pw"], c["mur_pp"], c["mur_pw"])]
     if plate_z_m is not None:
-        deck.append(f"fix plate all mesh/surface file plate.stl type {WALL_TYPE}")
+        for k in range(len(plates)):
+            deck.append(f"fix plate{k} all mesh/surface file plate{k}.stl type {WALL_TYPE}")
         deck.append("fix wall all wall/gran model hertz tangential history rolling_friction cdt mesh "
-                    "n_meshes 1 meshes plate")
+                    f"n_meshes {len(plates)} meshes " + " ".join(f"plate{k}" for k in range(len(plates))))
     for k, p in enumerate(particles, start=1):
         deck.append(f"create_atoms 1 single {p.x_m[0]:.12g} {p.x_m[1]:.12g} {p.x_m[2]:.12g} units box")
         deck.append(f"set atom {k} diameter {p.d_m:.12g} density {p.rho_kgpm3:.12g}")

@@ -97,3 +97,20 @@ def test_softening_changes_impact_velocities_by_about_one_percent(tmp_path):
     fast_soft = np.sum(soft["events"][:, VN] > 0.05)
     assert fast_soft == fast_stiff                      # impacts above 5 cm/s: same count
     assert len(soft["events"]) <= len(stiff["events"])
+
+
+def test_rolling_across_a_segment_junction_is_flagged(tmp_path):
+    """A particle set down on a plate made of two segment meshes (junction at x = 0) and
+    pushed along x: one onset on mesh 0 (placement), one on mesh 1 when it rolls over the
+    junction, flagged crosses_junction, with no normal impact velocity."""
+    d = 0.01
+    r = dem.run_validation_deck(tmp_path / "junction", [dem.FreeParticle((-0.01, 0.0, d / 2), (0.5, 0.0, 0.0), d_m=d)],
+                                dt_s=1e-6, steps=100_000, plate_split_x_m=0.0)
+    ev = r["events"]
+    assert r["returncode"] == 0
+    assert len(ev) == 2
+    first, second = ev
+    assert first[6] == 0 and first[15] == 0 and first[VN] < 1e-4
+    assert second[6] == 1 and second[15] == 1 and second[VN] < 0.01   # residual contact vibration
+    assert second[7] == pytest.approx(0.0, abs=1e-3)     # contact point at the junction
+    assert r["final"][0, 1] > 0.0                         # it rolled on past the junction
