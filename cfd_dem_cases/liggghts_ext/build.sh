@@ -34,7 +34,10 @@ for m in normal tangential rolling cohesion surface; do
   gen "${upper}_MODEL" "style_${m}_model.h" "${m}_model_"
 done
 gen "SPHKernel" style_sph_kernel.h "sph_kernel_"
-gen "ContactModel|CONTACT_MODEL" style_contact_model.h "contact_model_"
+# style_contact_model.h is LIGGGHTS' whitelist of GRAN_MODEL(...) combinations to instantiate;
+# we compile no granular styles of our own, so it stays empty
+f="$build/styles/style_contact_model.h"
+[ -f "$f" ] && [ ! -s "$f" ] || : > "$f"
 
 cmake -S "$here" -B "$build" -DCMAKE_BUILD_TYPE=Release >"$build/cmake.log" 2>&1 || { cat "$build/cmake.log" >&2; exit 1; }
 cmake --build "$build" -j 2 2>&1 | tail -n 20
