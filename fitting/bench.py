@@ -2,14 +2,17 @@
 
 ``bench_fitting(quick)`` is the part run by ``make bench`` (workflows.bench writes
 ``bench/results/fitting.json``); ``run(out_dir)`` measures and writes that file itself;
-``python -m fitting.bench [--rows N] [--out DIR]`` runs it alone. Peak memory is reported two
-ways: the tracemalloc peak of Python/numpy allocations during the fit, and the process peak
-resident set size (``resource.getrusage``, includes the interpreter and libraries).
+``python -m fitting.bench [--rows N] [--out DIR]`` runs it alone. The fit runs as the
+``fitting fit`` command in a child process, which reports its own peak resident set size
+(``resource.getrusage``; includes the interpreter and libraries, about 170 MB). Optionally
+(``traced=True``) the fit is repeated in-process under tracemalloc.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -22,11 +25,17 @@ from fitting.machine_functions import FitOptions, fit_logs
 from fitting.synthetic import SyntheticCase, write_case
 from predictor.provenance import provenance, write_json_atomic
 
+# the child reports its own peak RSS (RUSAGE_CHILDREN would mix in other children of make bench)
+_CHILD = ("import resource, sys\nfrom fitting.cli import main\nrc = main(sys.argv[1:])\n"
+          "print('MAXRSS_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\nsys.exit(rc)")
 ROWS_PER_PARTICLE = 8.3    # events per particle of the default synthetic case at u = 20 m/s (measured)
 
 
-def measure(rows: int = 1_000_000, n_boot: int = 200, seed: int = 1, traced: bool = True) -> dict:
-    """Generate a synthetic log of about ``rows`` rows, fit it, return time and memory."""
+def measure(rows: int = 1_000_000, n_boot: int = 200, seed: int = 1, traced: bool = False) -> dict:
+    """Generate a synthetic log of about ``rows`` rows and fit it with the ``fitting fit``
+    command in a child process: wall time and the child's peak RSS (``resource``). With
+    ``traced`` the fit is repeated in-process under tracemalloc (peak of Python/numpy
+    allocations)."""
     with tempfile.TemporaryDirectory(prefix="fitting_bench_") as tmp:
         per_class = int(rows / ROWS_PER_PARTICLE / 3) + 1
         case = SyntheticCase(name="bench", u_gas_mps=20.0, particles_per_class=per_class)
@@ -34,27 +43,31 @@ def measure(rows: int = 1_000_000, n_boot: int = 200, seed: int = 1, traced: boo
         log = write_case(Path(tmp) / "bench", case, seed=seed)
         t_gen = time.perf_counter() - t
         n_rows = pq.read_metadata(log).num_rows
-        opts = FitOptions(n_boot=n_boot, seed=seed, deterministic=True)
+        out = Path(tmp) / "mf.json"
+        cmd = [sys.executable, "-c", _CHILD, "fit", str(log), "--out", str(out), "--bootstrap", str(n_boot),
+               "--seed", str(seed), "--deterministic"]
+        t = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        t_fit = time.perf_counter() - t
+        if proc.returncode != 0:
+            raise RuntimeError(f"fitting fit failed: {proc.stderr.strip()[-500:]}")
+        rss = int(proc.stderr.rsplit("MAXRSS_KB", 1)[1].split()[0]) * 1024  # Linux: kB
+        doc = json.loads(out.read_text())
+        peak = None
         if traced:
             tracemalloc.start()
-        t = time.perf_counter()
-        doc = fit_logs([log], options=opts, warn=lambda m: None)
-        t_fit = time.perf_counter() - t
-        peak = tracemalloc.get_traced_memory()[1] if traced else None
-        if traced:
+            fit_logs([log], options=FitOptions(n_boot=n_boot, seed=seed, deterministic=True), warn=lambda m: None)
+            peak = tracemalloc.get_traced_memory()[1]
             tracemalloc.stop()
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: kB
-    result = {
-        "format_version": 1,
-        "benchmark": "fitting fit, one synthetic log",
+    return {
+        "benchmark": "fitting fit (command line, child process) on one synthetic log",
         "rows": int(n_rows), "groups": len(doc["groups"]), "bootstrap": n_boot,
         "generate_s": round(t_gen, 3), "fit_s": round(t_fit, 3),
         "rows_per_s": round(n_rows / t_fit, 1),
+        "fit_max_rss_MB": round(rss / 2 ** 20, 1),
         "tracemalloc_peak_MB": round(peak / 2 ** 20, 1) if peak is not None else None,
-        "max_rss_MB": round(rss / 2 ** 20, 1),
-        "note": "tracemalloc adds some overhead to fit_s; max_rss covers the whole process",
+        "note": "fit_s includes interpreter start and imports (about 1-2 s); the machine's 2 cores may be shared",
     }
-    return result
 
 
 def bench_fitting(quick: bool = False) -> dict:
@@ -78,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     r = run(a.out, rows=a.rows, n_boot=a.bootstrap)
     print(f"fitting bench: {r['rows']} rows, {r['groups']} groups, fit {r['fit_s']} s, "
-          f"tracemalloc peak {r['tracemalloc_peak_MB']} MB, max RSS {r['max_rss_MB']} MB -> {a.out}/fitting.json")
+          f"peak RSS {r['fit_max_rss_MB']} MB -> {a.out}/fitting.json")
     return 0
 
 

@@ -211,18 +211,21 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
     name = _get(meta, "case", "name") or path.parent.name or path.stem
     material = _material(meta, path)
 
+    ev = {}
     try:
-        tab = pq.read_table(path, columns=list(EVENT_COLUMNS))
+        pf = pq.ParquetFile(path)
+        for c in EVENT_COLUMNS:   # one column at a time: peak memory ~ numpy columns + one Arrow column
+            col = pf.read(columns=[c]).column(c)
+            if c == "kind":
+                ev[c] = _codes(col, COLLISION_KINDS, file, "kind")
+            elif c == "segment_kind":
+                ev[c] = _codes(col, SEGMENT_KINDS, file, "segment_kind")
+            else:
+                ev[c] = np.array(col.to_numpy(zero_copy_only=False))
+            del col
+            pa.default_memory_pool().release_unused()
     except (OSError, pa.ArrowInvalid) as exc:
         raise InputError(file, "<file>", file, f"cannot read columns ({exc})") from None
-    ev = {}
-    for c in EVENT_COLUMNS:
-        if c in ("kind", "segment_kind"):
-            continue
-        ev[c] = tab.column(c).to_numpy(zero_copy_only=False)
-    ev["kind"] = _codes(tab.column("kind"), COLLISION_KINDS, file, "kind")
-    ev["segment_kind"] = _codes(tab.column("segment_kind"), SEGMENT_KINDS, file, "segment_kind")
-    del tab
     for c in ("t_s", "d_i_m", "vn_mps"):
         if not np.all(np.isfinite(ev[c])):
             i = int(np.flatnonzero(~np.isfinite(ev[c]))[0])

@@ -112,33 +112,40 @@ def _classes(d: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def _contacts(log: CaseLog) -> dict[str, np.ndarray]:
-    """Window the events and expand particle-particle contacts to both particles."""
+    """Window the events and expand particle-particle contacts to both particles.
+
+    Consumes ``log.ev`` column by column (memory: one copy of the needed columns at a time)."""
     ev = log.ev
     win = (ev["t_s"] >= log.t_start_s) & (ev["t_s"] <= log.t_end_s)
-    pp = win & (ev["kind"] == 1)
-    wall = win & (ev["kind"] == 0)
-    cols = ("t_s", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index", "segment_kind", "vn_mps", "vt_mps")
-    w = {c: ev[c][wall] for c in cols}
-    p = {c: ev[c][pp] for c in cols}
-    ids_i = p["id_i"].astype(np.int64)
-    ids_j = p["id_j"].astype(np.int64)
+    wall_idx = np.flatnonzero(win & (ev["kind"] == 0))
+    pp_idx = np.flatnonzero(win & (ev["kind"] == 1))
+    del win
+    ids_i = ev["id_i"][pp_idx].astype(np.int64)
+    ids_j = ev["id_j"][pp_idx].astype(np.int64)
+    t_pp = ev["t_s"][pp_idx]
     a, b = np.minimum(ids_i, ids_j), np.maximum(ids_i, ids_j)
-    order = np.lexsort((p["t_s"], b, a))
+    order = np.lexsort((t_pp, b, a))
     dup = np.zeros(order.size, dtype=bool)
     if order.size > 1:
-        sa, sb, st = a[order], b[order], p["t_s"][order]
+        sa, sb, st = a[order], b[order], t_pp[order]
         dup[1:] = (sa[1:] == sa[:-1]) & (sb[1:] == sb[:-1]) & (st[1:] == st[:-1])
-    keep = np.sort(order[~dup])
-    p = {c: v[keep] for c, v in p.items()}
-    has_partner = p["id_j"] >= 0
-    mirror = {c: p[c][has_partner] for c in cols}
-    mirror["id_i"], mirror["id_j"] = mirror["id_j"], mirror["id_i"]
-    mirror["d_i_m"], mirror["d_j_m"] = mirror["d_j_m"], mirror["d_i_m"]
+    pp_idx = pp_idx[np.sort(order[~dup])]
+    mir_idx = pp_idx[ev["id_j"][pp_idx] >= 0]
+    del ids_i, ids_j, t_pp, a, b, order, dup
+    swap = {"id_i": "id_j", "id_j": "id_i", "d_i_m": "d_j_m", "d_j_m": "d_i_m"}
+    ev = dict(ev)
+    log.ev = None
+    for c in ("kind", "s_m", "vx_mps", "vy_mps", "vz_mps"):
+        ev.pop(c, None)
     out = {}
-    for c in cols:
-        out[c] = np.concatenate([w[c], p[c], mirror[c]])
-    out["kind"] = np.concatenate([np.zeros(w["t_s"].size, np.int8), np.ones(p["t_s"].size + mirror["t_s"].size, np.int8)])
-    out["mirror"] = np.concatenate([np.zeros(w["t_s"].size + p["t_s"].size, bool), np.ones(mirror["t_s"].size, bool)])
+    for c in ("t_s", "segment_index", "segment_kind", "vn_mps", "vt_mps", "id_i", "d_i_m", "d_j_m"):
+        src_mirror = ev[swap.get(c, c)][mir_idx]
+        out[c] = np.concatenate([ev[c][wall_idx], ev[c][pp_idx], src_mirror])
+        if c not in swap:
+            del ev[c]          # consumed: free it before the next column is copied
+    n_w, n_p, n_m = wall_idx.size, pp_idx.size, mir_idx.size
+    out["kind"] = np.concatenate([np.zeros(n_w, np.int8), np.ones(n_p + n_m, np.int8)])
+    out["mirror"] = np.concatenate([np.zeros(n_w + n_p, bool), np.ones(n_m, bool)])
     out["segment_kind"] = out["segment_kind"].astype(np.int8)
     out["id_i"] = out["id_i"].astype(np.int64)
     return out
@@ -152,33 +159,51 @@ def _deflection_of(seg_index: np.ndarray, seg_kind: np.ndarray, log: CaseLog) ->
 
 
 def _passages(log: CaseLog, c: dict[str, np.ndarray]) -> np.ndarray:
-    """Index of the residence row (passage) of every contact, -1 if none matches."""
+    """Index of the residence row (passage) of every contact, -1 if none matches: the last
+    passage of the same particle and segment that started at or before the contact and had
+    not ended. Keys with one passage (the usual once-through line) are matched with
+    searchsorted; keys with several passages go through pandas.merge_asof."""
     r = log.res
-    right = pd.DataFrame({"t_enter_s": np.asarray(r["t_enter_s"], float), "id": np.asarray(r["id"], np.int64),
-                          "segment_index": np.asarray(r["segment_index"], np.int64),
-                          "ridx": np.arange(r["id"].size, dtype=np.int64)}).sort_values("t_enter_s", kind="stable")
-    left = pd.DataFrame({"t_s": c["t_s"], "id": c["id_i"], "segment_index": c["segment_index"].astype(np.int64),
-                         "row": np.arange(c["t_s"].size, dtype=np.int64)}).sort_values("t_s", kind="stable")
-    m = pd.merge_asof(left, right, left_on="t_s", right_on="t_enter_s", by=["id", "segment_index"],
-                      direction="backward")
-    ridx = m["ridx"].to_numpy(dtype=float, na_value=np.nan)
-    out = np.full(c["t_s"].size, -1, dtype=np.int64)
-    ok = np.isfinite(ridx)
-    rows = m["row"].to_numpy()
-    ri = ridx[ok].astype(np.int64)
-    t_exit = np.asarray(r["t_exit_s"], float)[ri]
-    inside = ~(c["t_s"][rows[ok]] > np.where(np.isfinite(t_exit), t_exit, np.inf))
-    out[rows[ok][inside]] = ri[inside]
+    rid = np.asarray(r["id"], np.int64)
+    rseg = np.asarray(r["segment_index"], np.int64)
+    t_enter = np.asarray(r["t_enter_s"], float)
+    t_exit = np.asarray(r["t_exit_s"], float)
+    n_seg = int(max(rseg.max(initial=0), int(c["segment_index"].max(initial=0)))) + 1
+    rkey = rid * n_seg + rseg
+    ro = np.lexsort((t_enter, rkey))
+    rk = rkey[ro]
+    ckey = c["id_i"] * n_seg + c["segment_index"].astype(np.int64)
+    lo = np.searchsorted(rk, ckey, side="left")
+    hi = np.searchsorted(rk, ckey, side="right")
+    out = np.full(ckey.size, -1, dtype=np.int64)
+    one = (hi - lo) == 1
+    cand = ro[lo[one]]
+    out[np.flatnonzero(one)] = np.where(t_enter[cand] <= c["t_s"][one], cand, -1)
+    multi = np.flatnonzero((hi - lo) > 1)
+    if multi.size:
+        rmask = np.isin(rkey, np.unique(ckey[multi]))
+        right = pd.DataFrame({"t_enter_s": t_enter[rmask], "key": rkey[rmask],
+                              "ridx": np.flatnonzero(rmask)}).sort_values("t_enter_s", kind="stable")
+        left = pd.DataFrame({"t_s": c["t_s"][multi], "key": ckey[multi], "row": multi}).sort_values("t_s", kind="stable")
+        m = pd.merge_asof(left, right, left_on="t_s", right_on="t_enter_s", by="key", direction="backward")
+        ok = m["ridx"].notna().to_numpy()
+        out[m["row"].to_numpy()[ok]] = m["ridx"].to_numpy()[ok].astype(np.int64)
+    matched = np.flatnonzero(out >= 0)
+    te = t_exit[out[matched]]
+    late = c["t_s"][matched] > np.where(np.isfinite(te), te, np.inf)
+    out[matched[late]] = -1
     return out
 
 
 def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list[Group], list[dict], dict]:
     """Groups of one case, the skipped groups, and the bend velocity ratios."""
-    c = _contacts(log)
+    ratios = _velocity_ratios(log, edges, opts)
+    n_rows = int(log.ev["t_s"].size)
+    c = _contacts(log)  # frees log.ev: the contacts hold what is needed from here on
     n_cls = edges.size - 1
     cls = _classes(c["d_i_m"], edges)
     log.summary = {"case": log.name, "u_gas_mps": log.u_gas_mps, "solids_fraction_mean": log.solids_fraction,
-                   "t_log_s": [log.t_start_s, log.t_end_s], "rows": int(log.ev["t_s"].size),
+                   "t_log_s": [log.t_start_s, log.t_end_s], "rows": n_rows,
                    "contacts_in_window": int(c["t_s"].size - c["mirror"].sum()),
                    "contacts_outside_size_classes": int((cls < 0).sum()),
                    "material_source": "log metadata" if log.material else "reference",
@@ -288,7 +313,6 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
                                 "deflection_deg": th, "collision_kind": coll, "d_lo_m": float(edges[k]),
                                 "d_hi_m": float(edges[k + 1]), "n_samples": 0, "n_contacts": 0,
                                 "reason": f"no {coll} contact of this class in this segment kind"})
-    ratios = _velocity_ratios(log, edges, opts)
     return groups, skipped, ratios
 
 

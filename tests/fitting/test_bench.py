@@ -8,7 +8,7 @@ def test_bench_writes_result(tmp_path):
     r = run(tmp_path, rows=20_000, n_boot=20)
     doc = json.loads((tmp_path / "fitting.json").read_text())
     assert doc["rows"] == r["rows"] and 10_000 < doc["rows"] < 40_000
-    assert doc["groups"] > 0 and doc["tracemalloc_peak_MB"] > 0 and doc["max_rss_MB"] > 0
+    assert doc["groups"] > 0 and doc["fit_max_rss_MB"] > 0
 
 
 def test_bench_entry_point_for_make_bench_exists():
