@@ -483,9 +483,11 @@ def _k_sample_w(rng, fam, p0, p1):
 
 
 @_njit
-def _k_hertz(rho, E, d, v, pd):
+def _k_hertz_K(rho, E, d, pd):
+    """Hertz F_max = K v^1.2 with K = (4/3) E* R*^0.5 [15 m*/(16 E* R*^0.5)]^0.6 (same law as
+    comminution.hertz_max_force_N, rearranged); pd NaN means the wall."""
     m = rho * math.pi * d ** 3 / 6.0
-    if pd != pd:  # wall
+    if pd != pd:
         R = 0.5 * d
         M = m
     else:
@@ -493,13 +495,24 @@ def _k_hertz(rho, E, d, v, pd):
         R = r1 * r2 / (r1 + r2)
         m2 = rho * math.pi * pd ** 3 / 6.0
         M = m * m2 / (m + m2)
-    dmax = (15.0 * M * v * v / (16.0 * E * math.sqrt(R))) ** 0.4
-    return 4.0 / 3.0 * E * math.sqrt(R) * dmax ** 1.5
+    sR = math.sqrt(R)
+    return 4.0 / 3.0 * E * sR * (15.0 * M / (16.0 * E * sR)) ** 0.6
 
 
 @_njit
-def _k_impact(code, cp, d, st0, st1, v, pd):
-    """One impact: (broke, new st0, new st1, P). cp: see _comminution_params."""
+def _k_consts(code, cp, d):
+    """Per-particle constants: (wall Hertz K or power-law size factor, F50(d))."""
+    if code == 1:
+        return _k_hertz_K(cp[0], cp[1], d, np.nan), cp[8] * (d / cp[7]) ** cp[9]
+    if code == 2:
+        return cp[4] * (d / cp[7]) ** cp[6], cp[8] * (d / cp[7]) ** cp[9]
+    return 0.0, 0.0
+
+
+@_njit
+def _k_impact(code, cp, d, st0, st1, v, pd, K1, F50):
+    """One impact: (broke, new st0, new st1, P); P only where broke. cp: see _comminution_params;
+    K1, F50 from _k_consts."""
     if code == 0:
         return False, st0, st1, 0.0
     if code == 3:  # Vogel-Peukert
@@ -511,21 +524,22 @@ def _k_impact(code, cp, d, st0, st1, v, pd):
             st1 = st1 + ex
         S = -math.expm1(-cp[13] * d * st1)
         return S >= st0, st0, st1, S
-    rho, E_pw, E_pp = cp[0], cp[1], cp[2]
+    v = max(v, 0.0)
     if code == 1:
-        F = cp[3] * _k_hertz(rho, E_pw if pd != pd else E_pp, d, v, pd)
+        K = K1 if pd != pd else _k_hertz_K(cp[0], cp[2], d, pd)
+        F = cp[3] * K * v ** 1.2
     else:
-        F = cp[4] * max(v, 0.0) ** cp[5] * (d / cp[7]) ** cp[6]
+        F = K1 * v ** cp[5]
         if pd == pd:
-            F = F * _k_hertz(rho, E_pp, d, 1.0, pd) / _k_hertz(rho, E_pw, d, 1.0, np.nan)
-    F50 = cp[8] * (d / cp[7]) ** cp[9]
-    P = 1.0 / (1.0 + (F50 / F) ** cp[10]) if F > 0.0 else 0.0
+            F = F * _k_hertz_K(cp[0], cp[2], d, pd) / _k_hertz_K(cp[0], cp[1], d, np.nan)
     if F >= st0:
+        P = 1.0 / (1.0 + (F50 / F) ** cp[10]) if F > 0.0 else 0.0
         return True, st0, st1, P
     if cp[11] > 0.0:
         ratio = min(max(F / st0, 0.0), 1.0)
-        st0 = st0 * max(1.0 - cp[11] * ratio ** cp[12], 0.0)
-    return False, st0, st1, P
+        rp = ratio * ratio if cp[12] == 2.0 else ratio ** cp[12]
+        st0 = st0 * max(1.0 - cp[11] * rp, 0.0)
+    return False, st0, st1, 0.0
 
 
 @_njit
@@ -569,6 +583,7 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
         t0r = T0_k[row]
         dtr = DT_k[row]
         fo = row * total + off_k
+        K1, F50 = _k_consts(code, cpar, d)
         while True:
             sw = inf
             twe = tw
@@ -621,7 +636,7 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
                 tp = te + wt / g if g > 0.0 else inf
                 lp = te
             if breakage:
-                br, st0, st1, P = _k_impact(code, cpar, d, st0, st1, v, pd)
+                br, st0, st1, P = _k_impact(code, cpar, d, st0, st1, v, pd, K1, F50)
                 if br:
                     out_broke[q] = True
                     out_P[q] = P

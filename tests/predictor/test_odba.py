@@ -328,8 +328,11 @@ def test_compiled_impact_matches_comminution_module(model, equivalence):
     v = rng.uniform(0.5, 30.0, n)
     pd = np.where(rng.random(n) < 0.5, np.nan, rng.uniform(1e-3, 1e-2, n))
     broke, st2, P = cm.impact(rng, d, st, v, pd)
+    assert 0 < broke.sum() < n
     for i in range(n):
-        b, a0, a1, p = odba._k_impact(code, cpar, d[i], st[i, 0], st[i, 1], v[i], pd[i])
+        K1, F50 = odba._k_consts(code, cpar, d[i])
+        b, a0, a1, p = odba._k_impact(code, cpar, d[i], st[i, 0], st[i, 1], v[i], pd[i], K1, F50)
         assert b == broke[i]
         assert a0 == pytest.approx(st2[i, 0], rel=1e-12) and a1 == pytest.approx(st2[i, 1], rel=1e-12, abs=1e-300)
-        assert p == pytest.approx(P[i], rel=1e-12, abs=1e-300)
+        if b:  # P matters (and is computed) only for the event that breaks
+            assert p == pytest.approx(P[i], rel=1e-12, abs=1e-300)
