@@ -50,6 +50,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the physical censor threshold (m/s): slower contacts are not impacts")
     f.add_argument("--deterministic", action="store_true",
                    help="leave the timestamp and command out of the provenance (same inputs + seed -> same bytes)")
+    y = sub.add_parser("synth", help="write a synthetic collision log drawn from known machine functions "
+                                     "(fitting.synthetic.default_truth), for testing the pipeline")
+    y.add_argument("out_dir", type=Path, metavar="DIR", help="folder for collisions.parquet + residence.parquet")
+    y.add_argument("--u-gas-mps", type=float, default=20.0, help="gas velocity, m/s (default 20)")
+    y.add_argument("--deflection-deg", type=float, default=90.0, help="bend deflection, deg (default 90)")
+    y.add_argument("--particles-per-class", type=int, default=2000, help="particles per size class (default 2000)")
+    y.add_argument("--seed", type=int, default=1)
     r = sub.add_parser("report", help="plot histograms + fitted pdf and Q-Q plots, print a table")
     r.add_argument("mf", type=Path, metavar="MF.json")
     r.add_argument("--out", required=True, type=Path, help="PNG sheet to write")
@@ -79,6 +86,21 @@ def main(argv: list[str] | None = None) -> int:
             print(table(doc))
             print(f"fitting: wrote {args.out} ({len(doc['groups'])} groups, "
                   f"{len(doc['skipped_groups'])} skipped)")
+        elif args.command == "synth":
+            from fitting.synthetic import SyntheticCase, write_case
+
+            if not args.u_gas_mps > 0:
+                raise InputError("<command line>", "--u-gas-mps", args.u_gas_mps, "must be > 0 m/s")
+            if not 0 < args.deflection_deg <= 180:
+                raise InputError("<command line>", "--deflection-deg", args.deflection_deg, "must be in (0, 180] deg")
+            if args.particles_per_class < 2:
+                raise InputError("<command line>", "--particles-per-class", args.particles_per_class, "must be >= 2")
+            name = args.out_dir.name or "synthetic"
+            log = write_case(args.out_dir, SyntheticCase(name=name, u_gas_mps=args.u_gas_mps,
+                                                         deflection_deg=args.deflection_deg,
+                                                         particles_per_class=args.particles_per_class),
+                             seed=args.seed)
+            print(f"fitting: wrote synthetic log {log} (provenance.synthetic = true)")
         elif args.command == "report":
             from fitting.report import load_mf, sheet, table
 

@@ -172,3 +172,12 @@ def test_help_explains_units(capsys):
         main(["--help"])
     h = capsys.readouterr().out
     assert "SI" in h and "m/s" in h and "d in mm" in h
+
+
+def test_synth_then_fit(tmp_path, capsys):
+    assert main(["synth", str(tmp_path / "s20"), "--u-gas-mps", "20", "--particles-per-class", "200"]) == 0
+    assert main(["fit", str(tmp_path / "s20" / "collisions.parquet"), "--out", str(tmp_path / "mf.json"),
+                 "--bootstrap", "20"]) == 0
+    doc = json.loads((tmp_path / "mf.json").read_text())
+    assert doc["provenance"]["synthetic"] is True and doc["groups"]
+    assert main(["synth", str(tmp_path / "bad"), "--deflection-deg", "200"]) == 2
