@@ -670,9 +670,10 @@ def plot_velocity(case: Case, arrays: dict, png: str | Path) -> dict:
     X = arrays["cell_centres_m"]
     Umag = np.linalg.norm(arrays["U_mps"], axis=1)
     bends = [g for g in cl.segments if g.kind == "bend"]
-    ncols = 1 + max(1, len(bends))
-    fig = plt.figure(figsize=(5 * ncols, 5))
-    ax = fig.add_subplot(1, ncols, 1)
+    nb = max(1, len(bends))
+    fig = plt.figure(figsize=(5.5 * max(2, 2 * nb) / 2 * 2, 9 if bends else 4.5))
+    gs = fig.add_gridspec(2 if bends else 1, 2 * nb)
+    ax = fig.add_subplot(gs[0, :])
     # mid-plane: the plane of the first bend (or, for a straight line, the horizontal plane)
     if bends:
         normal = np.cross(bends[0].t_start, bends[0].normal)
@@ -694,18 +695,29 @@ def plot_velocity(case: Case, arrays: dict, png: str | Path) -> dict:
     tri = mtri.Triangulation(px, py)
     pts = np.column_stack([px, py])[tri.triangles]
     edge = np.max(np.linalg.norm(pts - np.roll(pts, 1, axis=1), axis=2), axis=1)
-    h_max = max(case.mesh.axial_cell_m, (cl.segments[0].s_end_m - cl.segments[0].s_start_m) if len(cl.segments) == 1 and
-                case.mesh.axial_cell_m > cl.length_m else 0.0, 2 * R / case.mesh.cells_across)
+    longest_seg = max(g.s_end_m - g.s_start_m for g in cl.segments)
+    h_max = max(min(case.mesh.axial_cell_m, longest_seg), 2 * R / case.mesh.cells_across)
     tri.set_mask(edge > 2.5 * h_max)
-    sc = ax.tricontourf(tri, Umag[sel], levels=24, cmap="viridis")
-    ax.set_aspect("equal")
-    ax.set_title("|U| (m/s) on the mid-plane")
+    levels = np.linspace(0.0, float(Umag.max()), 25)
+    sc = ax.tricontourf(tri, Umag[sel], levels=levels, cmap="viridis")
+    ext = np.ptp(px), np.ptp(py)
+    squeeze = max(ext) / max(min(ext), 1e-12) > 6
+    ax.set_aspect("auto" if squeeze else "equal")
+    ax.set_title(f"{case.name}: |U| (m/s) on the mid-plane" + (" (not to scale)" if squeeze else ""))
     ax.set_xlabel("m")
     ax.set_ylabel("m")
     fig.colorbar(sc, ax=ax, shrink=0.8)
     dean = {}
     for j, g in enumerate(bends):
-        axc = fig.add_subplot(1, ncols, 2 + j)
+        axz = fig.add_subplot(gs[1, 2 * j])
+        axz.tricontourf(tri, Umag[sel], levels=levels, cmap="viridis")
+        c0 = cl.point(np.array([0.5 * (g.s_start_m + g.s_end_m)]))[0]
+        span = g.radius_m + 3 * case.diameter_m
+        axz.set_xlim(c0 @ u1 - span, c0 @ u1 + span)
+        axz.set_ylim(c0 @ u2 - span, c0 @ u2 + span)
+        axz.set_aspect("equal")
+        axz.set_title(f"bend {g.index}: |U| on the mid-plane")
+        axc = fig.add_subplot(gs[1, 2 * j + 1])
         s_cut = min(g.s_end_m + 0.5 * case.diameter_m, cl.length_m - 1e-9)
         half = max(case.mesh.axial_cell_m, g.radius_m * math.radians(case.mesh.bend_cell_deg)) * 0.55
         sec = cross_section(case, arrays, s_cut, half)
