@@ -6,7 +6,9 @@ fitted by weighted least squares in log space (weights = sample counts of the gr
 An exponent whose variable takes a single value in the data (one gas velocity, one size
 class, one deflection) - or that is collinear with the others - is not identifiable: it is
 fixed to 0 and listed under ``fixed``. Bootstrap intervals come from refitting the law to the
-bootstrap replicates of the group parameters (one replicate of every group per resample).
+bootstrap replicates of the group parameters (one replicate of every group per resample);
+when the groups scatter about the law more than their sampling noise explains (Birge ratio
+chi2/dof > 1, ``chi2_dof``), the intervals are widened by sqrt(chi2/dof) (``ci_inflation``).
 """
 from __future__ import annotations
 
@@ -71,6 +73,17 @@ def fit_power_law(u_mps: np.ndarray, d_m: np.ndarray, deflection_deg: np.ndarray
         if good.any():
             lb = np.log(bt[:, good])
             B = np.linalg.lstsq(A, lb * sw[:, None], rcond=None)[0]  # (n_terms, n_boot)
+            # lack of fit: if the groups scatter about the law more than their sampling noise
+            # (Birge ratio chi2/dof > 1), widen the intervals by sqrt(chi2/dof)
+            var_g = lb.var(axis=1)
+            inflation = 1.0
+            if entry["dof"] > 0 and np.all(var_g > 0):
+                chi2_dof = float((resid ** 2 / var_g).sum() / entry["dof"])
+                entry["chi2_dof"] = chi2_dof
+                inflation = max(1.0, np.sqrt(chi2_dof))
+            if inflation > 1.0:
+                B = beta[:, None] + (B - B.mean(axis=1, keepdims=True)) * inflation
+                entry["ci_inflation"] = float(inflation)
             ci = {"coef": [float(v) for v in np.exp(np.percentile(B[0], [2.5, 97.5]))]}
             for term, row in zip(free, B[1:]):
                 ci[term] = [float(v) for v in np.percentile(row, [2.5, 97.5])]

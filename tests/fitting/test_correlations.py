@@ -1,0 +1,43 @@
+"""Power-law correlations: exact recovery, identifiability flags, lack-of-fit widening."""
+import numpy as np
+
+from fitting.correlations import evaluate, fit_power_law
+
+
+def _grid():
+    u, d, th = np.meshgrid([15.0, 25.0, 35.0], [1e-3, 2e-3, 4e-3], [45.0, 90.0, 135.0], indexing="ij")
+    return u.ravel(), d.ravel(), th.ravel()
+
+
+def test_exact_power_law_recovered():
+    u, d, th = _grid()
+    y = 0.3 * u ** 1.2 * (d / 1e-3) ** -0.4 * (th / 90) ** 0.7
+    e = fit_power_law(u, d, th, y, np.ones_like(u))
+    assert np.allclose([e["coef"], e["exp_u"], e["exp_d"], e["exp_theta"]], [0.3, 1.2, -0.4, 0.7])
+    assert e["r2"] > 0.999999 and "fixed" not in e
+    assert np.isclose(evaluate(e, 20.0, 3e-3, 60.0), 0.3 * 20 ** 1.2 * 3 ** -0.4 * (60 / 90) ** 0.7)
+
+
+def test_single_velocity_and_collinear_terms_fixed():
+    d = np.array([1e-3, 2e-3, 4e-3])
+    e = fit_power_law(np.full(3, 20.0), d, None, 2 * (d / 1e-3) ** 0.5, np.ones(3))
+    assert e["exp_u"] == 0.0 and e["fixed"]["exp_u"].startswith("not identifiable")
+    assert e["fixed"]["exp_theta"].startswith("straight")
+    assert np.isclose(e["exp_d"], 0.5)
+    # u and d change together: only the first can be fitted
+    u = np.array([10.0, 20.0, 40.0])
+    e2 = fit_power_law(u, d, None, u, np.ones(3))
+    assert "exp_d" in e2["fixed"] and np.isclose(e2["exp_u"], 1.0)
+
+
+def test_lack_of_fit_widens_intervals():
+    rng = np.random.default_rng(1)
+    u, d, th = _grid()
+    truth = 0.3 * u
+    boot = truth[:, None] * np.exp(0.01 * rng.standard_normal((u.size, 200)))   # 1 % sampling noise
+    y_scatter = truth * np.exp(0.1 * rng.standard_normal(u.size))              # 10 % misfit
+    tight = fit_power_law(u, d, th, truth, np.ones_like(u), boot)
+    wide = fit_power_law(u, d, th, y_scatter, np.ones_like(u), y_scatter[:, None] / truth[:, None] * boot)
+    w = lambda e: e["ci95"]["exp_u"][1] - e["ci95"]["exp_u"][0]  # noqa: E731
+    assert wide["ci_inflation"] > 5 and w(wide) > 5 * w(tight)
+    assert wide["ci95"]["exp_u"][0] < 1.0 < wide["ci95"]["exp_u"][1]
