@@ -763,6 +763,7 @@ def gas_summary(case: Case, result: GasResult, mesh: MeshResult, dean: dict | No
         "converged": result.converged,
         "iterations": result.iterations,
         "stop_reason": result.stop_reason,
+        "stop_info": result.stop_info,
         "cells": result.cells,
         "y_plus_min": result.y_plus_min,
         "y_plus_max": result.y_plus_max,

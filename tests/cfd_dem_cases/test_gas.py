@@ -186,3 +186,28 @@ def test_two_ranks_give_the_serial_answer(foam_case, tmp_path):
     assert par.pressure_drop_Pa == pytest.approx(serial.pressure_drop_Pa, rel=0.01)
     assert not list((tmp_path / "np2" / "openfoam").glob("processor*"))
     assert gas.load_gas_arrays(tmp_path / "np2" / "gas_field.npz")["U_mps"].shape[0] == serial.cells
+
+
+@pytest.mark.slow
+def test_cli_run_hands_gas_field_and_walls_to_the_dem(tmp_path, monkeypatch):
+    """`cfd-dem run` imports cfd_dem_cases.dem lazily and calls run_particles(case,
+    gas_field_npz, wall_stls in segment order, out_dir); `--gas` reuses a gas folder."""
+    import cfd_dem_cases.dem as dem
+
+    calls = []
+
+    def fake_run_particles(case, gas_field_npz, wall_stls, out_dir, **kw):
+        calls.append((case.name, Path(gas_field_npz), [Path(p).name for p in wall_stls], Path(out_dir)))
+        (Path(out_dir) / "collisions.parquet").write_text("placeholder")
+        return {}
+
+    monkeypatch.setattr(dem, "run_particles", fake_run_particles)
+    out = tmp_path / "run"
+    assert main(["run", str(CASES / "smoke.toml"), "--out", str(out), "--no-progress"]) == 0
+    name, npz, stls, od = calls[0]
+    assert name == "smoke" and npz.name == "gas_field.npz" and stls == ["wall_0.stl", "wall_1.stl", "wall_2.stl"]
+    assert (out / "collisions.parquet").exists() and (out / "gas_summary.json").exists()
+    out2 = tmp_path / "run2"
+    assert main(["run", str(CASES / "smoke.toml"), "--out", str(out2), "--gas", str(out)]) == 0
+    assert len(calls) == 2 and (out2 / "gas_field.npz").exists()
+    assert main(["run", str(CASES / "smoke.toml"), "--out", str(tmp_path / "run3"), "--gas", str(tmp_path)]) == 2
