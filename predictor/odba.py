@@ -61,6 +61,17 @@ impacts (count-weighted) and their mean velocity since the previous station. At 
 ``breakage_rate`` = 1 - mass of never-broken feed particles / feed mass, ``sieve_loss`` = mass
 fraction below the lowest feed edge, and the outlet PSD.
 
+Engines. ``engine="numpy"`` processes all particles of a chunk in vectorised rounds (one
+collision per particle per round). ``engine="numba"`` runs the same algorithm compiled, one
+particle at a time through the chunk until it leaves it or breaks (fragments are then made by
+:mod:`predictor.comminution` in Python and marched from their birth point); it is the default
+("auto") when numba is importable. The two draw random numbers in a different order, so they
+agree statistically, not bitwise; the tests run both. Measured on the 2-core build machine
+(shared, so +-50 %): 1 km line, 20 bends, 10,000 particles, no breakage: 1.16e7 collision
+events in about 1.2 s (numba, about 1e7 events/s; the kernel alone about 60-90 ns per
+event) against about 2.1 s (numpy); with the gangue starting parameters (96 % breakage)
+about 0.5 s against 1.1 s.
+
 Deterministic: one ``numpy.random.default_rng(seed)`` drives everything in a fixed order.
 """
 from __future__ import annotations
@@ -615,11 +626,11 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
                 a_imp_w += cnt
                 a_v_w += cnt * v
                 cw += 1.0
+                lw = te
                 if cpp:
                     wl -= 1
                 else:
                     tw = te + _k_sample_w(rng, wfw, _k_param(c2, e2, ug), _k_param(c3, e3, ug))
-                    lw = te
             else:
                 v = _k_sample_v(rng, vfp, _k_param(c4, e4, ug), _k_param(c5, e5, ug))
                 uq = rng.random()
@@ -1033,7 +1044,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                         pop.wl[aw] -= 1
                     else:
                         pop.tw[aw] = draw_wall(aw, se[iw])
-                        pop.lw[aw] = te[iw]
+                    pop.lw[aw] = te[iw]
                 if ip.size:
                     pop.tp[ap] = draw_pp(ap, se[ip])
                     pop.lp[ap] = te[ip]
