@@ -336,3 +336,32 @@ def test_compiled_impact_matches_comminution_module(model, equivalence):
         assert a0 == pytest.approx(st2[i, 0], rel=1e-12) and a1 == pytest.approx(st2[i, 1], rel=1e-12, abs=1e-300)
         if b:  # P matters (and is computed) only for the event that breaks
             assert p == pytest.approx(P[i], rel=1e-12, abs=1e-300)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_breakage_rate_matches_competing_strength_integral(engine):
+    """No fatigue, wall impacts only, Poisson(mu) impacts with lognormal F_eq: a feed particle
+    survives iff its strength beats every impact, P_surv = int f_b(F) exp(-mu (1 - G(F))) dF."""
+    from scipy import integrate, stats
+
+    from predictor.comminution import KalmanModel
+
+    tab = mf_table()
+    tab["correlations"]["straight"].pop("particle")
+    mf = parse_machine_functions(tab, "mf.json")
+    lay = parse_layout(layout_table(straights=(20.0,), edges=(0.005, 0.0050001), w=(1.0,)), "s.toml")
+    flow = StubFlow(lay, u_p=10.0)  # 2 s in the pipe, wall rate 3/s: mu = 6 impacts
+    mat = material(F50=250.0, fatigue=0.0)
+    n = 20000
+    r = odba.run_odba(lay, flow, mf, mat, n_particles=n, seed=21, stations_m=[], engine=engine)
+    d = 0.00500005
+    km = KalmanModel(mat)
+    F_med = 0.3 * float(km.hertz_force_N(np.array([d]), np.array([3.0]))[0])  # c F_max at the median v
+    F50 = 250.0 * (d / 0.01) ** 2
+    G = stats.lognorm(s=1.2 * 0.5, scale=F_med).cdf
+    f_b = lambda F: 2.5 / F * (F / F50) ** 2.5 / (1 + (F / F50) ** 2.5) ** 2  # noqa: E731  log-logistic pdf
+    p_surv = integrate.quad(lambda x: f_b(np.exp(x)) * np.exp(x) * np.exp(-6.0 * (1 - G(np.exp(x)))),
+                            np.log(F50) - 15, np.log(F50) + 15, limit=200)[0]
+    expect = 1.0 - p_surv
+    assert 0.1 < expect < 0.9
+    assert r.breakage_rate == pytest.approx(expect, abs=4 * np.sqrt(expect * (1 - expect) / n))
