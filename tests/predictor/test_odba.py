@@ -365,3 +365,19 @@ def test_breakage_rate_matches_competing_strength_integral(engine):
     expect = 1.0 - p_surv
     assert 0.1 < expect < 0.9
     assert r.breakage_rate == pytest.approx(expect, abs=4 * np.sqrt(expect * (1 - expect) / n))
+
+
+@pytest.mark.skipif(not odba.HAVE_NUMBA, reason="numba not installed")
+def test_engines_agree_statistically(line, mf):
+    mat = material(F50=300.0)
+    flow = StubFlow(line)
+    out = {}
+    for eng in ("numpy", "numba"):
+        rs = [odba.run_odba(line, flow, mf, mat, n_particles=2000, seed=s, engine=eng) for s in range(6)]
+        out[eng] = {k: np.array([getattr(r, k) for r in rs]) for k in ("breakage_rate", "sieve_loss")}
+        out[eng]["psd"] = np.array([r.outlet_mass_fractions for r in rs])
+        out[eng]["cw"] = np.array([r.collisions_wall_mean[-1] for r in rs])
+    for k in ("breakage_rate", "sieve_loss", "psd", "cw"):
+        a, b = out["numpy"][k], out["numba"][k]
+        se = np.sqrt(a.var(axis=0, ddof=1) / len(a) + b.var(axis=0, ddof=1) / len(b)) + 1e-9
+        assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) < 4 * se + 1e-3), k
