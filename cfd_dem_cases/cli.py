@@ -112,6 +112,9 @@ def cmd_gas(args) -> int:
     print(f"{args.out}: pressure drop {summary['pressure_drop_Pa']:.2f} Pa, {summary['iterations']} iterations "
           f"({summary['stop_reason']}), {summary['cells']} cells, y+ {summary['y_plus_min']:.0f}-{summary['y_plus_max']:.0f}, "
           f"{summary['runtime_s']:.1f} s")
+    if not summary.get("y_plus_in_wall_function_range", True):
+        print(f"cfd-dem: warning: after the solve y+ spans {summary['y_plus_min']:.0f}-{summary['y_plus_max']:.0f}, "
+              f"partly outside [{case.mesh.y_plus_min:g}, {case.mesh.y_plus_max:g}] (bends, inlet region)", file=sys.stderr)
     return 0
 
 
