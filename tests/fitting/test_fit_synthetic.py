@@ -128,3 +128,20 @@ def test_pp_rows_written_once_or_twice_give_the_same_fit(tmp_path):
         assert a[k]["n_samples"] == b[k]["n_samples"]
         assert a[k]["rate_per_s"] == b[k]["rate_per_s"]
         assert a[k]["impact_velocity"]["params"] == b[k]["impact_velocity"]["params"]
+
+
+def test_plain_95_percent_intervals_cover_the_truth_at_the_nominal_rate(fitted):
+    """Calibration of the bootstrap: over all correlated parameters (coef and free exponents of
+    median, sigma_ln and rate for the 4 kinds), the plain 95 % intervals must contain the truth
+    in about 95 % of the cases (>= 85 %: about 3 binomial standard deviations below)."""
+    inside = []
+    for sk, ck in KINDS:
+        c = fitted["correlations"][sk][ck]
+        laws = [(c["impact_velocity"]["params"][n], TRUTH[sk][ck]["params"][n]) for n in ("median_mps", "sigma_ln")]
+        laws.append((c["rate_per_s"], TRUTH[sk][ck]["rate_per_s"]))
+        for est, true in laws:
+            for i, term in enumerate(("coef", "exp_u", "exp_d")):
+                lo, hi = est["ci95"][term]
+                inside.append(lo <= true[i] <= hi)
+    assert len(inside) == 36
+    assert np.mean(inside) >= 0.85, np.mean(inside)
