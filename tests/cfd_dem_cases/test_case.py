@@ -108,3 +108,18 @@ def test_cli_help_explains_units(capsys):
     with pytest.raises(SystemExit):
         main(["--version"])
     assert "0.1.0" in capsys.readouterr().out
+
+
+def test_cli_impossible_geometry_exit_2(tmp_path, capsys):
+    """A line that folds back into itself is refused by the layout check, before any mesh."""
+    seg = ('\n[[segments]]\nkind = "straight"\nlength_m = {L}\n', '\n[[segments]]\nkind = "bend"\ndeflection_deg = 90.0\n'
+           'radius_over_D = 1.5\nplane = "horizontal"\n')
+    body = seg[0].format(L=0.3) + seg[1] + seg[0].format(L=0.05) + seg[1] + seg[0].format(L=0.05) + seg[1] + seg[0].format(L=0.3)
+    layout = (CASES / "layouts" / "smoke.toml").read_text().split("[[segments]]")[0].replace(
+        'material = "../../../data/materials/gangue.toml"\n', "") + body
+    p = write_case(tmp_path, 'format_version = 1\nlayout = "layout.toml"\n', layout=layout)
+    out = tmp_path / "out"
+    assert main(["mesh", str(p), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "folds back" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
