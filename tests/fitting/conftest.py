@@ -2,7 +2,6 @@
 functions (fitting.synthetic.default_truth), fitted once per session."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from fitting.machine_functions import FitOptions, fit_logs
