@@ -45,7 +45,7 @@ def _label(g: dict) -> str:
 
 
 def table(doc: dict) -> str:
-    head = f"{'group':58s} {'n':>7s} {'family':>9s} {'params':>30s} {'KS':>6s} {'dAIC2':>7s} {'rate/s':>9s} {'wait':>11s}"
+    head = f"{'group':58s} {'n':>7s} {'family':>9s} {'params':>30s} {'KS':>6s} {'dAIC':>7s} {'rate/s':>9s} {'wait':>11s}"
     lines = [head, "-" * len(head)]
     for g in doc["groups"]:
         iv = g["impact_velocity"]
@@ -147,7 +147,7 @@ def sheet(doc: dict, out: str | Path) -> None:
     fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".png")
     os.close(fd)
     try:
-        fig.savefig(tmp, dpi=90)
+        fig.savefig(tmp, dpi=90 if nrow <= 20 else max(40, int(90 * 20 / nrow)))  # keep big sheets viewable
         os.replace(tmp, out)
     except BaseException:
         if os.path.exists(tmp):
