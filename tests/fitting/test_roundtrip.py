@@ -71,3 +71,22 @@ def test_predictor_reproduces_counts_and_mean_impact_velocity(fitted, mf, synthe
                   f"(z={(draw.mean() - v.mean()) / se:+.2f})")
             checked += 1
     assert checked == 9
+
+
+def test_predictor_bend_impacts_per_passage_reproduce_the_log(fitted, mf, synthetic_logs):
+    edges = fitted["size_classes_m"]
+    for log in synthetic_logs:
+        meta = json.loads(pq.read_schema(log).metadata[b"attrition"])
+        t0, t1, u = meta["t_log_start_s"], meta["t_log_end_s"], meta["u_gas_mps"]
+        res = pd.read_parquet(log.with_name("residence.parquet"))
+        res = res[(res.segment_kind == "bend") & (res.t_enter_s >= t0) & (res.t_exit_s <= t1)]
+        ev = pd.read_parquet(log, columns=["t_s", "kind", "segment_kind", "id_i", "vn_mps"])
+        for k in range(len(edges) - 1):
+            thr = _threshold(fitted, meta["case"]["name"], "bend", "wall", edges[k])
+            r_k = res[(res.d_m >= edges[k]) & (res.d_m < edges[k + 1])]
+            e = ev[(ev.kind == "wall") & (ev.segment_kind == "bend") & (ev.vn_mps >= thr)].merge(
+                r_k[["id", "t_enter_s", "t_exit_s"]], left_on="id_i", right_on="id")
+            n_obs = int(((e.t_s >= e.t_enter_s) & (e.t_s <= e.t_exit_s)).sum())
+            d = float(np.sqrt(edges[k] * edges[k + 1]))
+            n_pred = float(mf.collisions_per_passage(d, u, 90.0)) * len(r_k)
+            assert abs(n_pred - n_obs) < 4.0 * np.sqrt(n_obs), (log, k, n_pred, n_obs)
