@@ -15,10 +15,12 @@ Entities. A tracked entity is a parcel of ``count`` identical particles (1 for f
 A breakage event turns a parcel into one parcel per fragment kind of the t10-tn function
 (count = parent count x fragments of that kind) plus the residual fragment; the particles of a
 parcel share their path afterwards (perfectly correlated: means are unbiased, the variance
-over seeds is somewhat larger than for independent fragments). Fragments inherit the position
+over seeds is somewhat larger than for independent fragments). Kinds with at most
+``split_fragments_up_to`` (8) fragments are tracked as single particles instead. Fragments inherit the position
 and the cumulative collision counters of the parent, and get a fresh strength/breakability at
 their own size (fatigue and accumulated energy are reset). Fragments smaller than
-``min_fragment_d_m`` go to the fines bucket: they keep their mass and size (and appear in every
+``fines_d_m`` (default: the lowest feed edge when the PSD has its default fines bin, else
+``min_fragment_d_m``) go to the fines bucket: they keep their mass and size (and appear in every
 downstream PSD) but are not broken again, have no collisions and are not collision partners.
 Mass is conserved to machine precision (the residual fragment takes parent minus the rest).
 
@@ -713,7 +715,8 @@ def default_stations(layout: Layout, spacing_m: float | None = None) -> np.ndarr
 def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, seed: int = 0,
              stations_m=None, station_spacing_m: float | None = None, breakage: bool = True,
              progress: bool = False, psd_edges_m=None, partner_weighting: str = "number",
-             fines_d_m: float | None = None, engine: str = "auto") -> OdbaResult:
+             fines_d_m: float | None = None, engine: str = "auto",
+             split_fragments_up_to: int = 8) -> OdbaResult:
     """Run the Monte Carlo ODBA on one line (see the module docstring for the algorithm).
 
     ``fines_d_m``: fragments smaller than this go to the fines bucket (no further breakage or
@@ -721,6 +724,13 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     when that bin starts at 0 (the default fines bin below the feed range): their mass stays in
     that bin whatever happens to them, so every PSD, ``breakage_rate`` and ``sieve_loss`` are
     unchanged, and the cost stays bounded. Pass ``min_fragment_d_m`` to track them anyway.
+
+    ``split_fragments_up_to``: a fragment kind with at most this many identical fragments is
+    tracked as that many single particles (each with its own strength and path); larger kinds
+    stay parcels. 1 keeps every kind a parcel.
+
+    ``psd_edges_m``: bin edges of the station PSDs; a fines bin from 0 is prepended when the
+    first edge is above 0.
 
     ``engine``: "numpy" (vectorised rounds over particles), "numba" (the same algorithm compiled,
     one particle at a time; needs numba and MachineFunctions laws; it reads the gas velocity and
@@ -751,7 +761,10 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         psd_edges = np.concatenate([[0.0], feed_edges])
     else:
         psd_edges = np.asarray(psd_edges_m, float)
+        if psd_edges[0] > 0.0:
+            psd_edges = np.concatenate([[0.0], psd_edges])
     nb_bins = psd_edges.size - 1
+    split_max = int(split_fragments_up_to)
     if fines_d_m is None:
         fines_d_m = max(min_frag, float(psd_edges[1])) if psd_edges[0] <= 0.0 else min_frag
     min_frag = max(min_frag, float(fines_d_m))
@@ -899,10 +912,15 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 add_fines(fd[fines], m_f[fines] * c_f[fines], c_f[fines], pop.cw[pe[fines]], pop.cp[pe[fines]],
                           np.zeros(int(fines.sum()), bool))
             tr = ~fines
-            pe, fd, s_f = pe[tr], fd[tr], s_f[tr]
+            pe, fd, s_f, m_f, c_f = pe[tr], fd[tr], s_f[tr], m_f[tr], c_f[tr]
+            if split_max > 1:  # few identical fragments: track them one by one (independent fates)
+                rep_n = np.where(c_f <= split_max, c_f, 1.0).astype(np.int64)
+                if np.any(rep_n > 1):
+                    c_f = np.where(rep_n > 1, 1.0, c_f)
+                    pe, fd, s_f, m_f, c_f = (np.repeat(x, rep_n) for x in (pe, fd, s_f, m_f, c_f))
             rows_f = table.row(fd)
             tc_f = table.tau(rows_f, k, s_f)
-            live = pop.add(fd.size, d=fd, m=m_f[tr], cnt=c_f[tr], s=s_f, tc=tc_f, lw=tc_f, lp=tc_f,
+            live = pop.add(fd.size, d=fd, m=m_f, cnt=c_f, s=s_f, tc=tc_f, lw=tc_f, lp=tc_f,
                            cw=pop.cw[pe], cp=pop.cp[pe], row=rows_f, alive=True, nb=False)
             pop.alive[par] = False
             pop.st[live] = model.initial_state(rng, fd)
