@@ -24,12 +24,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -645,6 +644,9 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
         "solids_loading_ratio": feed_kgps / gas_mass_kgps,
         "solids_fraction_mean": phi_mean,
         "t_first_exit_s": t_first_exit, "steady_state_note": steady_note,
+        # insert/stream may fail to place a batch in a crowded inlet volume (overlap check)
+        "feed_achieved_fraction": (status.get("inserted_mass_kg", 0.0) / (feed_kgps * t_end)
+                                   if t_end > 0 and s.max_particles is None else None),
         "feed_kgps": feed_kgps, "feed_velocity_mps": v_in, "insert_every_steps": insert_every,
         "dt_s": dt, "steps": n_steps, "drag_every_steps": drag_every, "softening": s.softening,
         "youngs_modulus_used_Pa": E_p, "wall_youngs_modulus_used_Pa": E_w,

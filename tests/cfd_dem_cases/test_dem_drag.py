@@ -3,9 +3,7 @@ terminal velocity; check against an independent force balance (predictor.drag HL
 coefficients for phi < 1, fluids.drag.Haider_Levenspiel sphere fit for phi = 1)."""
 from __future__ import annotations
 
-import math
 
-import numpy as np
 import pytest
 from scipy.optimize import brentq
 
