@@ -1,10 +1,10 @@
 """Monte Carlo ODBA: mass balance, determinism, Monte Carlo error scaling, collision statistics."""
 from __future__ import annotations
 
-import copy
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from predictor import odba
 from predictor.layout import parse_layout
@@ -245,18 +245,29 @@ def test_weibull_waits_keep_elapsed_time_across_segments(engine):
     assert r6.collisions_wall_mean[-1] == pytest.approx(r1.collisions_wall_mean[-1], rel=0.03)
 
 
-def test_residual_weibull_is_conditional():
+@pytest.mark.parametrize("family,params,dist", [
+    ("weibull", {"scale_s": 1.0, "shape": 2.0}, stats.weibull_min(c=2.0, scale=1.0)),
+    ("gamma", {"shape": 2.5, "scale_s": 0.4}, stats.gamma(a=2.5, scale=0.4))])
+@pytest.mark.parametrize("speedup", [1.0, 2.0])
+def test_residual_wait_is_conditional(family, params, dist, speedup):
     tab = mf_table()
     tab["correlations"]["straight"]["wall"]["waiting_time"] = {
-        "family": "weibull", "params": {"scale_s": _law(1.0), "shape": _law(2.0)}}
+        "family": family, "params": {k: _law(v) for k, v in params.items()}}
     mf = parse_machine_functions(tab, "mf.json")
     rng = np.random.default_rng(0)
     n = 200_000
     d = np.full(n, 0.005)
-    res = odba._residual_wait(rng, mf, "straight", "wall", d, 25.0, 90.0, np.full(n, 0.5), 1.0)
-    # P(T > 0.5 + x | T > 0.5) = exp(-(0.5+x)^2 + 0.25)
-    for x in (0.2, 0.6, 1.0):
-        assert np.mean(res > x) == pytest.approx(np.exp(-(0.5 + x) ** 2 + 0.25), abs=0.004)
+    e = 0.5
+    res = odba._residual_wait(rng, mf, "straight", "wall", d, 25.0, 90.0, np.full(n, e), speedup)
+    # time runs 'speedup' times faster: P(T' > e + x | T' > e) = sf(g (e + x)) / sf(g e)
+    for x in (0.1, 0.3, 0.8):
+        expect = dist.sf(speedup * (e + x)) / dist.sf(speedup * e)
+        assert np.mean(res > x) == pytest.approx(expect, abs=0.004)
+
+
+def test_progress_bar_runs(line, mf, capsys):
+    r = odba.run_odba(line, StubFlow(line), mf, material(), n_particles=50, seed=0, progress=True)
+    assert r.n_feed == 50
 
 
 @pytest.mark.parametrize("engine", ENGINES)
@@ -342,7 +353,7 @@ def test_compiled_impact_matches_comminution_module(model, equivalence):
 def test_breakage_rate_matches_competing_strength_integral(engine):
     """No fatigue, wall impacts only, Poisson(mu) impacts with lognormal F_eq: a feed particle
     survives iff its strength beats every impact, P_surv = int f_b(F) exp(-mu (1 - G(F))) dF."""
-    from scipy import integrate, stats
+    from scipy import integrate
 
     from predictor.comminution import KalmanModel
 
