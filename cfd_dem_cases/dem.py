@@ -402,11 +402,11 @@ def pressure_gradient(centres: np.ndarray, p: np.ndarray, k: int = 12) -> np.nda
     _, idx = tree.query(centres, k=k)
     dx = centres[idx] - centres[:, None, :]
     dp = p[idx] - p[:, None]
-    g = np.zeros_like(centres)
-    for i in range(len(centres)):
-        sol, *_ = np.linalg.lstsq(dx[i], dp[i], rcond=None)
-        g[i] = sol
-    return g
+    # batched normal equations (dx^T dx) g = dx^T dp, lightly regularised for flat stencils
+    ata = np.einsum("nki,nkj->nij", dx, dx)
+    atb = np.einsum("nki,nk->ni", dx, dp)
+    ata += np.eye(3)[None] * (1e-12 * np.trace(ata, axis1=1, axis2=2)[:, None, None] + 1e-300)
+    return np.linalg.solve(ata, atb[..., None])[..., 0]
 
 
 def write_gas_binary(gas: dict, path: Path, with_gradient: bool) -> None:
