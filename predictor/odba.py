@@ -559,7 +559,7 @@ def _k_impact(code, cp, d, st0, st1, v, pd, K1, F50):
 def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_arr, st_arr, cw_arr, cp_arr,
              d_arr, cnt_arr, row_arr, cache_arr, Fflat, Sflat, total, off_k, s0_k, ds_k, npts_k, T0_k, DT_k,
              b, s1, cpp, lfam, leu, ub, Uflat, Aflat, alpha_ref, pool_d, pool_c, pool_guide,
-             code, cpar, breakage, out_broke, out_P, acc):
+             code, cpar, breakage, out_broke, out_P, acc, do_init, init_w, init_p):
     inf = np.inf
     npool = pool_d.size
     nguide = pool_guide.size
@@ -597,6 +597,16 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
         dtr = DT_k[row]
         fo = row * total + off_k
         K1, F50 = _k_consts(code, cpar, d)
+        if do_init:  # chunk start: residence times and fresh exponential clocks
+            tc = _k_lerp(Fflat, fo, s0_k, ds_k, npts_k, s)
+            tb = _k_lerp(Fflat, fo, s0_k, ds_k, npts_k, b)
+            ug = ub if const_u else _k_lerp(Uflat, off_k, s0_k, ds_k, npts_k, s)
+            if init_w:
+                tw = tc + _k_sample_w(rng, wfw, _k_param(c2, e2, ug), _k_param(c3, e3, ug))
+            if init_p:
+                g = _k_lerp(Aflat, off_k, s0_k, ds_k, npts_k, s) / alpha_ref
+                wt = _k_sample_w(rng, wfp, _k_param(c6, e6, ug), _k_param(c7, e7, ug))
+                tp = tc + wt / g if g > 0.0 else inf
         while True:
             sw = inf
             twe = tw
@@ -656,6 +666,7 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
                     break
         s_arr[i] = s
         tc_arr[i] = tc
+        tb_arr[i] = tb
         tw_arr[i] = tw
         tp_arr[i] = tp
         lw_arr[i] = lw
@@ -940,14 +951,24 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             n = pop.n
             act = np.flatnonzero(pop.alive[:n])
             first = ci == 0
+            exp_w = has_w and not cpp_law and fam_w == "exponential"
+            exp_p = has_p and fam_p == "exponential"
+            # the compiled engine sets tc, tb and the exponential clocks itself, unless a
+            # non-exponential clock needs its conditional residual at a segment entry
+            k_init = use_kernel and not (first and ((has_w and not cpp_law and not exp_w) or (has_p and not exp_p)))
             if act.size:
                 s_here = np.full(act.size, a_chunk)
                 pop.s[act] = a_chunk
-                pop.tc[act] = table.tau(pop.row[act], k, s_here)
-                pop.tb[act] = table.tau(pop.row[act], k, np.full(act.size, b))
                 if first:
                     pop.cache[act] = laws.base(pop.d[act])
                     init_bend_walls(act, s_here)
+                if not (has_w and not cpp_law):
+                    pop.tw[act] = np.inf
+                if not has_p:
+                    pop.tp[act] = np.inf
+            if act.size and not k_init:
+                pop.tc[act] = table.tau(pop.row[act], k, s_here)
+                pop.tb[act] = table.tau(pop.row[act], k, np.full(act.size, b))
                 # clocks
                 if has_w and not cpp_law:
                     if fam_w == "exponential":
@@ -974,6 +995,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                     pool_d, pool_c = np.zeros(1), np.ones(1)
                 pool_guide = np.searchsorted(pool_c, np.arange(pool_c.size) * (pool_c[-1] / pool_c.size),
                                              side="right").astype(np.int64)
+                do_init = k_init
                 while a.size:
                     total_rounds += 1
                     ob = np.zeros(a.size, dtype=bool)
@@ -984,7 +1006,8 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                              table.total, int(table.off[k]), s0, float(table.ds[k]), int(table.npts[k]), k_T0, k_DT,
                              b, s1, bool(cpp_law), k_lfam, k_leu, float(ub) if ub is not None else np.nan,
                              table.U, table.A, alpha_ref, pool_d, pool_c, pool_guide, k_code, k_cpar,
-                             bool(breakage), ob, oP, kacc)
+                             bool(breakage), ob, oP, kacc, do_init, exp_w, exp_p)
+                    do_init = False  # fragments come with their clocks
                     acc["imp"] += kacc[0:2]
                     acc["vsum"] += kacc[2:4]
                     acc["ev"] += int(kacc[4])
