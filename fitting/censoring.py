@@ -3,7 +3,9 @@
 A resting, rolling or enduring contact has a normal velocity of the order of what gravity
 adds during one contact: v ~ g t_c. Contacts slower than v_c = 3 g t_c(v_c) are not impacts
 and are left out of every machine function (velocity distributions *and* collision counts,
-so rates and velocities stay consistent). t_c is the Hertz contact duration, which itself
+so rates and velocities stay consistent). In a bend a sliding particle is pressed on the
+outer wall by the centripetal acceleration v^2/R, which then replaces g for wall contacts
+when larger (v: the median particle speed at the group's contacts, R: the bend radius). t_c is the Hertz contact duration, which itself
 depends on v; the self-consistent solution is closed-form (see ``censor_threshold_mps``).
 
 Material properties are taken from the log metadata (``material`` or ``case.material``:
@@ -58,11 +60,20 @@ def _props(material: dict | None) -> tuple[float, float, float, float, float, st
     return rho, E, nu, Ew, nuw, src
 
 
-def group_threshold_mps(material: dict | None, collision_kind: str, d_m: float) -> tuple[float, str]:
-    """Threshold for equal spheres of diameter d_m (particle-particle) or a sphere on the wall."""
+def pressing_acceleration_mps2(speed_mps: float | None = None, bend_radius_m: float | None = None) -> float:
+    """Acceleration pressing a sliding particle onto the wall: a = max(g, v^2 / R_bend) (centripetal in a bend) [D]."""
+    if speed_mps is None or bend_radius_m is None or not bend_radius_m > 0 or not math.isfinite(speed_mps):
+        return G_MPS2
+    return max(G_MPS2, speed_mps ** 2 / bend_radius_m)
+
+
+def group_threshold_mps(material: dict | None, collision_kind: str, d_m: float,
+                        accel_mps2: float = G_MPS2) -> tuple[float, str]:
+    """Threshold for equal spheres of diameter d_m (particle-particle) or a sphere on the wall;
+    ``accel_mps2`` replaces g where a particle is pressed harder on the wall (bends)."""
     rho, E, nu, Ew, nuw, src = _props(material)
     m = rho * math.pi * d_m ** 3 / 6.0
     R = 0.5 * d_m
     if collision_kind == "wall":
-        return censor_threshold_mps(m, R, effective_modulus_Pa(E, nu, Ew, nuw)), src
-    return censor_threshold_mps(0.5 * m, 0.5 * R, effective_modulus_Pa(E, nu, E, nu)), src
+        return censor_threshold_mps(m, R, effective_modulus_Pa(E, nu, Ew, nuw), g_mps2=accel_mps2), src
+    return censor_threshold_mps(0.5 * m, 0.5 * R, effective_modulus_Pa(E, nu, E, nu), g_mps2=accel_mps2), src

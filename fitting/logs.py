@@ -45,6 +45,7 @@ class CaseLog:
     edges_m: np.ndarray | None
     deflection_by_segment: dict[int, float]
     segment_s_edges_m: np.ndarray | None   # centreline arc length at each segment junction (from the layout)
+    bend_radius_by_segment: dict[int, float]
     pipe_diameter_m: float | None
     material: dict | None
     synthetic: bool
@@ -185,6 +186,7 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
         raise InputError(file, "size-class edges", edges.tolist(), "must be >= 2 increasing positive diameters in m")
 
     deflection = {}
+    radii = {}
     pipe_d = None
     s_edges = None
     if isinstance(lay, dict):
@@ -202,6 +204,8 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
                 radius = seg.get("radius_m")
                 if radius is None and seg.get("radius_over_D") is not None and isinstance(pipe_d, (int, float)):
                     radius = seg["radius_over_D"] * pipe_d
+                if isinstance(radius, (int, float)):
+                    radii[i] = float(radius)
                 lengths.append(radius * np.radians(deflection[i]) if radius is not None and i in deflection else None)
             else:
                 lengths.append(seg.get("length_m"))
@@ -272,7 +276,7 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
     synthetic = bool(_get(meta, "provenance", "synthetic"))
     return CaseLog(name=str(name), path=path, residence_path=rpath, u_gas_mps=u_gas, solids_fraction=phi,
                    t_start_s=t0, t_end_s=t1, edges_m=edges, deflection_by_segment=deflection,
-                   segment_s_edges_m=s_edges,
+                   segment_s_edges_m=s_edges, bend_radius_by_segment=radii,
                    pipe_diameter_m=float(pipe_d) if isinstance(pipe_d, (int, float)) else None,
                    material=material if isinstance(material, dict) else None, synthetic=synthetic,
                    ev=ev, res=res, notes=notes)

@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from fitting import distributions as dist
-from fitting.censoring import group_threshold_mps
+from fitting.censoring import G_MPS2, group_threshold_mps, pressing_acceleration_mps2
 from fitting.correlations import fit_power_law
 from fitting.logs import COLLISION_KINDS, SEGMENT_KINDS, CaseLog, read_log
 from predictor.provenance import PROJECT_VERSION, provenance
@@ -135,7 +135,8 @@ def _contacts(log: CaseLog) -> dict[str, np.ndarray]:
     swap = {"id_i": "id_j", "id_j": "id_i", "d_i_m": "d_j_m", "d_j_m": "d_i_m"}
     ev = dict(ev)
     log.ev = None
-    for c in ("kind", "s_m", "vx_mps", "vy_mps", "vz_mps"):
+    speed = np.sqrt(ev.pop("vx_mps") ** 2 + ev.pop("vy_mps") ** 2 + ev.pop("vz_mps") ** 2)
+    for c in ("kind", "s_m"):
         ev.pop(c, None)
     out = {}
     for c in ("t_s", "segment_index", "segment_kind", "vn_mps", "vt_mps", "id_i", "d_i_m", "d_j_m"):
@@ -144,6 +145,8 @@ def _contacts(log: CaseLog) -> dict[str, np.ndarray]:
         if c not in swap:
             del ev[c]          # consumed: free it before the next column is copied
     n_w, n_p, n_m = wall_idx.size, pp_idx.size, mir_idx.size
+    out["speed_mps"] = np.concatenate([speed[wall_idx], speed[pp_idx], np.full(n_m, np.nan)])
+    del speed
     out["kind"] = np.concatenate([np.zeros(n_w, np.int8), np.ones(n_p + n_m, np.int8)])
     out["mirror"] = np.concatenate([np.zeros(n_w + n_p, bool), np.ones(n_m, bool)])
     out["segment_kind"] = out["segment_kind"].astype(np.int8)
@@ -234,7 +237,17 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
         if opts.censor_threshold_mps is not None:
             thr, src = float(opts.censor_threshold_mps), "command line --censor-threshold-mps"
         else:
-            thr, src = group_threshold_mps(log.material, coll, float(d_geo[k]))
+            accel = G_MPS2
+            if sk == 1 and coll == "wall":   # pressed on the outer wall; two particles are not
+                sp = c["speed_mps"][idx]
+                sp = sp[np.isfinite(sp)]
+                radii = [log.bend_radius_by_segment.get(int(b)) for b in np.unique(c["segment_index"][idx])]
+                radii = [r_ for r_ in radii if r_]
+                if sp.size and radii:
+                    accel = pressing_acceleration_mps2(float(np.median(sp)), min(radii))
+            thr, src = group_threshold_mps(log.material, coll, float(d_geo[k]), accel)
+            if accel > G_MPS2:
+                src += f"; bend: v^2/R = {accel:.3g} m/s^2 instead of g"
         vn = c["vn_mps"][idx]
         keep = vn >= thr
         idx_k = idx[keep]          # impacts experienced by the particles of the group (rates)

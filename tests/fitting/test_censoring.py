@@ -30,3 +30,12 @@ def test_threshold_grows_with_size_and_softness_and_reference_used_without_mater
                                                    "poisson_ratio": 0.25}, "wall", 1e-2)
     assert v_stiff < v_big and "metadata" in src2
     assert 0.02 < v_big < 0.2   # conservative reference at d = 10 mm: about 0.06 m/s
+
+
+def test_bend_pressing_acceleration():
+    assert censoring.pressing_acceleration_mps2() == censoring.G_MPS2
+    assert censoring.pressing_acceleration_mps2(1.0, 0.5) == censoring.G_MPS2          # v^2/R < g
+    assert censoring.pressing_acceleration_mps2(10.0, 0.1) == pytest.approx(1000.0)
+    v_g, _ = censoring.group_threshold_mps(None, "wall", 2e-3)
+    v_a, _ = censoring.group_threshold_mps(None, "wall", 2e-3, accel_mps2=981.0)
+    assert v_a / v_g == pytest.approx(100.0 ** (5.0 / 6.0), rel=1e-9)                # v_c ~ a^(5/6)

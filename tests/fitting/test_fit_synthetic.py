@@ -145,3 +145,14 @@ def test_plain_95_percent_intervals_cover_the_truth_at_the_nominal_rate(fitted):
                 inside.append(lo <= true[i] <= hi)
     assert len(inside) == 36
     assert np.mean(inside) >= 0.85, np.mean(inside)
+
+
+def test_bend_wall_threshold_uses_centripetal_pressing(fitted):
+    for g in fitted["groups"]:
+        if g["segment_kind"] == "bend" and g["collision_kind"] == "wall":
+            assert "v^2/R" in g["censor_threshold_source"]
+            straight = [s for s in fitted["groups"] if (s["case"], s["segment_kind"], s["collision_kind"], s["d_lo_m"])
+                        == (g["case"], "straight", "wall", g["d_lo_m"])][0]
+            assert g["censor_threshold_mps"] > 10 * straight["censor_threshold_mps"]
+        else:
+            assert "v^2/R" not in g["censor_threshold_source"]
