@@ -409,14 +409,31 @@ def pressure_gradient(centres: np.ndarray, p: np.ndarray, k: int = 12) -> np.nda
     return np.linalg.solve(ata, atb[..., None])[..., 0]
 
 
-def write_gas_binary(gas: dict, path: Path, with_gradient: bool) -> None:
-    """Gas field for ``fix gas/drag``: int64 n, then float64 centres, U, k, epsilon, grad p."""
+def write_gas_binary(gas: dict, path: Path, with_gradient: bool, slice_index: np.ndarray | None = None) -> None:
+    """Gas field for ``fix gas/drag``: int64 n, then float64 centres, U, k, epsilon, grad p
+    and the coupling slice of each cell (-1: none)."""
     c = np.ascontiguousarray(gas["cell_centres_m"], float)
     grad = pressure_gradient(c, np.asarray(gas["p_Pa"], float)) if with_gradient else np.zeros_like(c)
+    sl = np.full(len(c), -1.0) if slice_index is None else np.asarray(slice_index, float)
     with open(path, "wb") as fh:
         np.array([len(c)], "<i8").tofile(fh)
-        for a in (c, gas["U_mps"], gas["k_m2ps2"], gas["epsilon_m2ps3"], grad):
+        for a in (c, gas["U_mps"], gas["k_m2ps2"], gas["epsilon_m2ps3"], grad, sl):
             np.ascontiguousarray(a, "<f8").tofile(fh)
+
+
+def coupling_slices(gas: dict, gas_field_npz: Path) -> tuple[list | None, np.ndarray | None]:
+    """Coupling slices of the gas stage (``openfoam/slices.json`` next to the NPZ: arc-length
+    ranges of the cellZones ``slice_NNN``) and the slice index of every cell from its arc
+    length; (None, None) if the gas stage wrote no slices."""
+    f = Path(gas_field_npz).parent / "openfoam" / "slices.json"
+    if not f.is_file() or "arc_length_m" not in gas:
+        return None, None
+    ranges = json.loads(f.read_text()).get("slice_s_m")
+    if not ranges:
+        return None, None
+    edges = np.array([r[0] for r in ranges] + [ranges[-1][1]], float)
+    idx = np.searchsorted(edges, np.asarray(gas["arc_length_m"], float), side="right") - 1
+    return ranges, np.clip(idx, 0, len(ranges) - 1)
 
 
 # --------------------------------------------------------------------------- physics helpers
@@ -527,7 +544,8 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
         wall_names.append(dst.name)
     write_wall_table(tris, work / "walls.txt")
     write_line_table(cl, work / "line.txt")
-    write_gas_binary(gas, work / "gas.bin", s.pressure_gradient)
+    slices, slice_of_cell = coupling_slices(gas, Path(gas_field_npz))
+    write_gas_binary(gas, work / "gas.bin", s.pressure_gradient, slice_of_cell)
 
     # --- inlet: planar face normal to the first tangent; insert/stream generates the particles
     # in the face extruded upstream (against the insertion velocity) by v dt insert_every:
@@ -585,7 +603,8 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
     deck.append(f"fix drag all gas/drag field gas.bin rho {rho_g:.9g} mu {mu_g:.9g} sphericity "
                 f"{mat.sphericity:.9g} every {drag_every} dispersion {'yes' if s.dispersion else 'no'} "
                 f"pressure_gradient {'yes' if s.pressure_gradient else 'no'} seed {sd[-1]} "
-                f"binsize {cell_m:.9g}")
+                f"binsize {cell_m:.9g}"
+                + (f" slices {len(slices)} start {s.log_start_s:.9g} out slice_impulse.txt" if slices else ""))
     deck.append("fix integr all nve/sphere")
     deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {R:.9g} "
                 f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every}")
@@ -623,6 +642,21 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
                          "onset_velocity_error_bound": "|a| dt / 2"}})
     summary_log = collision_log.convert(work / "raw" / "attr", cl, out_dir, meta, s.log_start_s)
 
+    # two-way coupling input for the gas stage: mean force of the particles on the gas per
+    # slice over the log window (minus the drag impulse on the particles / duration)
+    slice_forces = None
+    imp_file = work / "slice_impulse.txt"
+    if slices and imp_file.is_file():
+        lines = imp_file.read_text().split("\n")
+        imp = np.array([[float(v) for v in line.split()] for line in lines[:len(slices)]])
+        t0, t1 = (float(v) for v in lines[len(slices)].split())
+        if t1 > t0:
+            slice_forces = (-imp / (t1 - t0)).tolist()
+            write_json_atomic(out_dir / "slice_forces.json", {
+                "format_version": 1, "slice_s_m": slices, "slice_forces_on_gas_N": slice_forces,
+                "t_start_s": float(t0), "t_end_s": float(t1),
+                "note": "mean drag force of the particles on the gas per coupling slice; "
+                        "input of cfd_dem_cases.gas.resolve_with_sources"})
     gas_mass_kgps = rho_g * u_gas * math.pi * R * R
     ps = float(status.get("particle_steps", 0.0))
     summary = {
@@ -639,6 +673,7 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
         "particle_steps": ps, "wall_time_s": res["wall_time_s"],
         "particle_steps_per_s": ps / res["wall_time_s"] if res["wall_time_s"] > 0 else None,
         "coupling": "one-way (frozen gas field, fix gas/drag)",
+        "slice_forces_on_gas_N": slice_forces,
         "drag": "Haider-Levenspiel", "turbulent_dispersion": s.dispersion,
         "pressure_gradient_force": s.pressure_gradient,
         "solids_loading_ratio": feed_kgps / gas_mass_kgps,

@@ -23,7 +23,8 @@ def test_gas_field_version_and_binary_layout(tmp_path):
     dem.write_gas_binary(gas, tmp_path / "g.bin", with_gradient=False)
     raw = np.fromfile(tmp_path / "g.bin", dtype="<f8")
     n = int(np.frombuffer(raw[:1].tobytes(), "<i8")[0])
-    assert n == 27 and len(raw) == 1 + 11 * n
+    assert n == 27 and len(raw) == 1 + 12 * n
+    np.testing.assert_allclose(raw[1 + 11 * n:], -1.0)   # no coupling slices
     np.testing.assert_allclose(raw[1:1 + 3 * n].reshape(n, 3), gas["cell_centres_m"])
     np.testing.assert_allclose(raw[1 + 3 * n:1 + 6 * n].reshape(n, 3)[:, 0], 5.0)
     np.testing.assert_allclose(raw[1 + 6 * n:1 + 7 * n], 0.1)

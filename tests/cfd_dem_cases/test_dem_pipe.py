@@ -93,6 +93,9 @@ def test_mass_balance_short_pipe(tmp_path):
     in particles and in mass; the inserted mass follows the feed rate."""
     case = make_case(tmp_path, bend=False, feed=0.2, duration=0.08)
     gas, stls = inputs(case, tmp_path)
+    # coupling slices as the gas stage writes them next to gas_field.npz
+    (tmp_path / "openfoam").mkdir()
+    (tmp_path / "openfoam" / "slices.json").write_text(json.dumps({"slice_s_m": [[0, 0.1], [0.1, 0.2], [0.2, 0.3]]}))
     s = dem.run_particles(case, gas, stls, tmp_path / "out", progress=False)
     assert s["complete"]
     assert s["particles_left"] > 10
@@ -111,6 +114,17 @@ def test_mass_balance_short_pipe(tmp_path):
     assert s["particles_in_domain"] <= n_atoms <= s["particles_in_domain"] + 5
     meta = json.loads((tmp_path / "out" / "dem_meta.json").read_text())
     assert meta["summary"]["drag_every_steps"] >= 1
+    # two-way coupling input: particles fed at half the gas speed are accelerated, so they
+    # pull the gas back (F_x < 0); their relaxation time (~0.5 s) is far above the transit
+    # time, so the slip and the force per slice hardly change along 0.3 m
+    F = np.array(s["slice_forces_on_gas_N"])
+    sf = json.loads((tmp_path / "out" / "slice_forces.json").read_text())
+    assert F.shape == (3, 3) and sf["slice_forces_on_gas_N"] == F.tolist()
+    assert (F[:, 0] < 0).all()
+    np.testing.assert_allclose(F[:, 0], F[:, 0].mean(), rtol=0.25)
+    assert np.abs(F[:, 1:]).max() < 0.2 * np.abs(F[:, 0]).min()
+    # order of magnitude: the feed's momentum gain rate, m_dot (v_out - v_in) < m_dot u_gas
+    assert 0.1 * 0.2 * 1.0 < -F[:, 0].sum() < 0.2 * 20.0
 
 
 @pytest.fixture(scope="module")

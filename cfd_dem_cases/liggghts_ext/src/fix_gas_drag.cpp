@@ -3,10 +3,11 @@
 Syntax:
   fix ID group gas/drag field FILE rho RHO mu MU sphericity PHI every N
       [dispersion yes|no] [pressure_gradient yes|no] [seed S] [eddy_factor C] [binsize H]
+      [slices NS start T0 out FILE2]
 
   FILE  binary gas field written by cfd_dem_cases/dem.py from gas_field.npz: int64 ncell,
         then float64 blocks cell centres (ncell x 3), U (ncell x 3), k (ncell), epsilon
-        (ncell), grad p (ncell x 3)
+        (ncell), grad p (ncell x 3), coupling slice index (ncell, -1: none)
   N     the force is evaluated every N steps and held constant in between (N dt must be
         small against the particle relaxation time; dem.py chooses and records it)
 
@@ -22,6 +23,9 @@ Turbulent dispersion (discrete random walk): u' is Gaussian with standard deviat
 sqrt(2k/3) per component, held for an eddy lifetime C k / epsilon (C = eddy_factor, 0.3).
 Pressure gradient force (optional): F = -V_p grad p.
 Global vector: 1 = force updates, 2 = lookups outside the binned field.
+Two-way coupling output (slices NS): from time T0 on, the drag impulse on the particles is
+summed per coupling slice of the particle's cell (all ranks) and written at the end of the
+run to FILE2 (NS lines "fx fy fz" in N s, and a last line "T0 t_end").
 */
 #include "fix_gas_drag.h"
 
@@ -31,6 +35,7 @@ Global vector: 1 = force updates, 2 = lookups outside the binned field.
 #include <cstdlib>
 #include <stdint.h>
 #include <algorithm>
+#include <mpi.h>
 
 #include "atom.h"
 #include "comm.h"
@@ -52,6 +57,8 @@ FixGasDrag::FixGasDrag(LAMMPS *lmp, int narg, char **arg)
   eddy_factor = 0.3;
   long seed = 12345;
   bh_request = 0.0;
+  nslice = 0;
+  slice_start = 0.0;
   for (int iarg = 3; iarg < narg; iarg += 2) {
     if (iarg + 1 >= narg) error->all(FLERR, "fix gas/drag: keyword without value");
     const char *kw = arg[iarg], *v = arg[iarg+1];
@@ -65,11 +72,16 @@ FixGasDrag::FixGasDrag(LAMMPS *lmp, int narg, char **arg)
     else if (strcmp(kw, "seed") == 0) seed = atol(v);
     else if (strcmp(kw, "eddy_factor") == 0) eddy_factor = atof(v);
     else if (strcmp(kw, "binsize") == 0) bh_request = atof(v);
+    else if (strcmp(kw, "slices") == 0) nslice = atoi(v);
+    else if (strcmp(kw, "start") == 0) slice_start = atof(v);
+    else if (strcmp(kw, "out") == 0) slice_file = v;
     else error->all(FLERR, "fix gas/drag: unknown keyword");
   }
   if (!file || rho_g <= 0.0 || mu_g <= 0.0 || phi <= 0.0 || phi > 1.0 || every < 1)
     error->all(FLERR, "fix gas/drag: needs field, rho > 0, mu > 0, 0 < sphericity <= 1, every >= 1");
   if (!atom->radius_flag || !atom->rmass_flag) error->all(FLERR, "fix gas/drag needs atom_style sphere/granular");
+  if (nslice < 0 || (nslice > 0 && slice_file.empty())) error->all(FLERR, "fix gas/drag: slices needs out FILE");
+  impulse.assign(3*(size_t)std::max(nslice, 0), 0.0);
   hl_A = std::exp(2.3288 - 6.4581*phi + 2.4486*phi*phi);
   hl_B = 0.0964 + 0.5565*phi;
   hl_C = std::exp(4.905 - 13.8944*phi + 18.4222*phi*phi - 10.2599*phi*phi*phi);
@@ -93,7 +105,7 @@ FixGasDrag::~FixGasDrag()
   memory->destroy(state);
 }
 
-int FixGasDrag::setmask() { return POST_FORCE; }
+int FixGasDrag::setmask() { return POST_FORCE | POST_RUN; }
 
 void FixGasDrag::load_field(const char *file)
 {
@@ -102,12 +114,13 @@ void FixGasDrag::load_field(const char *file)
   int64_t n = 0;
   if (fread(&n, sizeof(n), 1, f) != 1 || n <= 0) error->one(FLERR, "fix gas/drag: bad gas field header");
   ncell = (int) n;
-  xc.resize(3*n); U.resize(3*n); k.resize(n); eps.resize(n); gradp.resize(3*n);
+  xc.resize(3*n); U.resize(3*n); k.resize(n); eps.resize(n); gradp.resize(3*n); slice.resize(n);
   bool ok = fread(&xc[0], sizeof(double), 3*n, f) == (size_t) 3*n
          && fread(&U[0], sizeof(double), 3*n, f) == (size_t) 3*n
          && fread(&k[0], sizeof(double), n, f) == (size_t) n
          && fread(&eps[0], sizeof(double), n, f) == (size_t) n
-         && fread(&gradp[0], sizeof(double), 3*n, f) == (size_t) 3*n;
+         && fread(&gradp[0], sizeof(double), 3*n, f) == (size_t) 3*n
+         && fread(&slice[0], sizeof(double), n, f) == (size_t) n;
   fclose(f);
   if (!ok) error->one(FLERR, "fix gas/drag: truncated gas field file");
 
@@ -193,7 +206,12 @@ void FixGasDrag::update_forces(bool all)
       s[C_TEDDY] = 0.0;
     }
     const int c = nearest_cell(x[i]);
-    if (c < 0) { s[C_F] = s[C_F+1] = s[C_F+2] = 0.0; continue; }
+    if (c < 0) {
+      for (int d = 0; d < 3; d++) s[C_F+d] = s[C_FP+d] = 0.0;
+      s[C_SLICE] = -1.0;
+      continue;
+    }
+    s[C_SLICE] = slice[c];
     if (dispersion) {
       s[C_TEDDY] -= dt_hold;
       if (s[C_TEDDY] <= 0.0) {
@@ -214,10 +232,8 @@ void FixGasDrag::update_forces(bool all)
       fac = 0.5*rho_g*cd*(M_PI*0.25*dp*dp)*urm;
     }
     for (int d = 0; d < 3; d++) s[C_F+d] = fac*ur[d];
-    if (pgrad) {
-      const double vp = M_PI*dp*dp*dp/6.0;
-      for (int d = 0; d < 3; d++) s[C_F+d] -= vp*gradp[3*c+d];
-    }
+    const double vp = M_PI*dp*dp*dp/6.0;
+    for (int d = 0; d < 3; d++) s[C_FP+d] = pgrad ? -vp*gradp[3*c+d] : 0.0;
   }
   if (all) n_updates += 1.0;
 }
@@ -230,7 +246,31 @@ void FixGasDrag::post_force(int vflag)
   double **f = atom->f;
   const int nlocal = atom->nlocal;
   for (int i = 0; i < nlocal; i++)
-    for (int d = 0; d < 3; d++) f[i][d] += state[i][C_F+d];
+    for (int d = 0; d < 3; d++) f[i][d] += state[i][C_F+d] + state[i][C_FP+d];
+  if (nslice > 0 && vflag != -1 && update->ntimestep*update->dt >= slice_start) {
+    const double dt = update->dt;
+    for (int i = 0; i < nlocal; i++) {
+      const int sl = (int) state[i][C_SLICE];
+      if (sl < 0 || sl >= nslice) continue;
+      for (int d = 0; d < 3; d++) impulse[3*sl+d] += state[i][C_F+d]*dt;
+    }
+  }
+}
+
+void FixGasDrag::post_run()
+{
+  if (nslice <= 0) return;
+  std::vector<double> glob(impulse.size(), 0.0);
+  MPI_Reduce(&impulse[0], &glob[0], (int) impulse.size(), MPI_DOUBLE, MPI_SUM, 0, world);
+  if (comm->me != 0) return;
+  std::string tmp = slice_file + ".tmp";
+  FILE *fo = fopen(tmp.c_str(), "w");
+  if (!fo) return;
+  for (int sl = 0; sl < nslice; sl++)
+    fprintf(fo, "%.17g %.17g %.17g\n", glob[3*sl], glob[3*sl+1], glob[3*sl+2]);
+  fprintf(fo, "%.17g %.17g\n", slice_start, update->ntimestep*update->dt);
+  fclose(fo);
+  rename(tmp.c_str(), slice_file.c_str());
 }
 
 double FixGasDrag::compute_vector(int n) { return n == 0 ? n_updates : n_far; }

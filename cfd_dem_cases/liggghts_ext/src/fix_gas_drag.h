@@ -6,6 +6,7 @@ FixStyle(gas/drag,FixGasDrag)
 #define LMP_FIX_GAS_DRAG_H
 
 #include <random>
+#include <string>
 #include <vector>
 #include "fix.h"
 
@@ -19,6 +20,7 @@ class FixGasDrag : public Fix {
   void setup(int);
   void post_force(int);
   double compute_vector(int);
+  void post_run();
 
   void grow_arrays(int);
   void copy_arrays(int, int, int);
@@ -27,12 +29,18 @@ class FixGasDrag : public Fix {
   double memory_usage();
 
  private:
-  enum { C_TAG = 0, C_F, C_UP = 4, C_TEDDY = 7, NCOL = 8 };
-  double **state;  // tag, held gas force (3), velocity fluctuation (3), eddy time left
+  enum { C_TAG = 0, C_F, C_UP = 4, C_TEDDY = 7, C_FP = 8, C_SLICE = 11, NCOL = 12 };
+  // tag, held drag (3), velocity fluctuation (3), eddy time left, held pressure force (3), slice
+  double **state;
 
   // gas field (cell centres and values) with a uniform bin index of the centres
   int ncell;
-  std::vector<double> xc, U, k, eps, gradp;
+  std::vector<double> xc, U, k, eps, gradp, slice;
+  // two-way coupling output: drag impulse per coupling slice from time slice_start on
+  int nslice;
+  double slice_start;
+  std::string slice_file;
+  std::vector<double> impulse;
   double blo[3], bh, bh_request;
   int nb[3];
   std::vector<int> bstart, bitems;
