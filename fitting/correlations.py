@@ -4,8 +4,8 @@
 
 fitted by weighted least squares in log space (weights = sample counts of the groups).
 An exponent whose variable takes a single value in the data (one gas velocity, one size
-class, one deflection) - or that is collinear with the others - is not identifiable: it is
-fixed to 0 and listed under ``fixed``. Bootstrap intervals come from refitting the law to the
+class, one deflection), varies by less than 5 %, is collinear with the others or comes out
+beyond +-10 is not identifiable: it is fixed to 0 and listed under ``fixed`` with the reason. Bootstrap intervals come from refitting the law to the
 bootstrap replicates of the group parameters (one replicate of every group per resample);
 when the groups scatter about the law more than their sampling noise explains (Birge ratio
 chi2/dof > 1, ``chi2_dof``), the intervals are widened by sqrt(chi2/dof) (``ci_inflation``).
@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 TERMS = ("exp_u", "exp_d", "exp_theta")
+MIN_SPREAD = 1.05          # a variable must vary by at least 5 % (max/min) to identify its exponent
+MAX_ABS_EXPONENT = 10.0    # larger fitted exponents are artefacts of near-degenerate data
 
 
 def fit_power_law(u_mps: np.ndarray, d_m: np.ndarray, deflection_deg: np.ndarray | None,
@@ -37,20 +39,38 @@ def fit_power_law(u_mps: np.ndarray, d_m: np.ndarray, deflection_deg: np.ndarray
     free, fixed = [], {}
     if deflection_deg is None:
         fixed["exp_theta"] = "straight (no deflection)"
+    sw_ = np.sqrt(w / w.sum())
     for term in TERMS:
         if term in fixed:
             continue
         c = cols[term]
-        if np.unique(np.round(c, 9)).size < 2:
-            fixed[term] = "not identifiable: one value in the data"
+        if np.ptp(c) < np.log(MIN_SPREAD):
+            fixed[term] = (f"not identifiable: varies by less than {100 * (MIN_SPREAD - 1):.0f} % in the data"
+                           if np.ptp(c) > 0 else "not identifiable: one value in the data")
             continue
-        trial = np.column_stack(X + [c])
-        if trial.shape[1] > len(y) or np.linalg.matrix_rank(trial * np.sqrt(w)[:, None]) < trial.shape[1]:
-            fixed[term] = "not identifiable: collinear with another variable or too few points"
+        if len(X) + 1 > len(y):
+            fixed[term] = "not identifiable: too few points"
+            continue
+        # collinear: the column is (nearly) explained by the terms already in the law
+        A0 = np.column_stack(X) * sw_[:, None]
+        cw = c * sw_
+        res = cw - A0 @ np.linalg.lstsq(A0, cw, rcond=None)[0]
+        if np.linalg.norm(res) < 0.05 * np.linalg.norm(cw - sw_ * (sw_ @ cw) / (sw_ @ sw_)):
+            fixed[term] = "not identifiable: collinear with another variable"
             continue
         X.append(c)
         free.append(term)
-    X = np.column_stack(X)
+    while True:
+        Xm = np.column_stack(X)
+        beta = np.linalg.lstsq(Xm * sw_[:, None], np.log(y) * sw_, rcond=None)[0]
+        wild = [(abs(b), t) for t, b in zip(free, beta[1:]) if abs(b) > MAX_ABS_EXPONENT]
+        if not wild:
+            break
+        _, t = max(wild)
+        i = free.index(t)
+        fixed[t] = f"not identifiable: fitted exponent {beta[i + 1]:.3g} beyond +-{MAX_ABS_EXPONENT:g}"
+        del free[i], X[i + 1]
+    X = Xm
     sw = np.sqrt(w / w.sum())
     A = X * sw[:, None]
     ly = np.log(y)

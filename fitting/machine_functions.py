@@ -556,22 +556,44 @@ def _clean(obj):
     return obj
 
 
+def _unique_names(logs: list[CaseLog]) -> None:
+    """Cases with the same name get the shortest distinguishing folder suffix: ``rig[s1/run]``."""
+    by_name: dict[str, list[CaseLog]] = {}
+    for log in logs:
+        by_name.setdefault(log.name, []).append(log)
+    for name, same in by_name.items():
+        if len(same) < 2:
+            continue
+        parents = [log.path.resolve().parent.parts for log in same]
+        for depth in range(1, max(len(p) for p in parents) + 1):
+            tags = ["/".join(p[-depth:]) for p in parents]
+            if len(set(tags)) == len(tags):
+                break
+        else:
+            tags = [str(i) for i in range(len(same))]
+        for log, tag in zip(same, tags):
+            log.name = f"{name}[{tag}]"
+
+
 def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None = None,
              warn=lambda msg: print(msg, file=sys.stderr)) -> dict:
     """Fit machine functions from collision logs; returns the JSON document (formats.md section 3)."""
     opts = options or FitOptions()
     if not paths:
         raise InputError("<command line>", "LOG", None, "at least one collisions.parquet is required")
+    seen: set[Path] = set()
+    for p in paths:
+        rp = Path(p).resolve()
+        if rp in seen:
+            raise InputError(str(p), "LOG", str(p), "given twice: every log may be fitted only once")
+        seen.add(rp)
     logs = [read_log(p, None if classes_m is None else np.asarray(classes_m, float)) for p in paths]
     edges = logs[0].edges_m
     for log in logs[1:]:
         if log.edges_m.shape != edges.shape or not np.allclose(log.edges_m, edges, rtol=1e-9, atol=0):
             raise InputError(str(log.path), "metadata.case.layout.solids.psd.edges_m", log.edges_m.tolist(),
                              f"size classes differ from {logs[0].path} ({edges.tolist()}); pass --classes")
-    names = [log.name for log in logs]
-    for i, log in enumerate(logs):
-        if names.count(log.name) > 1:
-            log.name = f"{log.name}#{i}"
+    _unique_names(logs)
     phi_ref = float(np.mean([log.solids_fraction for log in logs]))
 
     groups, skipped, ratios = [], [], []

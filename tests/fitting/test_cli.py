@@ -181,3 +181,15 @@ def test_synth_then_fit(tmp_path, capsys):
     doc = json.loads((tmp_path / "mf.json").read_text())
     assert doc["provenance"]["synthetic"] is True and doc["groups"]
     assert main(["synth", str(tmp_path / "bad"), "--deflection-deg", "200"]) == 2
+
+
+def test_same_log_twice_refused_and_same_names_disambiguated(small_log, tmp_path, capsys):
+    assert "given twice" in _run_bad(capsys, tmp_path, [small_log, small_log])
+    other = tmp_path / "copy" / "c"
+    other.mkdir(parents=True)
+    for f in ("collisions.parquet", "residence.parquet"):
+        (other / f).write_bytes((small_log.parent / f).read_bytes())
+    out = tmp_path / "mf.json"
+    assert main(["fit", str(small_log), str(other / "collisions.parquet"), "--out", str(out), "--bootstrap", "20"]) == 0
+    cases = json.loads(out.read_text())["provenance"]["cases"]
+    assert len(set(cases)) == 2 and all(c.startswith("small[") for c in cases)

@@ -41,3 +41,19 @@ def test_lack_of_fit_widens_intervals():
     w = lambda e: e["ci95"]["exp_u"][1] - e["ci95"]["exp_u"][0]  # noqa: E731
     assert wide["ci_inflation"] > 5 and w(wide) > 5 * w(tight)
     assert wide["ci95"]["exp_u"][0] < 1.0 < wide["ci95"]["exp_u"][1]
+
+
+def test_tiny_spread_and_wild_exponents_are_fixed():
+    # one size class whose mean diameter wobbles by 0.5 % between cases: no d exponent
+    u = np.array([20.0, 25.0, 30.0])
+    d = np.array([0.00999, 0.01004, 0.01001])
+    y = np.array([1.0, 1.3, 1.1])
+    e = fit_power_law(u, d, None, y, np.ones(3))
+    assert e["exp_d"] == 0.0 and "less than 5 %" in e["fixed"]["exp_d"]
+    # two variables with 6 % spread fitted to noise can give absurd exponents: dropped
+    u2 = np.array([20.0, 21.2, 20.0, 21.2])
+    d2 = np.array([1e-3, 1e-3, 1.06e-3, 1.06e-3])
+    y2 = np.array([1.0, 3.0, 1.0, 3.0])          # exp_u = ln 3 / ln 1.06 = 19: an artefact
+    e2 = fit_power_law(u2, d2, None, y2, np.ones(4))
+    assert all(abs(e2[t]) <= 10 for t in ("exp_u", "exp_d"))
+    assert "beyond" in e2["fixed"]["exp_u"] and e2["exp_u"] == 0.0
