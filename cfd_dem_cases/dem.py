@@ -69,13 +69,14 @@ class DemSettings:
     residence_every: int = 10           # steps between centreline locations of the particles
     skin_fraction: float = 0.5          # neighbour skin / largest particle diameter
     sub_diameters: int = 3              # diameters per PSD class (equal mass shares)
+    coupling_passes: int = 2            # DEM runs with case.dem.two_way_coupling (gas re-solved between)
 
     @classmethod
     def from_case(cls, case) -> "DemSettings":
         """Settings from a :class:`cfd_dem_cases.case.Case` (``dem`` table, ``dem.extra`` keys
         ``softening``, ``drag_every``, ``feed_velocity_fraction``, ``dispersion``,
         ``pressure_gradient``, ``dump_interval_s``, ``residence_every``, ``skin_fraction``,
-        ``sub_diameters``, ``n_procs``)."""
+        ``sub_diameters``, ``n_procs``, ``coupling_passes``)."""
         d = case.dem
         extra = dict(getattr(d, "extra", {}) or {})
         src = str(getattr(case, "path", "<case>"))
@@ -83,7 +84,7 @@ class DemSettings:
         for key, typ in (("softening", float), ("drag_every", int), ("feed_velocity_fraction", float),
                          ("dispersion", bool), ("pressure_gradient", bool), ("dump_interval_s", float),
                          ("residence_every", int), ("skin_fraction", float), ("sub_diameters", int),
-                         ("n_procs", int)):
+                         ("n_procs", int), ("coupling_passes", int)):
             if key in extra:
                 v = extra.pop(key)
                 if typ is bool and not isinstance(v, bool) or typ is not bool and (
@@ -118,6 +119,8 @@ class DemSettings:
             bad("n_procs", "must be >= 1")
         if self.sub_diameters < 1:
             bad("sub_diameters", "must be >= 1")
+        if self.coupling_passes < 1:
+            bad("coupling_passes", "must be >= 1")
 
 
 # --------------------------------------------------------------------------- executable
@@ -484,6 +487,48 @@ def _material_of(case):
 
 def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Path, *,
                   progress: bool = True, settings: DemSettings | None = None) -> dict:
+    """Particle stage; with ``case.dem.two_way_coupling`` a frozen-field (Picard) iteration:
+    DEM run -> mean drag per coupling slice -> gas re-solved with these momentum sources
+    (:func:`cfd_dem_cases.gas.resolve_with_sources`) -> DEM run again on the new field,
+    ``DemSettings.coupling_passes`` DEM runs in all; the summary of the last run is returned
+    with the pressure drop of every pass. See :func:`_run_particles_once` for the outputs."""
+    s = settings or DemSettings.from_case(case)
+    two_way = bool(getattr(getattr(case, "dem", None), "two_way_coupling", False))
+    if two_way and s.coupling_passes > 1 and not (Path(gas_field_npz).parent / "openfoam" / "slices.json").is_file():
+        raise InputError(str(getattr(case, "path", "<case>")), "dem.two_way_coupling", True,
+                         f"needs the gas stage's OpenFOAM case with coupling slices (openfoam/slices.json) "
+                         f"next to {gas_field_npz}")
+    summary = _run_particles_once(case, gas_field_npz, wall_stls, out_dir, progress=progress, settings=s)
+    if not two_way:
+        return summary
+    from .gas import resolve_with_sources
+
+    gas_field_npz = Path(gas_field_npz)
+    foam_dir = gas_field_npz.parent / "openfoam"
+    history = []
+    for k in range(1, s.coupling_passes):
+        forces = summary.get("slice_forces_on_gas_N")
+        if forces is None or not foam_dir.is_dir():
+            raise InputError(str(getattr(case, "path", "<case>")), "dem.two_way_coupling", True,
+                             f"needs the gas stage's OpenFOAM case with coupling slices next to {gas_field_npz}")
+        new_npz = gas_field_npz.parent / f"gas_field_coupled_{k}.npz"
+        res = resolve_with_sources(foam_dir, np.asarray(forces), case=case, progress=progress, npz_path=new_npz)
+        history.append({"pass": k, "pressure_drop_Pa": res.pressure_drop_Pa, "converged": res.converged,
+                        "gas_field": new_npz.name, "slice_forces_on_gas_N": forces})
+        summary = _run_particles_once(case, new_npz, wall_stls, out_dir, progress=progress, settings=s)
+    summary["coupling"] = f"two-way, {s.coupling_passes} frozen-field passes (gas re-solved with slice sources)"
+    summary["coupling_history"] = history
+    from predictor.provenance import write_json_atomic
+
+    meta_file = Path(out_dir) / "dem_meta.json"
+    meta = json.loads(meta_file.read_text())
+    meta["summary"] = summary
+    write_json_atomic(meta_file, meta)
+    return summary
+
+
+def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Path, *,
+                        progress: bool = True, settings: DemSettings | None = None) -> dict:
     """Run the particle stage of ``case`` through the frozen gas field and write, in
     ``out_dir``: ``collisions.parquet``, ``residence.parquet``, ``dem_meta.json``,
     ``particles/`` (VTK dumps), ``impacts_unrolled.png`` and the LIGGGHTS deck and log.
