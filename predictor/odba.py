@@ -454,17 +454,16 @@ _MODEL_CODE = {"none": 0, "kalman_hertz": 1, "kalman_power_law": 2, "vogel_peuke
 
 
 @_njit
-def _k_lerp(flat, fo, x0, dx, npts, x):
-    y = (x - x0) / dx
-    i = int(math.floor(y)) if y == y else 0
-    if i < 0:
-        i = 0
-    elif i > npts - 2:
+def _k_lerp(flat, fo, x0, inv_dx, npts, x):
+    """Linear interpolation on a uniform grid (spacing 1/inv_dx from x0), clamped at both ends."""
+    y = (x - x0) * inv_dx
+    if not y > 0.0:  # also NaN
+        y = 0.0
+    i = int(y)
+    if i > npts - 2:
         i = npts - 2
     f = y - i
-    if f < 0.0:
-        f = 0.0
-    elif f > 1.0:
+    if f > 1.0:
         f = 1.0
     return flat[fo + i] * (1.0 - f) + flat[fo + i + 1] * f
 
@@ -570,6 +569,7 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
     e0, e1, e2, e3 = leu[0, 0], leu[0, 1], leu[0, 2], leu[0, 3]
     e4, e5, e6, e7 = leu[1, 0], leu[1, 1], leu[1, 2], leu[1, 3]
     const_u = ub == ub
+    ids = 1.0 / ds_k
     a_imp_w = 0.0
     a_imp_p = 0.0
     a_v_w = 0.0
@@ -596,17 +596,17 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
         c0, c1, c2, c3 = cache_arr[i, 0], cache_arr[i, 1], cache_arr[i, 2], cache_arr[i, 3]
         c4, c5, c6, c7 = cache_arr[i, 4], cache_arr[i, 5], cache_arr[i, 6], cache_arr[i, 7]
         t0r = T0_k[row]
-        dtr = DT_k[row]
+        idt = 1.0 / DT_k[row] if DT_k[row] > 0.0 else 0.0
         fo = row * total + off_k
         K1, F50 = _k_consts(code, cpar, d)
         if do_init:  # chunk start: residence times and fresh exponential clocks
-            tc = _k_lerp(Fflat, fo, s0_k, ds_k, npts_k, s)
-            tb = _k_lerp(Fflat, fo, s0_k, ds_k, npts_k, b)
-            ug = ub if const_u else _k_lerp(Uflat, off_k, s0_k, ds_k, npts_k, s)
+            tc = _k_lerp(Fflat, fo, s0_k, ids, npts_k, s)
+            tb = _k_lerp(Fflat, fo, s0_k, ids, npts_k, b)
+            ug = ub if const_u else _k_lerp(Uflat, off_k, s0_k, ids, npts_k, s)
             if init_w:
                 tw = tc + _k_sample_w(rng, wfw, _k_param(c2, e2, ug), _k_param(c3, e3, ug))
             if init_p:
-                g = _k_lerp(Aflat, off_k, s0_k, ds_k, npts_k, s) / alpha_ref
+                g = _k_lerp(Aflat, off_k, s0_k, ids, npts_k, s) / alpha_ref
                 wt = _k_sample_w(rng, wfp, _k_param(c6, e6, ug), _k_param(c7, e7, ug))
                 tp = tc + wt / g if g > 0.0 else inf
         while True:
@@ -618,7 +618,7 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
                     uu = 1.0 - rng.random()
                     sw = s + (s1 - s) * (1.0 - uu ** (1.0 / wl))
                     if sw < b:
-                        twe = max(_k_lerp(Fflat, fo, s0_k, ds_k, npts_k, sw), tc)
+                        twe = max(_k_lerp(Fflat, fo, s0_k, ids, npts_k, sw), tc)
             te = min(twe, tp)
             if te >= tb:
                 s = b
@@ -628,11 +628,11 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
             if cpp and wall:
                 se = sw
             else:
-                se = _k_lerp(Sflat, fo, t0r, dtr, npts_k, te)
+                se = _k_lerp(Sflat, fo, t0r, idt, npts_k, te)
             se = min(max(se, s), b)
             s = se
             tc = te
-            ug = ub if const_u else _k_lerp(Uflat, off_k, s0_k, ds_k, npts_k, se)
+            ug = ub if const_u else _k_lerp(Uflat, off_k, s0_k, ids, npts_k, se)
             a_ev += 1.0
             pd = np.nan
             if wall:
@@ -656,7 +656,7 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
                 a_imp_p += cnt
                 a_v_p += cnt * v
                 cpn += 1.0
-                g = _k_lerp(Aflat, off_k, s0_k, ds_k, npts_k, se) / alpha_ref
+                g = _k_lerp(Aflat, off_k, s0_k, ids, npts_k, se) / alpha_ref
                 wt = _k_sample_w(rng, wfp, _k_param(c6, e6, ug), _k_param(c7, e7, ug))
                 tp = te + wt / g if g > 0.0 else inf
                 lp = te
@@ -853,6 +853,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     j_station = 1
     total_events = 0
     total_rounds = 0
+    kernel_s = 0.0
     chunks_iter = range(nseg)
     if progress:
         from tqdm import tqdm
@@ -1003,6 +1004,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                     ob = np.zeros(a.size, dtype=bool)
                     oP = np.zeros(a.size)
                     kacc = np.zeros(5)
+                    t_k = time.perf_counter()
                     _k_chunk(a, rng, pop.s, pop.tc, pop.tb, pop.tw, pop.tp, pop.lw, pop.lp, pop.wl, pop.st,
                              pop.cw, pop.cp, pop.d, pop.cnt, pop.row, pop.cache, table.Fflat, table.Sflat,
                              table.total, int(table.off[k]), s0, float(table.ds[k]), int(table.npts[k]), k_T0, k_DT,
@@ -1010,6 +1012,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                              table.U, table.A, alpha_ref, pool_d, pool_c, pool_guide, k_code, k_cpar,
                              bool(breakage), ob, oP, kacc, do_init, exp_w, exp_p)
                     do_init = False  # fragments come with their clocks
+                    kernel_s += time.perf_counter() - t_k
                     acc["imp"] += kacc[0:2]
                     acc["vsum"] += kacc[2:4]
                     acc["ev"] += int(kacc[4])
@@ -1128,7 +1131,8 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         perf={"runtime_s": runtime, "collision_events": int(total_events),
               "events_per_s": total_events / runtime if runtime > 0 else float("nan"),
               "entities_final": int(al.sum()) + fines_acc["ent"], "entities_tracked_final": int(al.sum()),
-              "rounds": int(total_rounds)},
+              "rounds": int(total_rounds), "engine": "numba" if use_kernel else "numpy",
+              "kernel_s": kernel_s},
     )
 
 
