@@ -58,7 +58,7 @@ calibrate: setup
 RIG ?= gangue_elbow
 CORES ?= 2
 machine-functions: setup
-	$(VENV)/bin/snakemake -s workflows/Snakefile --cores $(CORES) --config rig=$(RIG)
+	$(VENV)/bin/snakemake -s workflows/Snakefile --cores $(CORES) --keep-going --config rig=$(RIG)
 
 clean:
 	rm -rf out $(EXT_BUILD) .pytest_cache

@@ -33,6 +33,6 @@ dem:
   log_start_s: 0.3
   seed: 1
 gas:
-  # coarse unresolved meshes: the U residual stalls near 1e-2; stop on a stationary pressure drop
-  residual_p: 1.0e-3
+  # coarse unresolved meshes: the U residual stalls near 1e-2 (oscillating cross-flow); stop on a stationary pressure drop (p, U residuals < 0.1)
+  residual_p: 1.0e-2
   max_iterations: 2000
