@@ -652,7 +652,8 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
                 + (f" slices {len(slices)} start {s.log_start_s:.9g} out slice_impulse.txt" if slices else ""))
     deck.append("fix integr all nve/sphere")
     deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {R:.9g} "
-                f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every}")
+                f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every} "
+                f"gravity 0 0 {-G_MPS2}")
     deck.append("thermo_style custom step time atoms ke cpu\nthermo_modify lost ignore norm no")
     deck.append(f"thermo {max(1, n_steps // 50)}")
     deck.append(f"dump dmp all custom/vtk {dump_every} ../particles/particles_*.vtk id type x y z vx vy vz radius")
@@ -684,7 +685,7 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
                          "coupling": "one-way, frozen gas field", "drag": "Haider-Levenspiel",
                          "turbulent_dispersion": s.dispersion, "pressure_gradient_force": s.pressure_gradient,
                          "feed_kgps": feed_kgps, "feed_fraction": s.feed_fraction,
-                         "onset_velocity_error_bound": "|a| dt / 2"}})
+                         "onset_velocity_error_bound": "|a_drag| dt / 2 (gravity corrected to the touching instant)"}})
     summary_log = collision_log.convert(work / "raw" / "attr", cl, out_dir, meta, s.log_start_s)
 
     # two-way coupling input for the gas stage: mean force of the particles on the gas per
@@ -875,7 +876,8 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
                     f"dispersion {'yes' if dispersion else 'no'}")
     deck.append("fix integr all nve/sphere")
     deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {L:.9g} "
-                f"rmax {rmax:.9g} start {log_start_s:.9g} residence_every 10")
+                f"rmax {rmax:.9g} start {log_start_s:.9g} residence_every 10"
+                + (f" gravity 0 0 {-G_MPS2}" if gravity else ""))
     deck.append("thermo_style custom step time atoms ke\nthermo_modify lost ignore norm no")
     deck.append(f"thermo {max(1, steps // 10)}")
     deck.append(f"dump fin all custom {steps} final.*.txt id x y z vx vy vz")

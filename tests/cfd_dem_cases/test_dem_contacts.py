@@ -28,15 +28,18 @@ def dropped(tmp_path_factory):
 
 
 def test_free_fall_impact_speed_matches_sqrt_2gh(dropped):
-    """Onset velocity of the first impact: sqrt(2 g h), h = z0 - r, to better than g dt."""
+    """Onset velocity of the first impact: sqrt(2 g h), h = z0 - r, to better than g dt
+    (the velocity of the step, v(n+1/2), alone is off by up to g dt / 2 = 4.9e-6 m/s; moved
+    back to the touching instant it matches to rounding)."""
     ev = dropped["events"]
     assert dropped["returncode"] == 0 and dropped["status"]["finished"]
     assert np.all(ev[:, KIND] == 0)
     h = 0.1 - 0.005
     v_ref = math.sqrt(2 * G * h)
     assert abs(ev[0, VN] - v_ref) < G * 1e-6
+    assert abs(ev[0, VN] - v_ref) < 1e-9
     assert ev[0, VT] == pytest.approx(0.0, abs=1e-12)
-    assert ev[0, T] == pytest.approx(math.sqrt(2 * h / G), abs=2e-6)
+    assert ev[0, T] == pytest.approx(math.sqrt(2 * h / G), abs=1e-9)
     assert ev[0, VZ] == pytest.approx(-ev[0, VN], rel=1e-12)
 
 
@@ -73,7 +76,7 @@ def test_head_on_pair_logs_set_relative_velocity(tmp_path):
     assert sorted([ev[0, 4], ev[0, 5]]) == [0.008, 0.01]
     # contact point between the surfaces on the line of centres
     gap_time = (0.04 - 0.009) / 2.5
-    assert ev[0, T] == pytest.approx(gap_time, abs=2e-6)
+    assert ev[0, T] == pytest.approx(gap_time, abs=1e-9)
     # momentum conserved, relative velocity after the impact -e times before
     fin = r["final"]
     m1, m2 = 0.01 ** 3, 0.008 ** 3

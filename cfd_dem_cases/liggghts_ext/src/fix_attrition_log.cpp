@@ -2,7 +2,7 @@
 
 Syntax:
   fix ID group attrition/log prefix P walls WALLFILE line LINEFILE pipe_radius R rmax RMAX
-      [start T] [residence_every N] [check_every N] [escape_margin M]
+      [start T] [residence_every N] [check_every N] [escape_margin M] [gravity gx gy gz]
 
   P             output prefix; per rank: P.events.<rank>.bin (16 doubles per event),
                 P.residence.<rank>.bin (5 doubles per passage), P.status.<rank>.txt
@@ -20,7 +20,10 @@ onset while the particle still touches another mesh is flagged as a junction cro
 Particle-particle: the pair overlaps (distance < r_i + r_j) and was not in the partner list
 of i in the previous step. Both are evaluated every step in post_force, after the contact
 forces of the step, with x(n+1) and v(n+1/2) of velocity Verlet, i.e. the velocity before
-the contact force acts: impact velocities are accurate to |a| dt / 2.
+the contact force acts. The event is moved back to the touching instant t - tau, tau =
+overlap / vn (the particle moved with v(n+1/2) during the step), and the velocity is
+corrected for gravity (keyword gravity) between t - dt/2 and t - tau; other body forces
+(drag) leave an error below |a_drag| dt / 2.
 
 Event record (doubles): t, kind (0 wall, 1 particle), id_i, id_j (-1 wall), d_i, d_j
 (NaN wall), segment, x, y, z (contact point), vn (approaching >= 0), vt (tangential relative
@@ -65,6 +68,7 @@ FixAttritionLog::FixAttritionLog(LAMMPS *lmp, int narg, char **arg)
   double rmax = -1.0;
   res_every = 10;
   check_every = 1000;
+  grav[0] = grav[1] = grav[2] = 0.0;
   for (int iarg = 3; iarg < narg; iarg += 2) {
     if (iarg + 1 >= narg) error->all(FLERR, "fix attrition/log: keyword without value");
     const char *k = arg[iarg], *v = arg[iarg+1];
@@ -77,6 +81,11 @@ FixAttritionLog::FixAttritionLog(LAMMPS *lmp, int narg, char **arg)
     else if (strcmp(k, "residence_every") == 0) res_every = atoi(v);
     else if (strcmp(k, "check_every") == 0) check_every = atoi(v);
     else if (strcmp(k, "escape_margin") == 0) escape_margin = atof(v);
+    else if (strcmp(k, "gravity") == 0) {
+      if (iarg + 3 >= narg) error->all(FLERR, "fix attrition/log: gravity needs gx gy gz");
+      grav[0] = atof(arg[iarg+1]); grav[1] = atof(arg[iarg+2]); grav[2] = atof(arg[iarg+3]);
+      iarg += 2;
+    }
     else error->all(FLERR, "fix attrition/log: unknown keyword");
   }
   if (prefix.empty() || wallfile.empty() || linefile.empty() || pipe_radius <= 0.0 || rmax <= 0.0)
@@ -218,10 +227,18 @@ void FixAttritionLog::wall_contacts(double t, bool logging)
                         v[i][1] + w[2]*rc[0] - w[0]*rc[2],
                         v[i][2] + w[0]*rc[1] - w[1]*rc[0]};
         double vnn = vc[0]*n[0] + vc[1]*n[1] + vc[2]*n[2];
+        // back to the touching instant: in the step the particle moved with v(n+1/2), so the
+        // overlap built up in tau = overlap / vn; gravity acted between t - dt/2 and t - tau
+        const double dt = update->dt;
+        const double tau = (-vnn > 0.0) ? std::min(depth[best]/(-vnn), dt) : 0.5*dt;
+        const double shift = 0.5*dt - tau;
+        double vp[3] = {v[i][0] + grav[0]*shift, v[i][1] + grav[1]*shift, v[i][2] + grav[2]*shift};
+        for (int d = 0; d < 3; d++) vc[d] += grav[d]*shift;
+        vnn = vc[0]*n[0] + vc[1]*n[1] + vc[2]*n[2];
         double vt[3] = {vc[0]-vnn*n[0], vc[1]-vnn*n[1], vc[2]-vnn*n[2]};
         double vtm = std::sqrt(vt[0]*vt[0] + vt[1]*vt[1] + vt[2]*vt[2]);
-        write_event(t, 0, atom->tag[i], -1.0, 2.0*r, NaN, best, q, std::max(-vnn, 0.0), vtm,
-                    v[i], junction);
+        write_event(t - tau, 0, atom->tag[i], -1.0, 2.0*r, NaN, best, q, std::max(-vnn, 0.0), vtm,
+                    vp, junction);
         n_wall += 1.0;
         if (junction) n_junction += 1.0;
       }
@@ -297,8 +314,13 @@ void FixAttritionLog::pair_contacts(double t, bool logging)
       double vtm = std::sqrt(vt[0]*vt[0] + vt[1]*vt[1] + vt[2]*vt[2]);
       double s, rr;
       int seg = line.locate(cp, s, rr);
-      write_event(t, 1, tag[i], tag[j], 2.0*radius[i], 2.0*radius[j], seg, cp,
-                  std::max(-vnn, 0.0), vtm, v[i], 0);
+      // touching instant as for walls (gravity cancels in the relative velocity)
+      const double dt = update->dt;
+      const double tau = (-vnn > 0.0) ? std::min(ov/(-vnn), dt) : 0.5*dt;
+      const double shift = 0.5*dt - tau;
+      double vp[3] = {v[i][0] + grav[0]*shift, v[i][1] + grav[1]*shift, v[i][2] + grav[2]*shift};
+      write_event(t - tau, 1, tag[i], tag[j], 2.0*radius[i], 2.0*radius[j], seg, cp,
+                  std::max(-vnn, 0.0), vtm, vp, 0);
       n_pp += 1.0;
     }
   }

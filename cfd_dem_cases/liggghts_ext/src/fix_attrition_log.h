@@ -41,7 +41,7 @@ class FixAttritionLog : public Fix {
   attrition::TriangleGrid walls;
 
   std::string prefix;
-  double t_start, pipe_radius, escape_margin;
+  double t_start, pipe_radius, escape_margin, grav[3];
   int res_every, check_every;
   FILE *fev, *fres;
   std::vector<double> evbuf;
