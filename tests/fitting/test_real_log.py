@@ -3,12 +3,12 @@ import pytest
 
 
 @pytest.mark.slow
-def test_fit_cfd_dem_smoke_log(tmp_path):
-    try:
-        from cfd_dem_cases import collision_log, dem  # noqa: F401
-    except ImportError as exc:
-        pytest.skip(f"cfd_dem_cases.dem is not importable ({exc}): no CFD-DEM stage to produce a real log")
+def test_fit_cfd_dem_smoke_log(tmp_path, smoke_cfd_dem_run):
+    """The real log of the tiny CFD-DEM smoke case fits without error, and the fit is physical."""
+    from cfd_dem_cases import collision_log
     from fitting.logs import EVENT_COLUMNS, RESIDENCE_COLUMNS
+    from fitting.machine_functions import FitOptions, fit_logs
+    from predictor.machine_functions import parse_machine_functions
 
     # the writer's schema and units are what the reader requires
     assert set(EVENT_COLUMNS) <= set(collision_log.COLUMNS)
@@ -16,11 +16,20 @@ def test_fit_cfd_dem_smoke_log(tmp_path):
         if unit is not None:
             assert collision_log.UNITS[col] == unit, col
     assert set(RESIDENCE_COLUMNS) - {"segment_kind"} <= set(collision_log.RESIDENCE_FIELDS)
-    # TODO(lead): run the smoke case (cfd_dem_cases/cases/smoke.toml: gas stage, then
-    # dem.run_particles) into tmp_path, then
-    #   doc = fitting.fit_logs([tmp_path / "collisions.parquet"], options=FitOptions(n_boot=50))
-    # and assert: no error, every fitted group has n_samples >= 30, impact velocities below the
-    # gas velocity, bend wall median above straight wall median, velocity_ratio in (0, 1].
+
+    doc = fit_logs([smoke_cfd_dem_run / "collisions.parquet"], options=FitOptions(n_boot=30), warn=lambda m: None)
+    mf = parse_machine_functions(doc, "smoke fit")
+    assert not mf.synthetic
+    u = 20.0  # smoke layout gas velocity
+    assert all(g["n_samples"] >= 30 for g in doc["groups"])
+    d = 2.5e-3
+    assert mf.has("straight", "wall") and mf.has("bend", "wall")
+    v_s = float(mf.impact_velocity("straight", "wall", d, u).median())
+    v_b = float(mf.impact_velocity("bend", "wall", d, u, 90.0).median())
+    assert 0.0 < v_s < u and 0.0 < v_b < u
+    assert v_b > v_s, "bend wall impacts must be harder than straight-pipe wall impacts"
+    if mf.velocity_ratio_law is not None:
+        assert 0.0 < float(mf.velocity_ratio(d, u, 90.0)) <= 1.0
 
 
 def test_log_written_by_the_cfd_dem_writer_is_read(tmp_path):
