@@ -580,7 +580,9 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
     if work.exists():
         shutil.rmtree(work)
     (work / "raw").mkdir(parents=True)
-    (out_dir / "particles").mkdir(parents=True, exist_ok=True)
+    if (out_dir / "particles").exists():  # no stale dumps of an earlier run or coupling pass
+        shutil.rmtree(out_dir / "particles")
+    (out_dir / "particles").mkdir(parents=True)
     tris = [read_stl_any(Path(p)) for p in wall_stls]
     wall_names = []
     for k, p in enumerate(wall_stls):
