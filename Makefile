@@ -51,7 +51,7 @@ CAL_DIR := data/validation/gangue_elbow/calibration
 calibrate: setup
 	$(VENV)/bin/predictor calibrate gangue_elbow data/validation/gangue_elbow/schemes.csv \
 	  --material data/materials/gangue.toml --machine-functions data/machine_functions/$(RIG).json \
-	  --params strength_F50_N,strength_shape --loo --out $(CAL_DIR)
+	  --params strength_F50_N,strength_shape,strength_size_exponent --loo --out $(CAL_DIR)
 	cp $(CAL_DIR)/material_calibrated.toml data/materials/gangue.toml
 	cp $(CAL_DIR)/rig_calibrated.toml data/validation/gangue_elbow/rig.toml
 

@@ -78,6 +78,15 @@ class Solids:
 
 
 @dataclass(frozen=True)
+class Outlet:
+    """What the particles hit when they leave the line (a cyclone body, a silo wall, a target
+    plate): one wall impact at ``impact_velocity_ratio`` times their outlet velocity (0: none)."""
+
+    impact_velocity_ratio: float = 0.0
+    target: str = "none"
+
+
+@dataclass(frozen=True)
 class Straight:
     length_m: float
     inclination_deg: float | None = None  # None: follows from the previous bends
@@ -105,6 +114,7 @@ class Layout:
     material_path: Path | None = None
     machine_functions_path: Path | None = None
     source: str = "<layout>"
+    outlet: Outlet = Outlet()
 
     @property
     def length_m(self) -> float:
@@ -466,13 +476,21 @@ def parse_layout(table: dict, source: str = "<layout>", base_dir: Path | None = 
         raise InputError(source, "solids.psd.edges_m", psd.edges_m[-1],
                          f"particles must be smaller than half the pipe diameter ({D / 2:g} m)")
 
+    o = f.sub("outlet", required=False)
+    outlet = Outlet()
+    if o is not None:
+        outlet = Outlet(o.number("impact_velocity_ratio", lo=0.0, hi=1.5, default=0.0),
+                        o.string("target", default="target"))
+        o.reject_unknown()
+
     segs_raw = f.raw("segments")
     if not isinstance(segs_raw, list) or not segs_raw:
         raise f.error("segments", segs_raw, "must be a non-empty list of [[segments]] tables")
     segments = tuple(_parse_segment(Fields(s, source, f"segments[{k}]"), k, D) for k, s in enumerate(segs_raw))
     f.reject_unknown()
     layout = Layout(name, Pipe(D, rough), gas, Solids(ms, psd, fvr), segments, heading,
-                    (base / mat).resolve() if mat else None, (base / mf).resolve() if mf else None, source)
+                    (base / mat).resolve() if mat else None, (base / mf).resolve() if mf else None, source,
+                    outlet)
     layout.centreline()  # geometric checks
     return layout
 
@@ -503,4 +521,5 @@ def layout_to_dict(layout: Layout) -> dict:
                    "psd": {"edges_m": list(layout.solids.psd.edges_m),
                            "mass_fractions": list(layout.solids.psd.mass_fractions)}},
         "segments": segs,
+        "outlet": {"impact_velocity_ratio": layout.outlet.impact_velocity_ratio, "target": layout.outlet.target},
     }

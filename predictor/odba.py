@@ -1110,6 +1110,28 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 j_station += 1
             a_chunk = b
 
+    # ---- outlet target (cyclone body, silo wall): one wall impact at ratio x outlet velocity
+    ratio_out = float(getattr(getattr(layout, "outlet", None), "impact_velocity_ratio", 0.0))
+    if breakage and ratio_out > 0.0 and pop.n > 0:
+        a = np.flatnonzero(pop.alive[:pop.n])
+        d = pop.d[a]
+        v = ratio_out * flow.particle_velocity(d, np.full(d.size, L))
+        cnt = pop.cnt[a]
+        broke, st_new, P = model.impact(rng, d, pop.st[a], v, np.full(d.size, np.nan))
+        pop.st[a] = st_new
+        pop.cw[a] += 1.0
+        ib = np.flatnonzero(broke)
+        if ib.size:
+            make_fragments(a[ib], d[ib], np.full(ib.size, L), P[ib], L)
+        imp[-1, 0] += cnt.sum()
+        vsum[-1, 0] += (cnt * v).sum()
+        ev_count[-1] += a.size
+        br_count[-1] += ib.size
+        total_events += a.size
+        keep = imp[-1].copy(), vsum[-1].copy(), ev_count[-1], br_count[-1]
+        record(S - 1, nseg - 1)  # the outlet station after the target impact
+        imp[-1], vsum[-1], ev_count[-1], br_count[-1] = keep
+
     n = pop.n
     al = pop.alive[:n]
     mass_all = (pop.m[:n] * pop.cnt[:n])[al]

@@ -39,6 +39,7 @@ class ElbowRig:
     solids_mass_flow_kgps: float = 1.0
     feed_velocity_ratio: float = 0.1
     line_pressure_is_gauge_at_feed: bool = True
+    outlet_impact_velocity_ratio: float = 0.0
 
 
 def load_rig(path: str | Path) -> ElbowRig:
@@ -56,6 +57,7 @@ def load_rig(path: str | Path) -> ElbowRig:
         solids_mass_flow_kgps=f.number("solids_mass_flow_kgps", lo=0.0, hi=1e3, unit="kg/s"),
         feed_velocity_ratio=f.number("feed_velocity_ratio", lo=0.0, hi=1.0, lo_open=True, default=0.1),
         line_pressure_is_gauge_at_feed=bool(f.raw("line_pressure_is_gauge_at_feed", True)),
+        outlet_impact_velocity_ratio=f.number("outlet_impact_velocity_ratio", lo=0.0, hi=1.5, default=0.0),
     )
     f.reject_unknown()
     return rig
@@ -94,6 +96,7 @@ def gangue_elbow_layout(alpha_deg: float, d_lo_mm: float, d_hi_mm: float, va_mps
             {"kind": "bend", "elbow_angle_deg": alpha_deg, "radius_over_D": rig.bend_radius_over_D, "plane": "horizontal"},
             {"kind": "straight", "length_m": rig.straight_after_m},
         ],
+        "outlet": {"impact_velocity_ratio": rig.outlet_impact_velocity_ratio, "target": "cyclone"},
     }
     return parse_layout(table, source=table["name"])
 

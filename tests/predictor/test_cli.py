@@ -29,11 +29,20 @@ def test_run_writes_outputs(repo, tmp_path, capsys):
     assert 0.0 <= r["breakage_rate"]["mean"] <= 1.0
     assert r["pressure_drop_Pa"] > 0
     assert sum(r["outlet_psd"]["mass_fractions_mean"]) == pytest.approx(1.0, abs=1e-9)
-    assert s["machine_functions"]["synthetic"] is True
+    assert s["machine_functions"]["synthetic"] is False  # the demo uses the fitted gangue rig file
     prov = s["provenance"]
     assert set(prov["inputs_sha256"]) == {"layout", "material", "machine_functions"}
     assert prov["seed"] == [0, 1, 2] and "liggghts" in prov["versions"]
     assert (out / "stations.parquet").stat().st_size > 0 and (out / "report.png").stat().st_size > 0
+    assert "illustrative" not in se
+
+
+def test_synthetic_machine_functions_carry_a_banner(repo, tmp_path, capsys):
+    out = tmp_path / "syn"
+    code, so, se = run(["run", str(repo / "examples/demo_elbow.toml"), "--machine-functions",
+                        str(repo / "data/machine_functions/demo_synthetic.json"), "--out", str(out), *ARGS], capsys)
+    assert code == 0
+    assert json.loads((out / "summary.json").read_text())["machine_functions"]["synthetic"] is True
     assert "illustrative" in se
 
 

@@ -392,3 +392,28 @@ def test_engines_agree_statistically(line, mf):
         a, b = out["numpy"][k], out["numba"][k]
         se = np.sqrt(a.var(axis=0, ddof=1) / len(a) + b.var(axis=0, ddof=1) / len(b)) + 1e-9
         assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) < 4 * se + 1e-3), k
+
+
+def test_outlet_target_impact_breaks_more_and_conserves_mass(repo):
+    """One head-on impact at the outlet (a cyclone body) adds breakage; mass is conserved."""
+    import tomllib
+
+    from predictor import flow1d
+    from predictor.layout import parse_layout
+    from predictor.machine_functions import load_machine_functions
+    from predictor.material import load_material
+    from predictor.odba import run_odba
+
+    t = tomllib.loads((repo / "examples/demo_elbow.toml").read_text())
+    t.pop("material"), t.pop("machine_functions")
+    mat = load_material(repo / "data/materials/gangue.toml")
+    mf = load_machine_functions(repo / "data/machine_functions/gangue_elbow.json")
+    rates = {}
+    for ratio in (0.0, 1.0):
+        t["outlet"] = {"impact_velocity_ratio": ratio, "target": "cyclone"}
+        lay = parse_layout(t, "outlet test")
+        flow = flow1d.solve_flow(lay, mat)
+        r = run_odba(lay, flow, mf, mat, n_particles=2000, seed=3, engine="numpy")
+        assert abs(r.mass_balance_rel_error) < 1e-12
+        rates[ratio] = r.breakage_rate
+    assert rates[1.0] > rates[0.0] + 0.05
