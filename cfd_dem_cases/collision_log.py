@@ -1,7 +1,7 @@
 """Collision log: raw per-rank records of ``fix attrition/log`` -> Parquet (formats.md section 6).
 
 The LIGGGHTS fix writes, per MPI rank, ``PREFIX.events.<rank>.bin`` (16 float64 per contact
-onset), ``PREFIX.residence.<rank>.bin`` (5 float64 per segment passage) and
+onset), ``PREFIX.residence.<rank>.bin`` (7 float64 per segment passage) and
 ``PREFIX.status.<rank>.txt`` (counters, ``finished``/``lost`` flags). This module merges them,
 adds arc length and segment kind from the layout centreline, and writes
 ``collisions.parquet`` / ``residence.parquet`` with the ``attrition`` metadata JSON. A run that
@@ -24,7 +24,7 @@ from predictor.validation import InputError
 FORMAT_VERSION = 1
 EVENT_FIELDS = ("t_s", "kind_code", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index",
                 "x_m", "y_m", "z_m", "vn_mps", "vt_mps", "vx_mps", "vy_mps", "vz_mps", "junction")
-RESIDENCE_FIELDS = ("id", "d_m", "segment_index", "t_enter_s", "t_exit_s")
+RESIDENCE_FIELDS = ("id", "d_m", "segment_index", "t_enter_s", "t_exit_s", "v_enter_mps", "v_exit_mps")
 COLUMNS = ("t_s", "kind", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index", "segment_kind",
            "x_m", "y_m", "z_m", "s_m", "vn_mps", "vt_mps", "vx_mps", "vy_mps", "vz_mps", "crosses_junction")
 UNITS = {"t_s": "s", "kind": "-", "id_i": "-", "id_j": "-", "d_i_m": "m", "d_j_m": "m",
@@ -32,7 +32,7 @@ UNITS = {"t_s": "s", "kind": "-", "id_i": "-", "id_j": "-", "d_i_m": "m", "d_j_m
          "vn_mps": "m/s", "vt_mps": "m/s", "vx_mps": "m/s", "vy_mps": "m/s", "vz_mps": "m/s",
          "crosses_junction": "-"}
 RESIDENCE_UNITS = {"id": "-", "d_m": "m", "segment_index": "-", "segment_kind": "-",
-                   "t_enter_s": "s", "t_exit_s": "s"}
+                   "t_enter_s": "s", "t_exit_s": "s", "v_enter_mps": "m/s", "v_exit_mps": "m/s"}
 
 
 def _read_records(files: list[Path], width: int) -> np.ndarray:
@@ -65,7 +65,7 @@ def read_status(prefix: Path) -> dict:
 
 
 def read_raw(prefix: str | Path) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Events (n, 16), residence rows (m, 5) and merged status of a run with this prefix."""
+    """Events (n, 16), residence rows (m, 7) and merged status of a run with this prefix."""
     prefix = Path(prefix)
     ev = _read_records(sorted(prefix.parent.glob(prefix.name + ".events.*.bin")), len(EVENT_FIELDS))
     res = _read_records(sorted(prefix.parent.glob(prefix.name + ".residence.*.bin")), len(RESIDENCE_FIELDS))
@@ -109,7 +109,7 @@ def residence_frame(res: np.ndarray, centreline) -> pd.DataFrame:
     return pd.DataFrame({
         "id": res[:, 0].astype(np.int64), "d_m": res[:, 1], "segment_index": seg,
         "segment_kind": kinds[seg] if len(res) else np.zeros(0, dtype=str),
-        "t_enter_s": res[:, 3], "t_exit_s": res[:, 4]})
+        "t_enter_s": res[:, 3], "t_exit_s": res[:, 4], "v_enter_mps": res[:, 5], "v_exit_mps": res[:, 6]})
 
 
 def write_parquet_atomic(df: pd.DataFrame, path: str | Path, meta: dict) -> None:

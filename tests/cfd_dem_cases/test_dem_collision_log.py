@@ -36,7 +36,8 @@ def test_convert_roundtrip(tmp_path, cl):
     ev = [[0.5, 0, 7, -1, 0.0045, np.nan, 0, *wall_pt, 3.0, 1.0, 10, 0, -3, 0],
           [0.6, 1, 7, 9, 0.0045, 0.0042, 1, *p[1], 2.0, 0.5, 9, 1, 0, 1],
           [0.1, 0, 8, -1, 0.0041, np.nan, 0, *wall_pt, 1.0, 0.0, 1, 0, 0, 1]]  # before log start
-    res = [[7, 0.0045, 0, 0.05, 0.4], [7, 0.0045, 1, 0.4, np.nan], [8, 0.0041, 0, 0.0, 0.1]]
+    res = [[7, 0.0045, 0, 0.05, 0.4, 10.0, 12.0], [7, 0.0045, 1, 0.4, np.nan, 12.0, np.nan],
+           [8, 0.0041, 0, 0.0, 0.1, 10.0, 11.0]]
     write_raw(tmp_path / "attr", np.array(ev).ravel(), np.array(res).ravel(),
               {"finished": 1, "lost": 0, "t_s": 1.0, "inserted": 2, "left": 0})
     out = collision_log.convert(tmp_path / "attr", cl, tmp_path, {"u_gas_mps": 20.0}, t_log_start_s=0.2)
@@ -52,6 +53,7 @@ def test_convert_roundtrip(tmp_path, cl):
     assert meta["t_log_start_s"] == 0.2 and meta["t_log_end_s"] == 1.0
     r, _ = collision_log.read_collision_log(tmp_path / "residence.parquet")
     assert len(r) == 2 and np.isnan(r["t_exit_s"].iloc[1])   # the passage that ended before 0.2 s is dropped
+    assert r["v_enter_mps"].tolist() == [10.0, 12.0] and r["v_exit_mps"].iloc[0] == 12.0
 
 
 def test_unfinished_run_is_marked_incomplete(tmp_path, cl):

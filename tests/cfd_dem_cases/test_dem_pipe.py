@@ -155,6 +155,9 @@ def test_smoke_bend_outputs(smoke):
     assert set(res["segment_index"]) == {0, 1, 2}
     done = res.dropna(subset=["t_exit_s"])
     assert (done["t_exit_s"] > done["t_enter_s"]).all()
+    # the bend slows the particles down (wall friction and impacts): speed ratio exit / entry
+    bend = done[done["segment_kind"] == "bend"]
+    assert len(bend) > 20 and (bend["v_exit_mps"] / bend["v_enter_mps"]).mean() < 0.9
 
 
 @pytest.mark.slow

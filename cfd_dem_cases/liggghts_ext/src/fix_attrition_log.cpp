@@ -5,7 +5,7 @@ Syntax:
       [start T] [residence_every N] [check_every N] [escape_margin M] [gravity gx gy gz]
 
   P             output prefix; per rank: P.events.<rank>.bin (16 doubles per event),
-                P.residence.<rank>.bin (5 doubles per passage), P.status.<rank>.txt
+                P.residence.<rank>.bin (7 doubles per passage), P.status.<rank>.txt
   WALLFILE      wall triangle table ("ntri nseg", then "seg ax ay az bx by bz cx cy cz"),
                 one segment index per triangle (one STL mesh per layout segment)
   LINEFILE      centreline table (see line_geometry.cpp)
@@ -28,7 +28,8 @@ corrected for gravity (keyword gravity) between t - dt/2 and t - tau; other body
 Event record (doubles): t, kind (0 wall, 1 particle), id_i, id_j (-1 wall), d_i, d_j
 (NaN wall), segment, x, y, z (contact point), vn (approaching >= 0), vt (tangential relative
 velocity at the contact point, with rotation), vx, vy, vz (particle i), junction (0/1).
-Residence record: id, d, segment, t_enter, t_exit (NaN if open at the end of the run).
+Residence record: id, d, segment, t_enter, t_exit (NaN if open at the end of the run),
+speed at entry and at exit (NaN if open).
 Every residence_every steps each particle is located on the centreline: past the outlet
 (s > line length) it counts as left, upstream of the inlet by more than RMAX as blown back,
 farther than pipe_radius + escape_margin from the centreline as escaped (run stops with an
@@ -146,6 +147,7 @@ void FixAttritionLog::init_atom(int i, double t)
   s[C_SEG] = -1.0;
   s[C_TENTER] = t;
   s[C_FLAGS] = 0.0;
+  s[C_VENTER] = speed(i);
   s[C_NP] = 0.0;
   n_inserted += 1.0;
   m_inserted += atom->rmass[i];
@@ -344,7 +346,7 @@ void FixAttritionLog::residence(double t)
     double s, r;
     int seg = line.locate(x[i], s, r);
     if (s > line.s_total) {
-      if (si[C_SEG] >= 0.0) write_residence(atom->tag[i], 2.0*radius[i], (int) si[C_SEG], si[C_TENTER], t);
+      if (si[C_SEG] >= 0.0) write_residence(atom->tag[i], 2.0*radius[i], (int) si[C_SEG], si[C_TENTER], t, si[C_VENTER], speed(i));
       si[C_FLAGS] = 1.0;
       si[C_SEG] = -1.0;
       n_left += 1.0;
@@ -353,7 +355,7 @@ void FixAttritionLog::residence(double t)
     }
     if (s < -rmax_) {
       // blown or bounced back upstream through the inlet plane
-      if (si[C_SEG] >= 0.0) write_residence(atom->tag[i], 2.0*radius[i], (int) si[C_SEG], si[C_TENTER], t);
+      if (si[C_SEG] >= 0.0) write_residence(atom->tag[i], 2.0*radius[i], (int) si[C_SEG], si[C_TENTER], t, si[C_VENTER], speed(i));
       si[C_FLAGS] = 2.0;
       si[C_SEG] = -1.0;
       n_back += 1.0;
@@ -369,9 +371,10 @@ void FixAttritionLog::residence(double t)
     }
     if (s < 0.0) continue;  // still upstream of the inlet plane
     if ((int) si[C_SEG] != seg) {
-      if (si[C_SEG] >= 0.0) write_residence(atom->tag[i], 2.0*radius[i], (int) si[C_SEG], si[C_TENTER], t);
+      if (si[C_SEG] >= 0.0) write_residence(atom->tag[i], 2.0*radius[i], (int) si[C_SEG], si[C_TENTER], t, si[C_VENTER], speed(i));
       si[C_SEG] = seg;
       si[C_TENTER] = t;
+      si[C_VENTER] = speed(i);
     }
   }
 }
@@ -401,10 +404,17 @@ void FixAttritionLog::write_event(double t, int kind, double idi, double idj, do
   fwrite(rec, sizeof(double), 16, fev);
 }
 
-void FixAttritionLog::write_residence(double id, double d, int seg, double t_in, double t_out)
+void FixAttritionLog::write_residence(double id, double d, int seg, double t_in, double t_out,
+                                      double v_in, double v_out)
 {
-  double rec[5] = {id, d, (double) seg, t_in, t_out};
-  fwrite(rec, sizeof(double), 5, fres);
+  double rec[7] = {id, d, (double) seg, t_in, t_out, v_in, v_out};
+  fwrite(rec, sizeof(double), 7, fres);
+}
+
+double FixAttritionLog::speed(int i) const
+{
+  const double *v = atom->v[i];
+  return std::sqrt(v[0]*v[0] + v[1]*v[1] + v[2]*v[2]);
 }
 
 void FixAttritionLog::write_status(bool finished)
@@ -449,7 +459,8 @@ void FixAttritionLog::post_run()
   // close open passages (NaN exit: still inside when logging stopped)
   for (int i = 0; i < atom->nlocal; i++)
     if (state[i][C_FLAGS] == 0.0 && state[i][C_SEG] >= 0.0)
-      write_residence(atom->tag[i], 2.0*atom->radius[i], (int) state[i][C_SEG], state[i][C_TENTER], NaN);
+      write_residence(atom->tag[i], 2.0*atom->radius[i], (int) state[i][C_SEG], state[i][C_TENTER], NaN,
+                      state[i][C_VENTER], NaN);
   (void) t;
   fflush(fev);
   fflush(fres);

@@ -32,7 +32,7 @@ class FixAttritionLog : public Fix {
   double memory_usage();
 
  private:
-  enum { C_TAG = 0, C_MASK, C_SEG, C_TENTER, C_FLAGS, C_NP, C_P0 };
+  enum { C_TAG = 0, C_MASK, C_SEG, C_TENTER, C_FLAGS, C_VENTER, C_NP, C_P0 };
   static const int MAXP = 12;
   static const int NCOL = C_P0 + MAXP;
   double **state;  // per-atom state, NCOL columns (migrates with the atom)
@@ -61,7 +61,8 @@ class FixAttritionLog : public Fix {
   void check_balance();
   void write_event(double t, int kind, double idi, double idj, double di, double dj, int seg,
                    const double *cp, double vn, double vt, const double *v, int junction);
-  void write_residence(double id, double d, int seg, double t_in, double t_out);
+  void write_residence(double id, double d, int seg, double t_in, double t_out, double v_in, double v_out);
+  double speed(int i) const;
   void write_status(bool finished);
   void fail(const std::string &msg, bool collective);
 };
