@@ -334,14 +334,17 @@ def write_gas_npz(path: Path, centres: np.ndarray, volumes: np.ndarray, U: np.nd
 
 
 def write_uniform_gas_field(path: Path, box_lo, box_hi, U_mps, rho_kgpm3: float, mu_Pas: float,
-                            k_m2ps2: float = 0.0, epsilon_m2ps3: float = 1.0, n: int = 6) -> Path:
-    """Uniform gas field (n^3 cells over a box) in the NPZ format, for tests."""
+                            k_m2ps2: float = 0.0, epsilon_m2ps3: float = 1.0, n: int = 6,
+                            grad_p_Papm=(0.0, 0.0, 0.0)) -> Path:
+    """Uniform gas field (n^3 cells over a box) in the NPZ format, for tests; the pressure
+    may vary linearly (``grad_p_Papm``)."""
     lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
     axes = [lo[d] + (np.arange(n) + 0.5) * (hi[d] - lo[d]) / n for d in range(3)]
     c = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     N = len(c)
     write_gas_npz(Path(path), c, np.full(N, np.prod(hi - lo) / N), np.tile(np.asarray(U_mps, float), (N, 1)),
-                  np.full(N, k_m2ps2), np.full(N, epsilon_m2ps3), np.zeros(N), np.zeros(N, np.int32),
+                  np.full(N, k_m2ps2), np.full(N, epsilon_m2ps3), c @ np.asarray(grad_p_Papm, float),
+                  np.zeros(N, np.int32),
                   np.zeros(N), rho_kgpm3, mu_Pas, {"synthetic": True, "kind": "uniform"})
     return Path(path)
 
@@ -823,7 +826,7 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
                         plate_half_m: float = 0.05, gravity: bool = True, gas_npz: Path | None = None,
                         drag_every: int = 1, sphericity: float = 1.0, dispersion: bool = False,
                         contact: dict | None = None, log_start_s: float = 0.0,
-                        plate_split_x_m: float | None = None) -> dict:
+                        plate_split_x_m: float | None = None, pressure_gradient: bool = False) -> dict:
     """Small LIGGGHTS run with the production contact model and fixes, for validation tests:
     a few particles, an optional horizontal plate (wall mesh, segment 0) at ``plate_z_m``,
     gravity and an optional gas field. With ``plate_split_x_m`` the plate is two meshes
@@ -872,10 +875,11 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
         deck.append(f"fix grav all gravity {G_MPS2} vector 0 0 -1")
     if gas_npz is not None:
         gas = load_gas_npz(Path(gas_npz))
-        write_gas_binary(gas, work_dir / "gas.bin", False)
+        write_gas_binary(gas, work_dir / "gas.bin", pressure_gradient)
         deck.append(f"fix drag all gas/drag field gas.bin rho {float(gas['rho_kgpm3']):.9g} mu "
                     f"{float(gas['mu_Pas']):.9g} sphericity {sphericity:.9g} every {drag_every} "
-                    f"dispersion {'yes' if dispersion else 'no'}")
+                    f"dispersion {'yes' if dispersion else 'no'} "
+                    f"pressure_gradient {'yes' if pressure_gradient else 'no'}")
     deck.append("fix integr all nve/sphere")
     deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {L:.9g} "
                 f"rmax {rmax:.9g} start {log_start_s:.9g} residence_every 10"

@@ -58,3 +58,17 @@ def test_drag_update_interval_keeps_terminal_velocity(tmp_path):
     d, phi = 2e-3, 0.85
     u_ref = terminal(d, lambda re: float(drag_coefficient_hl(re, phi)))
     assert fall(tmp_path, d, phi, drag_every=10) == pytest.approx(u_ref, rel=2e-3)
+
+
+def test_pressure_gradient_force(tmp_path):
+    """Still gas with dp/dx = -2300 Pa/m, no gravity: a particle at rest accelerates with
+    -grad p / rho_p = 1 m/s^2 (drag negligible at these speeds): v = 0.01 m/s after 10 ms."""
+    lo, hi = (-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)
+    gas = dem.write_uniform_gas_field(tmp_path / "gp.npz", lo, hi, (0.0, 0.0, 0.0), RHO_G, MU_G,
+                                      grad_p_Papm=(-2300.0, 0.0, 0.0))
+    r = dem.run_validation_deck(tmp_path / "gp", [dem.FreeParticle((0.0, 0.0, 0.0), d_m=2e-3)], dt_s=1e-5,
+                                steps=1000, box_lo=lo, box_hi=hi, plate_z_m=None, gravity=False, gas_npz=gas,
+                                pressure_gradient=True)
+    assert r["returncode"] == 0
+    assert r["final"][0, 4] == pytest.approx(0.01, rel=2e-3)
+    assert abs(r["final"][0, 5]) < 1e-9 and abs(r["final"][0, 6]) < 1e-9
