@@ -72,3 +72,29 @@ def test_pressure_gradient_force(tmp_path):
     assert r["returncode"] == 0
     assert r["final"][0, 4] == pytest.approx(0.01, rel=2e-3)
     assert abs(r["final"][0, 5]) < 1e-9 and abs(r["final"][0, 6]) < 1e-9
+
+
+@pytest.mark.parametrize("dispersion", [True, False])
+def test_turbulent_dispersion_random_walk(tmp_path, dispersion):
+    """Uniform flow U = 5 m/s along x with k = 0.1 m^2/s^2 (sigma_u' = 0.26 m/s), eddy
+    lifetime 0.3 k / epsilon = 10 ms, 50 um particles (relaxation ~18 ms), no gravity: with
+    the random walk the particles pick up cross-stream velocities of the order of sigma_u'
+    (reduced by the finite response), without it they stay exactly on their streamline."""
+    import numpy as np
+
+    lo, hi = (-1.0, -1.0, -1.0), (5.0, 1.0, 1.0)
+    gas = dem.write_uniform_gas_field(tmp_path / "t.npz", lo, hi, (5.0, 0.0, 0.0), RHO_G, MU_G,
+                                      k_m2ps2=0.1, epsilon_m2ps3=3.0)
+    parts = [dem.FreeParticle((0.0, y, z), (5.0, 0.0, 0.0), d_m=5e-5)
+             for y in np.linspace(-0.3, 0.3, 5) for z in np.linspace(-0.3, 0.3, 5)]
+    r = dem.run_validation_deck(tmp_path / f"t{dispersion}", parts, dt_s=1e-4, steps=3000, box_lo=lo, box_hi=hi,
+                                plate_z_m=None, gravity=False, gas_npz=gas, dispersion=dispersion)
+    assert r["returncode"] == 0
+    v = r["final"][:, 4:7]
+    if dispersion:
+        sig = v[:, 1:].std()
+        assert 0.03 < sig < 0.26
+        assert abs(v[:, 0].mean() - 5.0) < 0.15
+    else:
+        np.testing.assert_allclose(v[:, 1:], 0.0, atol=1e-12)
+        np.testing.assert_allclose(v[:, 0], 5.0, rtol=1e-9)
