@@ -3,6 +3,7 @@ terminal velocity; check against an independent force balance (predictor.drag HL
 coefficients for phi < 1, fluids.drag.Haider_Levenspiel sphere fit for phi = 1)."""
 from __future__ import annotations
 
+import math
 
 import pytest
 from scipy.optimize import brentq
@@ -92,8 +93,13 @@ def test_turbulent_dispersion_random_walk(tmp_path, dispersion):
     assert r["returncode"] == 0
     v = r["final"][:, 4:7]
     if dispersion:
-        sig = v[:, 1:].std()
-        assert 0.03 < sig < 0.26
+        # first-order response to a velocity correlated over T_e: sigma_p^2 = sigma_u'^2
+        # T_e / (T_e + tau_p) (measured 0.157 m/s against 0.162 m/s; 50 samples)
+        from predictor.drag import relaxation_time_s
+
+        tau = float(relaxation_time_s(5e-5, 0.26, RHO_P, RHO_G, MU_G, 1.0))
+        expected = math.sqrt(2 * 0.1 / 3) * math.sqrt(0.01 / (0.01 + tau))
+        assert v[:, 1:].std() == pytest.approx(expected, rel=0.35)
         assert abs(v[:, 0].mean() - 5.0) < 0.15
     else:
         np.testing.assert_allclose(v[:, 1:], 0.0, atol=1e-12)
