@@ -15,7 +15,15 @@ particles through the frozen gas field exported by the gas stage (formats.md sec
   outlet leave the box and are counted;
 - ``fix attrition/log`` logs every contact onset after ``log_start_s`` and the segment
   residence of every particle, counts inserted / left particles and stops the run with a
-  clear message if a particle escapes through the wall (partial log, ``complete: false``).
+  clear message if a particle escapes through the wall (partial log, ``complete: false``);
+- the drag impulse per coupling slice gives ``slice_forces.json``; with
+  ``dem.two_way_coupling`` the gas is re-solved with these sources and the DEM run repeated
+  (frozen-field passes, :func:`run_particles`).
+
+Numerics that matter for speed: neighbour bins of D/5 (LIGGGHTS' default bins make the mesh
+neighbour lists 20x slower on a long line), softening (``dem.extra.softening``: dt grows
+with its square root; E/10 changes the bend impact statistics by less than the sampling
+noise, E/100 by ~10 %, see tests/cfd_dem_cases/test_dem_softening.py).
 
 Public API: :class:`DemSettings`, :func:`run_particles`, :func:`write_uniform_gas_field`,
 :func:`write_analytic_gas_field`, :func:`liggghts_executable`, :func:`run_deck`.
