@@ -28,6 +28,9 @@ EVENT_COLUMNS = {
     "vx_mps": "m/s", "vy_mps": "m/s", "vz_mps": "m/s",
 }
 RESIDENCE_COLUMNS = ("id", "d_m", "segment_index", "segment_kind", "t_enter_s", "t_exit_s")
+# particle speed at segment entry and exit (logs written since the residence table carries them):
+# the bend velocity ratio is then measured on every passage, not only on colliding particles
+RESIDENCE_OPTIONAL_COLUMNS = ("v_enter_mps", "v_exit_mps")
 _UNIT_ALIASES = {"m/s": {"m/s", "mps", "m s-1", "m s^-1", "m*s^-1"}, "s": {"s"}, "m": {"m"}}
 
 
@@ -254,12 +257,15 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
         rmiss = [c for c in RESIDENCE_COLUMNS if c not in rschema.names]
         if rmiss:
             raise InputError(str(rpath), "columns", ", ".join(rmiss), "missing required column(s) (formats.md section 6)")
-        rtab = pq.read_table(rpath, columns=list(RESIDENCE_COLUMNS))
+        optional = [c for c in RESIDENCE_OPTIONAL_COLUMNS if c in rschema.names]
+        rtab = pq.read_table(rpath, columns=list(RESIDENCE_COLUMNS) + optional)
     except (OSError, pa.ArrowInvalid) as exc:
         raise InputError(str(rpath), "<file>", str(rpath), f"is not a readable Parquet file ({exc})") from None
     res = {c: rtab.column(c).to_numpy(zero_copy_only=False) for c in RESIDENCE_COLUMNS if c != "segment_kind"}
     res["segment_kind"] = _codes(rtab.column("segment_kind"), SEGMENT_KINDS, str(rpath), "segment_kind")
     res["t_exit_s"] = np.asarray(res["t_exit_s"], dtype=float)
+    for c in optional:
+        res[c] = np.asarray(rtab.column(c).to_numpy(zero_copy_only=False), dtype=float)
     del rtab
 
     notes = []

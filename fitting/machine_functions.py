@@ -11,9 +11,10 @@ particle) and size class ("group"):
   Weibull / gamma by censored MLE; ``rate_per_s`` = impacts / residence time (residence from
   residence.parquet, clipped to the logging window);
 * bends, wall: ``collisions_per_passage`` = mean impacts per completed bend passage;
-* bends: ``velocity_ratio`` = mean particle speed in the first 10 D of the straight after
-  the bend / mean speed in the last 10 D of the straight before it (speeds from the events'
-  vx, vy, vz; the whole straight if fewer than 10 events fall in the window);
+* bends: ``velocity_ratio`` = mean exit speed / mean entry speed over all bend passages when
+  residence.parquet carries ``v_enter_mps``/``v_exit_mps``; for older logs, mean particle speed
+  in the first 10 D of the straight after the bend / in the last 10 D before it (speeds from
+  the events' vx, vy, vz; the whole straight if fewer than 10 events fall in the window);
 * particle-particle: partner size distribution over the size classes.
 
 Particle-particle rows are deduplicated by (pair, time) and counted for *both* particles,
@@ -330,6 +331,39 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
 
 
 def _velocity_ratios(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> list[dict]:
+    res = getattr(log, "res", None)
+    if res is not None and "v_enter_mps" in res and "v_exit_mps" in res:
+        return _velocity_ratios_from_passages(log, edges, opts)
+    return _velocity_ratios_from_events(log, edges, opts)
+
+
+def _velocity_ratios_from_passages(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> list[dict]:
+    """Bend velocity ratio = mean exit speed / mean entry speed over all complete bend passages
+    (residence.parquet v_enter_mps, v_exit_mps), per size class."""
+    r = log.res
+    cls = _classes(r["d_m"], edges)
+    done = np.isfinite(r["t_exit_s"]) & np.isfinite(r["v_enter_mps"]) & np.isfinite(r["v_exit_mps"])
+    done &= (r["t_enter_s"] >= log.t_start_s) & (r["v_enter_mps"] > 0)
+    out = []
+    for b, th in sorted(log.deflection_by_segment.items()):
+        for k in range(edges.size - 1):
+            m = done & (r["segment_index"] == b) & (cls == k)
+            if m.sum() < 10:
+                continue
+            vb, va = r["v_enter_mps"][m], r["v_exit_mps"][m]
+            rng = _rng(opts.seed, (log.name, "velocity_ratio", b, k))
+            boot = dist.bootstrap_mean(rng, va, opts.n_boot) / dist.bootstrap_mean(rng, vb, opts.n_boot)
+            out.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "deflection_deg": th, "segment_index": int(b),
+                        "d_lo_m": float(edges[k]), "d_hi_m": float(edges[k + 1]),
+                        "d_rep_m": float(np.exp(np.log(r["d_m"][m]).mean())),
+                        "velocity_ratio": float(va.mean() / vb.mean()), "ci95": dist.ci95(boot),
+                        "v_in_mps": float(vb.mean()), "v_out_mps": float(va.mean()),
+                        "n_in": int(vb.size), "n_out": int(va.size),
+                        "estimator": "mean exit / entry speed over all bend passages (residence.parquet)", "_boot": boot})
+    return out
+
+
+def _velocity_ratios_from_events(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> list[dict]:
     ev = log.ev
     win = (ev["t_s"] >= log.t_start_s) & (ev["t_s"] <= log.t_end_s)
     speed = np.sqrt(ev["vx_mps"] ** 2 + ev["vy_mps"] ** 2 + ev["vz_mps"] ** 2)

@@ -57,3 +57,29 @@ def test_log_written_by_the_cfd_dem_writer_is_read(tmp_path):
     a = fit_logs([src], options=opts, warn=lambda m: None)
     b = fit_logs([dst / "collisions.parquet"], options=opts, warn=lambda m: None)
     assert a["correlations"] == b["correlations"]
+
+
+def test_bend_velocity_ratio_from_passage_speeds(tmp_path):
+    """With v_enter_mps / v_exit_mps in residence.parquet, the bend velocity ratio is the mean
+    exit over mean entry speed of all passages (here set to exactly 0.6)."""
+    import json
+
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from fitting.machine_functions import FitOptions, fit_logs
+    from fitting.synthetic import SyntheticCase, write_case
+
+    src = write_case(tmp_path / "c", SyntheticCase(name="vr", u_gas_mps=20.0, particles_per_class=300), seed=5)
+    rpath = src.with_name("residence.parquet")
+    t = pq.read_table(rpath)
+    n = t.num_rows
+    v_in = np.random.default_rng(0).uniform(8.0, 12.0, n)
+    t = t.append_column("v_enter_mps", pa.array(v_in)).append_column("v_exit_mps", pa.array(0.6 * v_in))
+    pq.write_table(t.replace_schema_metadata(pq.read_schema(rpath).metadata), rpath)
+    doc = fit_logs([src], options=FitOptions(n_boot=20, deterministic=True), warn=lambda m: None)
+    ratios = doc["velocity_ratios"]
+    assert ratios and all(abs(r["velocity_ratio"] - 0.6) < 1e-9 for r in ratios)
+    assert all("passages" in r["estimator"] for r in ratios)
+    json.dumps(doc)  # still serialisable
