@@ -26,6 +26,8 @@ from .material import Material
 from .rigs import Scheme, read_schemes, scheme_layout
 from .validation import InputError
 
+SOLIDS_FRICTION_BOUNDS = (0.1, 10.0)
+FEED_VELOCITY_RATIO_BOUNDS = (0.02, 0.6)
 PARAM_BOUNDS = {
     "strength_F50_N": (1e-2, 1e6), "strength_shape": (0.3, 30.0), "strength_size_exponent": (0.5, 3.5),
     "equivalence_prefactor": (1e-3, 10.0), "fatigue_coefficient": (1e-6, 1.0), "t10_max": (0.01, 1.0),
@@ -124,8 +126,14 @@ def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: M
 
     x0 = np.array([math.log(max(material.solids_friction_factor, 1e-3)),
                    math.log(base.feed_velocity_ratio / (1.0 - base.feed_velocity_ratio))])
-    res = least_squares(residual, x0, bounds=([math.log(0.01), -6.0], [math.log(20.0), 4.0]), diff_step=1e-3,
-                        xtol=1e-6, max_nfev=200)
+    # physical bounds: solids friction within 0.1-10 x the correlation, particles fed at 2-60 %
+    # of the gas velocity (an injector or rotary valve never delivers them at gas speed)
+    lo_f, hi_f = FEED_VELOCITY_RATIO_BOUNDS
+    x0[1] = min(max(x0[1], math.log(lo_f / (1 - lo_f)) + 1e-6), math.log(hi_f / (1 - hi_f)) - 1e-6)
+    x0[0] = min(max(x0[0], math.log(SOLIDS_FRICTION_BOUNDS[0]) + 1e-6), math.log(SOLIDS_FRICTION_BOUNDS[1]) - 1e-6)
+    res = least_squares(residual, x0, bounds=([math.log(SOLIDS_FRICTION_BOUNDS[0]), math.log(lo_f / (1 - lo_f))],
+                                              [math.log(SOLIDS_FRICTION_BOUNDS[1]), math.log(hi_f / (1 - hi_f))]),
+                        diff_step=1e-3, xtol=1e-6, max_nfev=200)
     return float(math.exp(res.x[0])), float(1.0 / (1.0 + math.exp(-res.x[1])))
 
 
