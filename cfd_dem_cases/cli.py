@@ -122,6 +122,9 @@ def cmd_run(args) -> int:
     from .case import load_case
 
     case = _with_procs(load_case(args.case), args.n_procs)
+    from .dem import case_time_step
+
+    case_time_step(case)  # a DEM step above the stable limit is refused before the gas solve
     with atomic_output_dir(args.out) as tmp:
         try:
             if args.gas is not None:
@@ -134,7 +137,7 @@ def cmd_run(args) -> int:
             stls = sorted((tmp / "stl").glob("wall_*.stl"), key=lambda p: int(p.stem.split("_")[1]))
             from .dem import run_particles  # written by the DEM engineer; imported only here
 
-            run_particles(case, tmp / "gas_field.npz", stls, tmp)
+            run_particles(case, tmp / "gas_field.npz", stls, tmp, progress=not args.no_progress)
         except InputError:
             raise
         except Exception as exc:

@@ -496,6 +496,22 @@ def _material_of(case):
     return load_material(path)
 
 
+def case_time_step(case, settings: DemSettings | None = None) -> tuple[float, dict, dict]:
+    """DEM time step of a case and its limits: (dt_s, limits, check). The default step is 75 %
+    of the safe limit (20 % of the Rayleigh time of the smallest particle); a requested step
+    above the limit raises InputError (exit 2), so `cfd-dem run` can refuse it before the gas
+    solve starts."""
+    s = settings or DemSettings.from_case(case)
+    src = str(getattr(case, "path", "<case>"))
+    mat = _material_of(case)
+    d_min = float(case.layout.solids.psd.edges_m[0])
+    E_p, E_w = mat.youngs_modulus_Pa / s.softening, mat.wall.youngs_modulus_Pa / s.softening
+    limits = timestep.time_step_limits(d_min, mat.density_kgpm3, E_p, mat.poisson_ratio, E_w,
+                                       mat.wall.poisson_ratio, 1.5 * float(case.u_gas_mps))
+    dt = s.dt_s if s.dt_s is not None else 0.75 * limits["dt_max_s"]
+    return dt, limits, timestep.check_time_step(dt, limits, src, "dem.timestep_s")
+
+
 def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Path, *,
                   progress: bool = True, settings: DemSettings | None = None) -> dict:
     """Particle stage; with ``case.dem.two_way_coupling`` a frozen-field (Picard) iteration:
@@ -574,10 +590,7 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
     # --- time step (refused before anything runs)
     u_gas = float(case.u_gas_mps)
     E_p, E_w = mat.youngs_modulus_Pa / s.softening, mat.wall.youngs_modulus_Pa / s.softening
-    limits = timestep.time_step_limits(d_min, mat.density_kgpm3, E_p, mat.poisson_ratio, E_w,
-                                       mat.wall.poisson_ratio, 1.5 * u_gas)
-    dt = s.dt_s if s.dt_s is not None else 0.75 * limits["dt_max_s"]
-    dt_info = timestep.check_time_step(dt, limits, src, "dem.timestep_s")
+    dt, limits, dt_info = case_time_step(case, s)
 
     gas = load_gas_npz(Path(gas_field_npz))
     rho_g, mu_g = float(gas["rho_kgpm3"]), float(gas["mu_Pas"])

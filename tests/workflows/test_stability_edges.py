@@ -86,3 +86,19 @@ def test_cfd_cells_smaller_than_particles(tmp_path, repo, capsys):
     assert code == 2
     assert "particle volume" in err or "cell" in err
     assert not (tmp_path / "m").exists()
+
+
+def test_dem_time_step_above_rayleigh_limit_refused_before_any_solve(tmp_path, repo, capsys):
+    """`cfd-dem run` refuses a DEM step above 20 % of the Rayleigh time before OpenFOAM starts."""
+    from cfd_dem_cases.cli import main as cfd_main
+
+    case = (repo / "cfd_dem_cases/cases/smoke.toml").read_text()
+    case = case.replace('layout = "layouts/smoke.toml"', f'layout = "{repo}/cfd_dem_cases/cases/layouts/smoke.toml"')
+    case = case.replace("[dem]\n", "[dem]\ntimestep_s = 1.0e-4\n", 1)
+    p = tmp_path / "big_dt.toml"
+    p.write_text(case)
+    code = cfd_main(["run", str(p), "--out", str(tmp_path / "r"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "dem.timestep_s" in err and "Rayleigh" in err
+    assert not (tmp_path / "r").exists() and not (tmp_path / "r.failed").exists()
