@@ -124,7 +124,9 @@ def write_parquet_atomic(df: pd.DataFrame, path: str | Path, meta: dict) -> None
     os.close(fd)
     try:
         pq.write_table(table, tmp)
-        os.replace(tmp, path)
+        from predictor.provenance import publish_tmp
+
+        publish_tmp(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

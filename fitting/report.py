@@ -148,7 +148,9 @@ def sheet(doc: dict, out: str | Path) -> None:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=90 if nrow <= 20 else max(40, int(90 * 20 / nrow)))  # keep big sheets viewable
-        os.replace(tmp, out)
+        from predictor.provenance import publish_tmp
+
+        publish_tmp(tmp, out)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
