@@ -221,6 +221,7 @@ def _material_toml(material_path: Path, params: dict, sff: float | None) -> str:
         if n == 0:
             text = re.sub(r"(?m)^(sphericity\s*=.*)$", lambda m: f"{m.group(1)}\nsolids_friction_factor = {sff:.6g}", text, count=1)
     note = f"# calibrated by `predictor calibrate`: {', '.join(f'{k} = {v:.6g}' for k, v in params.items())}"
+    text = re.sub(r"(?m)^# calibrated by `predictor calibrate`:.*\n", "", text)  # one note, the latest
     return note + "\n" + text
 
 
