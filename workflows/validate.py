@@ -164,7 +164,18 @@ def render_markdown(r: dict, cal: dict | None) -> str:
     rb = " > ".join(names[k] for k in r["range_analysis"]["breakage"]["ranking"])
     rp = " > ".join(names[k] for k in r["range_analysis"]["pressure_drop"]["ranking"])
     lines += ["", f"Predicted ranking for breakage: {rb}. Paper: air velocity > elbow angle > particle size, air pressure small.",
-              f"Predicted ranking for pressure drop: {rp}. Paper: air pressure largest.", ""]
+              f"Predicted ranking for pressure drop: {rp}. Paper: air pressure largest.", "",
+              "## Known gaps", "",
+              "- Pressure drop: with the air pressure read as the line pressure at the feed, the gas-phase loss alone "
+              "(0.5 rho u^2 (f L/D + K)) already exceeds the measured pressure drop in the high-velocity schemes, and the "
+              "calibration drives the solids friction and the feed velocity ratio to their physical bounds. No single "
+              "reading of the air pressure (line gauge pressure, atmospheric line, or a fixed fraction of the supply "
+              "pressure) brings the 1D model below about 18 % on these 12 schemes (scan in the issue notes); the data "
+              "sheet does not say where the pressure is measured.",
+              "- Breakage: the rig's line ends in a cyclone; its head-on impact dominates at 20 m/s, where the in-pipe "
+              "normal impacts from CFD-DEM are only 1-4 m/s. The predicted breakage therefore depends less on the elbow "
+              "angle than the paper reports. Sizes above 11 mm are outside the fitted CFD-DEM range (5-11 mm; larger "
+              "particles cannot meet the unresolved-coupling cell rule in a 50 mm pipe) and are extrapolated.", ""]
     return "\n".join(lines)
 
 
