@@ -38,7 +38,7 @@ demo: setup
 	@echo "demo report: out/demo/report.png (summary: out/demo/summary.json)"
 
 bench: setup
-	$(PY) -m workflows.bench --out bench/results --docs docs
+	$(PY) -m workflows.bench --out bench/results --docs docs $(BENCH)
 
 validate: setup
 	$(PY) -m workflows.validate --out docs --bench bench/results
