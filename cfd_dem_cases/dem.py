@@ -78,13 +78,15 @@ class DemSettings:
     skin_fraction: float = 0.5          # neighbour skin / largest particle diameter
     sub_diameters: int = 3              # diameters per PSD class (equal mass shares)
     coupling_passes: int = 2            # DEM runs with case.dem.two_way_coupling (gas re-solved between)
+    gas_drag: bool = True               # False: no fix gas/drag (gravity and feed velocity only: plain DEM)
+    log_collisions: bool = True         # False: no fix attrition/log (no logs; counts from the thermo output)
 
     @classmethod
     def from_case(cls, case) -> "DemSettings":
         """Settings from a :class:`cfd_dem_cases.case.Case` (``dem`` table, ``dem.extra`` keys
         ``softening``, ``drag_every``, ``feed_velocity_fraction``, ``dispersion``,
         ``pressure_gradient``, ``dump_interval_s``, ``residence_every``, ``skin_fraction``,
-        ``sub_diameters``, ``n_procs``, ``coupling_passes``)."""
+        ``sub_diameters``, ``n_procs``, ``coupling_passes``, ``gas_drag``, ``log_collisions``)."""
         d = case.dem
         extra = dict(getattr(d, "extra", {}) or {})
         src = str(getattr(case, "path", "<case>"))
@@ -92,7 +94,8 @@ class DemSettings:
         for key, typ in (("softening", float), ("drag_every", int), ("feed_velocity_fraction", float),
                          ("dispersion", bool), ("pressure_gradient", bool), ("dump_interval_s", float),
                          ("residence_every", int), ("skin_fraction", float), ("sub_diameters", int),
-                         ("n_procs", int), ("coupling_passes", int)):
+                         ("n_procs", int), ("coupling_passes", int), ("gas_drag", bool),
+                         ("log_collisions", bool)):
             if key in extra:
                 v = extra.pop(key)
                 if typ is bool and not isinstance(v, bool) or typ is not bool and (
@@ -129,6 +132,9 @@ class DemSettings:
             bad("sub_diameters", "must be >= 1")
         if self.coupling_passes < 1:
             bad("coupling_passes", "must be >= 1")
+        for name in ("gas_drag", "log_collisions"):
+            if not isinstance(getattr(self, name), bool):
+                bad(name, "must be true or false")
 
 
 # --------------------------------------------------------------------------- executable
@@ -671,22 +677,27 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
                 f"massrate {feed_kgps:.9g} insert_every {insert_every} overlapcheck yes all_in yes "
                 f"vel constant {vin[0]:.9g} {vin[1]:.9g} {vin[2]:.9g} insertion_face inface")
     deck.append(f"fix grav all gravity {G_MPS2} vector 0 0 -1")
-    deck.append(f"fix drag all gas/drag field gas.bin rho {rho_g:.9g} mu {mu_g:.9g} sphericity "
-                f"{mat.sphericity:.9g} every {drag_every} dispersion {'yes' if s.dispersion else 'no'} "
-                f"pressure_gradient {'yes' if s.pressure_gradient else 'no'} seed {sd[-1]} "
-                f"binsize {cell_m:.9g}"
-                + (f" slices {len(slices)} start {s.log_start_s:.9g} out slice_impulse.txt" if slices else ""))
+    if s.gas_drag:
+        deck.append(f"fix drag all gas/drag field gas.bin rho {rho_g:.9g} mu {mu_g:.9g} sphericity "
+                    f"{mat.sphericity:.9g} every {drag_every} dispersion {'yes' if s.dispersion else 'no'} "
+                    f"pressure_gradient {'yes' if s.pressure_gradient else 'no'} seed {sd[-1]} "
+                    f"binsize {cell_m:.9g}"
+                    + (f" slices {len(slices)} start {s.log_start_s:.9g} out slice_impulse.txt" if slices else ""))
     deck.append("fix integr all nve/sphere")
-    deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {R:.9g} "
-                f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every} "
-                f"gravity 0 0 {-G_MPS2}")
+    if s.log_collisions:
+        deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {R:.9g} "
+                    f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every} "
+                    f"gravity 0 0 {-G_MPS2}")
     deck.append("thermo_style custom step time atoms ke cpu\nthermo_modify lost ignore norm no")
-    deck.append(f"thermo {max(1, n_steps // 50)}")
+    # without fix attrition/log the particle-steps come from the thermo atom counts: sample finer
+    deck.append(f"thermo {max(1, n_steps // (50 if s.log_collisions else 1000))}")
     deck.append(f"dump dmp all custom/vtk {dump_every} ../particles/particles_*.vtk id type x y z vx vy vz radius")
     deck.append(f"run {n_steps}")
     deck_text = "\n".join(deck) + "\n"
 
     res = run_deck(deck_text, work, n_procs=s.n_procs, progress=progress, total_steps=n_steps)
+    if not s.log_collisions:
+        return _unlogged_summary(res, s, out_dir, dt, n_steps, drag_every, feed_kgps)
 
     # --- logs -> Parquet
     status = collision_log.read_status(work / "raw" / "attr")
@@ -774,6 +785,66 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
         msg = "; ".join(status.get("messages", [])) or res["error"] or res["stderr"].strip()[-500:]
         raise DemRunError(f"LIGGGHTS particle run failed in {work}: {msg} "
                           f"(partial log written with complete = false)")
+    return summary
+
+
+def thermo_atom_counts(log: Path) -> np.ndarray:
+    """(step, atoms) rows of the thermo output of a LIGGGHTS log (``thermo_style custom step
+    time atoms ...``); empty (0, 2) if none."""
+    rows, inside = [], False
+    try:
+        text = Path(log).read_text(errors="replace")
+    except OSError:
+        return np.zeros((0, 2))
+    for line in text.splitlines():
+        parts = line.split()
+        if parts[:1] == ["Step"]:       # thermo header of a run
+            inside = True
+        elif line.startswith("Loop time of"):
+            inside = False
+        elif inside and len(parts) >= 3 and parts[0].isdigit():
+            try:
+                rows.append((int(parts[0]), float(parts[2])))
+            except ValueError:
+                continue
+    return np.asarray(rows, float).reshape(-1, 2)
+
+
+def loop_time_s(log: Path) -> float | None:
+    """LIGGGHTS' own time of the last ``run`` loop ("Loop time of T on ..."), None if absent."""
+    loop = None
+    try:
+        for line in Path(log).read_text(errors="replace").splitlines():
+            if line.startswith("Loop time of"):
+                loop = float(line.split()[3])
+    except (OSError, ValueError, IndexError):
+        pass
+    return loop
+
+
+def _unlogged_summary(res: dict, s: DemSettings, out_dir: Path, dt: float, n_steps: int, drag_every: int,
+                      feed_kgps: float) -> dict:
+    """Summary of a run without ``fix attrition/log`` (``log_collisions = False``, benchmarks):
+    no collision or residence log is written; particle-steps are the trapezoidal sum of the
+    thermo atom counts (sampled every n_steps / 1000 steps), the loop time is LIGGGHTS' own."""
+    from predictor.provenance import write_json_atomic
+
+    rows = thermo_atom_counts(res["log"])
+    ps = float(np.sum(0.5 * (rows[1:, 1] + rows[:-1, 1]) * np.diff(rows[:, 0]))) if len(rows) > 1 else 0.0
+    loop = loop_time_s(res["log"])
+    summary = {
+        "complete": res["returncode"] == 0, "collision_logging": False, "gas_drag": s.gas_drag,
+        "particles_in_domain": int(rows[-1, 1]) if len(rows) else 0,
+        "particle_steps": ps, "particle_steps_source": "thermo atom counts (trapezoidal)",
+        "wall_time_s": res["wall_time_s"], "loop_time_s": loop,
+        "particle_steps_per_s": ps / res["wall_time_s"] if res["wall_time_s"] > 0 else None,
+        "dt_s": dt, "steps": n_steps, "drag_every_steps": drag_every if s.gas_drag else None,
+        "feed_kgps": feed_kgps, "settings": asdict(s), "liggghts_returncode": res["returncode"],
+    }
+    write_json_atomic(Path(out_dir) / "dem_meta.json", {"format_version": 1, "summary": summary})
+    if res["returncode"] != 0:
+        raise DemRunError(f"LIGGGHTS particle run failed in {Path(out_dir) / 'liggghts'}: "
+                          f"{res['error'] or res['stderr'].strip()[-500:]}")
     return summary
 
 
