@@ -23,7 +23,8 @@ def test_cli_gas_then_two_way_particle_run(tmp_path):
     smoke = smoke.replace('layout = "layouts/smoke.toml"',
                           f'layout = "{REPO / "cfd_dem_cases/cases/layouts/smoke.toml"}"')
     smoke = smoke.replace("[dem]", "[dem]\ntwo_way_coupling = true")
-    smoke += "\n[dem.extra]\nsoftening = 100.0\n"
+    assert "softening = 10.0" in smoke
+    smoke = smoke.replace("softening = 10.0", "softening = 100.0")
     case_file = tmp_path / "smoke.toml"
     case_file.write_text(smoke)
     gas = subprocess.run(CLI + ["gas", str(case_file), "--out", str(tmp_path / "gas"), "--no-progress"],
