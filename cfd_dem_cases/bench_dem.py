@@ -43,15 +43,35 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    particles whose whole transit (feed to outlet) lies in the log window, divided by their
    number (particle-particle contacts count for both partners, as in ``fitting``).
 
-Measured (quick mode, 2026-12-13, this machine, loaded by a parallel CFD-DEM sweep):
-see QUICK_RESULTS below (also in the report of the session that wrote this module).
+Measured in quick mode (2026-12-13 11:18-11:24 UTC, this machine, 2 cores shared with a
+parallel CFD-DEM sweep, load 1.3-2.0, every run -np 1):
+
+- bench_cfd_dem (101 s): smoke, 0.12 s, dt 7.79e-7 s, 154,036 steps, ~340 particles
+  inserted. LIGGGHTS loop time / particle-steps: plain DEM 3.48 s / 2.64e7 (7.6e6 /s),
+  coupled 3.89 s / 2.57e7 (6.6e6 /s), coupled + logging 8.69 s / 2.57e7 (3.0e6 /s; run
+  wall 9.5 s). Per particle-step: coupling 1.15x plain, coupling + logging 2.56x plain
+  (goal <= 1.3x: NOT met; ``fix attrition/log``'s per-step wall and pair contact search
+  costs 2.2x the coupled run). DPMFoam (same mesh, 343 particles, realised mean DEM sub-step
+  7.05e-7 s vs 7.79e-7 s): 3.00e7 particle-steps in 77.7 s = 3.9e5 /s; ours (coupled +
+  logging, run wall time) 2.7e6 /s = 7.0x DPMFoam (loop time: 7.7x; goal >= 10x: NOT met);
+  DPMFoam wall 8.2x ours, 6.6x with mesh vs our gas solve (2.1 s) included.
+- bench_resolution (97 s): u20_defl90, durations 0.45 / 0.6 / 0.9 s (log windows 0.15 /
+  0.3 / 0.6 s), runtime 22.5 / 31.4 / 45.9 s, RMS relative error vs 0.9 s 4.8 % / 2.4 % /
+  0 (max 9.0 % / 3.5 %); 0.9 s: bend wall v_n 1.69 (5-8 mm) / 1.40 m/s (8-11 mm), straight
+  0.41 / 0.39 m/s, bend wall impacts per passage 7.3 / 8.4.
+- bench_unseen_layout (54 s): CFD-DEM 53.0 s (gas 0.4 s, particles 49.5 s, 0.8 s simulated,
+  log 0.3-0.8 s, 85 / 29 complete transits) vs predictor 0.74 s (2 x 2000 particles x 2 seeds,
+  in range, regime ok). Per class 5-8 / 8-11 mm, CFD-DEM vs predictor: wall collisions per
+  particle 31.7 vs 21.1 / 33.2 vs 24.3; particle collisions per particle 4.3 vs 1.8 / 6.1 vs
+  3.0; mean wall v_n straight 0.88 vs 0.74 / 0.75 vs 0.67 m/s, bend 2.91 vs 2.55 / 2.58 vs
+  2.19 m/s; whole line 1.29 vs 1.23 / 1.10 vs 1.06 m/s. (CFD-DEM solids fraction 0.0052 vs
+  the machine functions' reference 0.0039.)
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
-import math
 import shutil
 import subprocess
 import tempfile
@@ -66,8 +86,6 @@ SMOKE = Path(__file__).resolve().parent / "cases" / "smoke.toml"
 SWEEP_CONFIG = REPO / "workflows" / "config" / "gangue_elbow.yaml"
 MACHINE_FUNCTIONS = REPO / "data" / "machine_functions" / "gangue_elbow.json"
 MATERIAL = REPO / "data" / "materials" / "gangue.toml"
-
-QUICK_RESULTS: dict = {}   # filled in below after the quick runs (see the module docstring)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -441,12 +459,14 @@ def _predictor_class_stats(layout_table: dict, mf_path: Path, lo: float, hi: flo
         warnings.simplefilter("ignore", OutOfRangeWarning)
         warnings.simplefilter("ignore", NoisyForecastWarning)
         t0 = time.perf_counter()
-        fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=False)
+        fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=False,
+                      override_regime=True)
         dt = time.perf_counter() - t0
     st = fc.stations
     kinds = ["bend" if isinstance(s, Bend) else "straight" for s in layout.segments]
     seg = st["segment_index"].to_numpy().astype(int)
-    out = {"runtime_s": dt, "out_of_range": fc.summary["machine_functions"]["out_of_range"]}
+    out = {"runtime_s": dt, "out_of_range": fc.summary["machine_functions"]["out_of_range"],
+           "regime_ok": all(c["ok"] for c in fc.summary["regime"])}
     for sk in ("straight", "bend", "all"):
         m = np.array([sk in (kinds[i], "all") for i in seg]) & np.arange(len(seg)).astype(bool)  # station 0: no interval
         for coll in ("wall", "particle"):
@@ -486,6 +506,9 @@ def bench_unseen_layout(quick: bool = False) -> dict:
         pred_layout, _ = _unseen_tables(cfg, inserted_kgps, edges, fractions, duration)
         n_particles, seeds = (2000, [0, 1]) if quick else (10000, [0, 1, 2, 3, 4])
         t = time.perf_counter()
+        _predictor_class_stats(pred_layout, mf_path, edges[0], edges[1], 100, [0])  # warm-up (imports, JIT)
+        t_warm = time.perf_counter() - t
+        t = time.perf_counter()
         pred = [_predictor_class_stats(pred_layout, mf_path, lo, hi, n_particles, seeds)
                 for lo, hi in zip(edges[:-1], edges[1:])]
         t_pred = time.perf_counter() - t
@@ -513,6 +536,7 @@ def bench_unseen_layout(quick: bool = False) -> dict:
         row["cfd_dem_bend_wall_impacts_per_passage"] = c["bend_wall_impacts_per_passage"]
         row["predictor_runtime_s"] = p["runtime_s"]
         row["predictor_out_of_range"] = p["out_of_range"]
+        row["predictor_regime_ok"] = p["regime_ok"]
         classes.append(row)
     return {"layout": "0.8 m + 60 deg bend (left) + 0.6 m + 60 deg bend (right) + 0.6 m, horizontal, D = 50 mm, "
                       f"R/D = {cfg['bend_radius_over_D']}, u = {UNSEEN_U_MPS:g} m/s, {cfg['pressure_Pa']:g} Pa",
@@ -522,7 +546,7 @@ def bench_unseen_layout(quick: bool = False) -> dict:
             "cfd_dem_duration_s": duration, "cfd_dem_log_window_s": stats["t_log_s"],
             "cfd_dem_solids_fraction_mean": stats["solids_fraction_mean"],
             "censor_thresholds_mps": stats["censor_thresholds_mps"],
-            "predictor_runtime_s": t_pred, "predictor_particles": n_particles, "predictor_seeds": seeds,
+            "predictor_runtime_s": t_pred, "predictor_warm_up_s": t_warm, "predictor_particles": n_particles, "predictor_seeds": seeds,
             "machine_functions": {"file": str(MACHINE_FUNCTIONS.relative_to(REPO)), "source": mf_source},
             "note": "CFD-DEM counts impacts at or above the fitting censor threshold (fitting.censoring), as the "
                     "machine functions do; collisions per particle over complete feed-to-outlet transits in the "
