@@ -23,13 +23,16 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
 2. :func:`bench_resolution` - the gangue elbow sweep case ``u20_defl90`` of
    ``workflows/config/gangue_elbow.yaml`` (1 m + 90 deg bend + 1 m, 5-8 / 8-11 mm, 0.7 MPa,
    20 m/s, feed fraction 0.2), one gas solve, DEM runs of increasing simulated duration
-   (log window = duration - 0.3 s); the longest is the reference. Accuracy: relative errors
+   (log window = duration - 0.3 s); the longest is the reference (returned apart, as
+   ``reference``; ``points`` are the shorter runs). Accuracy: relative errors
    of direct log statistics against the reference (impacts above the censor threshold of
    :mod:`fitting.censoring`, as ``fitting fit`` counts them): mean wall normal impact
    velocity per class in straights and in the bend, wall impacts per second of residence
    per class and segment kind, bend wall impacts per complete bend passage per class;
    ``error`` = RMS of these relative errors (particle-particle rates are reported, not in the
-   RMS: a few dozen impacts per run). ``runtime_s`` = gas solve + DEM run.
+   RMS: a few dozen impacts per run); ``sampling_error`` = RMS of the same statistics' own
+   relative standard errors (s / sqrt(n) / mean; 1 / sqrt(impacts)), the noise floor.
+   ``runtime_s`` = gas solve + DEM run.
 3. :func:`bench_unseen_layout` - 0.8 m + 60 deg bend (left) + 0.6 m + 60 deg bend (right) +
    0.6 m, horizontal, D = 50 mm, R/D = 1.5, 25 m/s, 0.7 MPa, gangue 5-8 / 8-11 mm, mesh and
    gas numerics of gangue_elbow.yaml, feed fraction 0.2 of 1 kg/s; ``cfd-dem run`` (through
@@ -55,10 +58,12 @@ parallel CFD-DEM sweep, load 1.3-2.0, every run -np 1):
   7.05e-7 s vs 7.79e-7 s): 3.00e7 particle-steps in 77.7 s = 3.9e5 /s; ours (coupled +
   logging, run wall time) 2.7e6 /s = 7.0x DPMFoam (loop time: 7.7x; goal >= 10x: NOT met);
   DPMFoam wall 8.2x ours, 6.6x with mesh vs our gas solve (2.1 s) included.
-- bench_resolution (97 s): u20_defl90, durations 0.45 / 0.6 / 0.9 s (log windows 0.15 /
-  0.3 / 0.6 s), runtime 22.5 / 31.4 / 45.9 s, RMS relative error vs 0.9 s 4.8 % / 2.4 % /
-  0 (max 9.0 % / 3.5 %); 0.9 s: bend wall v_n 1.69 (5-8 mm) / 1.40 m/s (8-11 mm), straight
-  0.41 / 0.39 m/s, bend wall impacts per passage 7.3 / 8.4.
+- bench_resolution (119 s): u20_defl90, durations 0.4 / 0.5 / 0.65 s against the 0.9 s
+  reference (log windows 0.1 / 0.2 / 0.35 / 0.6 s), runtime 20.4 / 23.5 / 30.9 s (reference
+  47.9 s), RMS relative error 5.8 % / 3.6 % / 2.6 % (max 12.7 / 6.1 / 4.5 %), each below its
+  own sampling error 7.4 / 4.8 / 3.7 % (reference 2.8 %): the statistics are limited by the
+  number of impacts, i.e. by the simulated time. Reference: bend wall v_n 1.69 (5-8 mm) /
+  1.40 m/s (8-11 mm), straight 0.41 / 0.39 m/s, bend wall impacts per passage 7.3 / 8.4.
 - bench_unseen_layout (54 s): CFD-DEM 53.0 s (gas 0.4 s, particles 49.5 s, 0.8 s simulated,
   log 0.3-0.8 s, 85 / 29 complete transits) vs predictor 0.74 s (2 x 2000 particles x 2 seeds,
   in range, regime ok). Per class 5-8 / 8-11 mm, CFD-DEM vs predictor: wall collisions per
@@ -72,6 +77,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import shutil
 import subprocess
 import tempfile
@@ -149,7 +155,7 @@ def bench_cfd_dem(quick: bool = False) -> dict:
     from .case import load_case
     from .dpmfoam_baseline import run_dpmfoam
 
-    duration = 0.12 if quick else 0.3
+    duration = 0.12 if quick else 0.25
     work = Path(tempfile.mkdtemp(prefix="bench_cfd_dem_"))
     try:
         t_gas = _gas(SMOKE, work / "gas")
@@ -299,6 +305,7 @@ def log_statistics(run_dir: Path, edges_m) -> dict:
             expo = float(res.loc[(res["cls"] == k) & (res["segment_kind"] == sk), "expo"].sum())
             row[f"wall_impacts_{sk}"] = int(len(w))
             row[f"mean_vn_wall_{sk}_mps"] = float(w["vn_mps"].mean()) if len(w) else None
+            row[f"std_vn_wall_{sk}_mps"] = float(w["vn_mps"].std(ddof=1)) if len(w) > 1 else None
             row[f"wall_rate_{sk}_per_s"] = len(w) / expo if expo > 0 else None
             q = pp_imp[(pp_imp["cls"] == k) & (pp_imp["sk"] == sk)]
             row[f"particle_impacts_{sk}"] = int(len(q))
@@ -313,8 +320,10 @@ def log_statistics(run_dir: Path, edges_m) -> dict:
                           right_on=["id", "segment_index"])
             n_in = int(((mm["t_s"] >= mm["t_enter_s"]) & (mm["t_s"] <= mm["t_exit_s"])).sum())
             row["bend_wall_impacts_per_passage"] = n_in / len(bp)
+            row["bend_wall_impacts_in_passages"] = n_in
         else:
             row["bend_wall_impacts_per_passage"] = None
+            row["bend_wall_impacts_in_passages"] = 0
         row["bend_passages_complete"] = int(len(bp))
         # complete transits: entered segment 0 and left the last segment inside the window
         first = res[(res["segment_index"] == 0) & (res["cls"] == k) & (res["t_enter_s"] >= t0)]
@@ -358,12 +367,33 @@ def _rel_errors(stats: dict, ref: dict, keys) -> dict:
     return out
 
 
+def sampling_errors(stats: dict) -> dict:
+    """Relative standard errors of the accuracy statistics of one run (its own noise): mean
+    v_n s / (sqrt(n) mean); rates and impacts per passage 1 / sqrt(impacts) (Poisson)."""
+    out = {}
+    for c in stats["classes"]:
+        for sk in ("straight", "bend"):
+            n, m, sd = c[f"wall_impacts_{sk}"], c[f"mean_vn_wall_{sk}_mps"], c[f"std_vn_wall_{sk}_mps"]
+            if n > 1 and m and sd is not None:
+                out[f"mean_vn_wall_{sk}_mps[{c['label']}]"] = sd / math.sqrt(n) / m
+            if n > 0:
+                out[f"wall_rate_{sk}_per_s[{c['label']}]"] = 1.0 / math.sqrt(n)
+        if c.get("bend_wall_impacts_in_passages"):
+            out[f"bend_wall_impacts_per_passage[{c['label']}]"] = 1.0 / math.sqrt(c["bend_wall_impacts_in_passages"])
+    return out
+
+
+def _rms(values) -> float | None:
+    v = list(values)
+    return float(np.sqrt(np.mean(np.square(v)))) if v else None
+
+
 def bench_resolution(quick: bool = False) -> dict:
     """Runtime against accuracy of the CFD-DEM statistics for several simulated durations of
     the gangue elbow case u20_defl90 (the longest is the reference)."""
     from .case import load_case
 
-    durations = [0.45, 0.6, 0.9] if quick else [0.45, 0.6, 1.2, 2.4]
+    durations = [0.4, 0.5, 0.65, 0.9] if quick else [0.45, 0.6, 1.2, 2.4]   # the last: reference
     log_start = 0.3
     work = Path(tempfile.mkdtemp(prefix="bench_resolution_"))
     try:
@@ -388,13 +418,20 @@ def bench_resolution(quick: bool = False) -> dict:
         pp = _rel_errors(p["stats"], ref, ("particle_rate_straight_per_s", "particle_rate_bend_per_s"))
         p["relative_errors"] = errs
         p["particle_rate_relative_errors"] = pp
-        p["error"] = float(np.sqrt(np.mean(np.square(list(errs.values()))))) if errs else None
+        p["error"] = _rms(errs.values())
         p["max_abs_error"] = float(np.max(np.abs(list(errs.values())))) if errs else None
-    # the reference has error 0 by definition: keep it listed, plotted at the 1e-6 floor by bench.py
+        se = sampling_errors(p["stats"])
+        p["sampling_error"] = _rms(se[k] for k in errs if k in se)   # its own noise, same statistics
+    # the reference (error 0 by definition) is kept apart, so that the plotted points are real errors;
+    # its sampling_error is the noise floor of every point's error
+    reference = pts.pop()
     return {"case": "gangue_elbow u20_defl90 (1 m + 90 deg bend + 1 m, 20 m/s, 5-11 mm)", "quick": quick,
             "resolution_parameter": "simulated duration (log window = duration - 0.3 s)",
-            "reference": pts[-1]["label"], "points": pts,
-            "error_label": "RMS relative error vs longest run (wall v_n, wall rates, bend impacts/passage)",
+            "reference": reference, "points": pts,
+            "error_label": "RMS rel. error vs longest run",
+            "error_definition": "RMS over size classes of the relative errors of: mean wall v_n (straight, "
+                                "bend), wall impacts per s of residence (straight, bend), bend wall impacts per "
+                                "passage; impacts above the fitting.censoring threshold",
             "note": "impacts above the fitting.censoring threshold; the reference's own sampling noise is "
                     "part of every error; wall-clock on a shared 2-core machine"}
 
