@@ -337,6 +337,18 @@ def _velocity_ratios(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> list[
     return _velocity_ratios_from_events(log, edges, opts)
 
 
+def _ratio_record(log: CaseLog, opts: FitOptions, b: int, k: int, th: float, edges: np.ndarray,
+                  vb: np.ndarray, va: np.ndarray, d_m: np.ndarray, estimator: str) -> dict:
+    """One bend velocity ratio (mean speed after / before) with its bootstrap interval."""
+    rng = _rng(opts.seed, (log.name, "velocity_ratio", b, k))
+    boot = dist.bootstrap_mean(rng, va, opts.n_boot) / dist.bootstrap_mean(rng, vb, opts.n_boot)
+    return {"case": log.name, "u_gas_mps": log.u_gas_mps, "deflection_deg": th, "segment_index": int(b),
+            "d_lo_m": float(edges[k]), "d_hi_m": float(edges[k + 1]), "d_rep_m": float(np.exp(np.log(d_m).mean())),
+            "velocity_ratio": float(va.mean() / vb.mean()), "ci95": dist.ci95(boot),
+            "v_in_mps": float(vb.mean()), "v_out_mps": float(va.mean()),
+            "n_in": int(vb.size), "n_out": int(va.size), "estimator": estimator, "_boot": boot}
+
+
 def _velocity_ratios_from_passages(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> list[dict]:
     """Bend velocity ratio = mean exit speed / mean entry speed over all complete bend passages
     (residence.parquet v_enter_mps, v_exit_mps), per size class."""
@@ -350,16 +362,8 @@ def _velocity_ratios_from_passages(log: CaseLog, edges: np.ndarray, opts: FitOpt
             m = done & (r["segment_index"] == b) & (cls == k)
             if m.sum() < 10:
                 continue
-            vb, va = r["v_enter_mps"][m], r["v_exit_mps"][m]
-            rng = _rng(opts.seed, (log.name, "velocity_ratio", b, k))
-            boot = dist.bootstrap_mean(rng, va, opts.n_boot) / dist.bootstrap_mean(rng, vb, opts.n_boot)
-            out.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "deflection_deg": th, "segment_index": int(b),
-                        "d_lo_m": float(edges[k]), "d_hi_m": float(edges[k + 1]),
-                        "d_rep_m": float(np.exp(np.log(r["d_m"][m]).mean())),
-                        "velocity_ratio": float(va.mean() / vb.mean()), "ci95": dist.ci95(boot),
-                        "v_in_mps": float(vb.mean()), "v_out_mps": float(va.mean()),
-                        "n_in": int(vb.size), "n_out": int(va.size),
-                        "estimator": "mean exit / entry speed over all bend passages (residence.parquet)", "_boot": boot})
+            out.append(_ratio_record(log, opts, b, k, th, edges, r["v_enter_mps"][m], r["v_exit_mps"][m], r["d_m"][m],
+                                     "mean exit / entry speed over all bend passages (residence.parquet)"))
     return out
 
 
@@ -392,15 +396,8 @@ def _velocity_ratios_from_events(log: CaseLog, edges: np.ndarray, opts: FitOptio
                 estimator = "mean speed over the whole straight before / after the bend"
             if before.sum() < 10 or after.sum() < 10:
                 continue
-            vb, va = speed[before], speed[after]
-            rng = _rng(opts.seed, (log.name, "velocity_ratio", b, k))
-            boot = dist.bootstrap_mean(rng, va, opts.n_boot) / dist.bootstrap_mean(rng, vb, opts.n_boot)
-            out.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "deflection_deg": th, "segment_index": int(b),
-                        "d_lo_m": float(edges[k]), "d_hi_m": float(edges[k + 1]),
-                        "d_rep_m": float(np.exp(np.log(ev["d_i_m"][before]).mean())),
-                        "velocity_ratio": float(va.mean() / vb.mean()), "ci95": dist.ci95(boot),
-                        "v_in_mps": float(vb.mean()), "v_out_mps": float(va.mean()),
-                        "n_in": int(vb.size), "n_out": int(va.size), "estimator": estimator, "_boot": boot})
+            out.append(_ratio_record(log, opts, b, k, th, edges, speed[before], speed[after], ev["d_i_m"][before],
+                                     estimator))
     return out
 
 
