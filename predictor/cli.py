@@ -44,7 +44,7 @@ def cmd_run(args) -> int:
         warnings.simplefilter("always", NoisyForecastWarning)
         fc = forecast(layout, material, mf, n_particles=args.particles, seeds=seeds,
                       breakage=not args.no_breakage, strict=args.strict, override_regime=args.override_regime,
-                      progress=not args.quiet, station_spacing_m=args.station_spacing)
+                      progress=not args.quiet, station_spacing_m=args.station_spacing, engine=args.engine)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     write_forecast(fc, Path(args.out), {"layout": Path(args.layout), "material": mat_path, "machine_functions": mf_path})
@@ -108,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--strict", action="store_true", help="refuse conditions outside the machine functions' fitted range")
     r.add_argument("--override-regime", action="store_true",
                    help="run even when the regime checks say the flow is not dilute phase (results then unreliable)")
+    r.add_argument("--engine", choices=("auto", "numpy", "numba"), default="auto",
+                   help="Monte Carlo engine: numba (compiled, default when installed) or numpy; each is "
+                        "deterministic, they agree statistically")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 

@@ -51,7 +51,7 @@ def machine_function_range_messages(layout: Layout, mf: MachineFunctions, flow=N
 def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_particles: int = 10000,
              seeds: list[int] | None = None, breakage: bool = True, strict: bool = False,
              override_regime: bool = False, progress: bool = False, solids_friction_factor: float | None = None,
-             station_spacing_m: float | None = None) -> Forecast:
+             station_spacing_m: float | None = None, engine: str = "auto") -> Forecast:
     """Run the predictor on one layout; returns the summary dict, the stations table and the flow."""
     import pandas as pd
 
@@ -85,7 +85,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
         kw["stations_m"] = np.union1d(np.arange(0.0, cl.length_m, station_spacing_m), cl.s_edges_m)
     for i, seed in enumerate(seeds):
         runs.append(odba.run_odba(layout, flow, mf, material, n_particles=n_particles, seed=seed,
-                                  breakage=breakage, progress=progress and i == 0, **kw))
+                                  breakage=breakage, progress=progress and i == 0, engine=engine, **kw))
     t_mc = time.perf_counter() - t_mc
 
     def band(values):
@@ -138,7 +138,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
         "machine_functions": {"file": Path(mf.source).name, "synthetic": mf.synthetic,
                               "out_of_range": msgs},
         "regime": [{"name": c.name, "ok": bool(c.ok), "value": float(c.value), "limit": float(c.limit), "message": c.message} for c in checks],
-        "settings": {"n_particles": n_particles, "seeds": seeds, "breakage": breakage,
+        "settings": {"n_particles": n_particles, "seeds": seeds, "breakage": breakage, "engine": engine,
                      "comminution_model": material.comminution.model,
                      "solids_friction_factor": solids_friction_factor},
         "result": result,
