@@ -918,7 +918,8 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
                         plate_half_m: float = 0.05, gravity: bool = True, gas_npz: Path | None = None,
                         drag_every: int = 1, sphericity: float = 1.0, dispersion: bool = False,
                         contact: dict | None = None, log_start_s: float = 0.0,
-                        plate_split_x_m: float | None = None, pressure_gradient: bool = False) -> dict:
+                        plate_split_x_m: float | None = None, pressure_gradient: bool = False,
+                        n_procs: int = 1) -> dict:
     """Small LIGGGHTS run with the production contact model and fixes, for validation tests:
     a few particles, an optional horizontal plate (wall mesh, segment 0) at ``plate_z_m``,
     gravity and an optional gas field. With ``plate_split_x_m`` the plate is two meshes
@@ -928,6 +929,7 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
     if work_dir.exists():
         shutil.rmtree(work_dir)
     (work_dir / "raw").mkdir(parents=True)
+    # n_procs > 1: MPI ranks side by side along x (the sub-domain boundary lies at the box centre)
     c = {"E_p": 2.5e10, "nu_p": 0.25, "E_w": 1.82e11, "nu_w": 0.3, "e_pp": 0.55, "e_pw": 0.5,
          "mu_pp": 0.68, "mu_pw": 0.5, "mur_pp": 0.15, "mur_pw": 0.05}
     c.update(contact or {})
@@ -980,7 +982,9 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
     deck.append(f"thermo {max(1, steps // 10)}")
     deck.append(f"dump fin all custom {steps} final.*.txt id x y z vx vy vz")
     deck.append(f"run {steps}")
-    res = run_deck("\n".join(deck) + "\n", work_dir)
+    if n_procs > 1:
+        deck.insert(0, f"processors {int(n_procs)} 1 1")
+    res = run_deck("\n".join(deck) + "\n", work_dir, n_procs=n_procs)
     ev, rows, status = collision_log.read_raw(work_dir / "raw" / "attr")
     final = None
     f = work_dir / f"final.{steps}.txt"

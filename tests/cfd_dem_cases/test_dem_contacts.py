@@ -117,3 +117,17 @@ def test_rolling_across_a_segment_junction_is_flagged(tmp_path):
     assert second[6] == 1 and second[15] == 1 and second[VN] < 0.01   # residual contact vibration
     assert second[7] == pytest.approx(0.0, abs=1e-3)     # contact point at the junction
     assert r["final"][0, 1] > 0.0                         # it rolled on past the junction
+
+
+@pytest.mark.slow
+def test_head_on_pair_across_two_mpi_ranks_logged_once(tmp_path):
+    """The same head-on pair on two MPI ranks split at x = 0, where the particles meet: the
+    contact is logged exactly once, with the set relative velocity."""
+    parts = [dem.FreeParticle((-0.02, 0.0, 0.1), (1.5, 0.0, 0.0), d_m=0.01),
+             dem.FreeParticle((0.02, 0.0, 0.1), (-1.0, 0.0, 0.0), d_m=0.008)]
+    r = dem.run_validation_deck(tmp_path / "pair2", parts, dt_s=1e-6, steps=40_000, plate_z_m=None, gravity=False,
+                                n_procs=2)
+    assert r["returncode"] == 0
+    ev = r["events"]
+    assert len(ev) == 1 and ev[0, KIND] == 1
+    assert ev[0, VN] == pytest.approx(2.5, rel=1e-9)
