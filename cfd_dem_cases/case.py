@@ -66,7 +66,7 @@ class DemNumerics:
     timestep_s: float | None = None         # None: chosen by cfd_dem_cases.timestep
     coupling_interval_steps: int = 100      # DEM steps per CFD coupling exchange
     max_particles: int | None = None        # cap on the number inserted
-    two_way_coupling: bool = False          # feed drag back to the gas (resolve_with_sources)
+    two_way_coupling: bool | str = "auto"   # feed drag back to the gas (resolve_with_sources); "auto": see dem.choose_coupling
     seed: int = 1
     extra: dict = field(default_factory=dict)  # free-form options for the DEM engineer's code
 
@@ -226,9 +226,10 @@ def parse_case(table: dict, source: str, base_dir: Path) -> Case:
     maxp = df.raw("max_particles", None)
     if maxp is not None and (isinstance(maxp, bool) or not isinstance(maxp, int) or maxp < 1):
         raise df.error("max_particles", maxp, "must be a positive integer")
-    two_way = df.raw("two_way_coupling", False)
-    if not isinstance(two_way, bool):
-        raise df.error("two_way_coupling", two_way, "must be true or false")
+    two_way = df.raw("two_way_coupling", "auto")
+    if not (isinstance(two_way, bool) or two_way == "auto"):
+        raise df.error("two_way_coupling", two_way,
+                       "must be true, false or \"auto\" (two-way when the momentum coupling parameter exceeds 0.1)")
     seed = df.integer("seed", lo=0, hi=2**31 - 1, default=1)
     extra = df.raw("extra", {})
     if not isinstance(extra, dict):

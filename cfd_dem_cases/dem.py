@@ -526,13 +526,16 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
     ``DemSettings.coupling_passes`` DEM runs in all; the summary of the last run is returned
     with the pressure drop of every pass. See :func:`_run_particles_once` for the outputs."""
     s = settings or DemSettings.from_case(case)
-    two_way = bool(getattr(getattr(case, "dem", None), "two_way_coupling", False))
+    choice = choose_coupling(case, s)
+    two_way = choice["two_way"]
     if two_way and s.coupling_passes > 1 and not (Path(gas_field_npz).parent / "openfoam" / "slices.json").is_file():
         raise InputError(str(getattr(case, "path", "<case>")), "dem.two_way_coupling", True,
                          f"needs the gas stage's OpenFOAM case with coupling slices (openfoam/slices.json) "
                          f"next to {gas_field_npz}")
     summary = _run_particles_once(case, gas_field_npz, wall_stls, out_dir, progress=progress, settings=s)
+    summary["coupling_choice"] = choice
     if not two_way:
+        _update_meta_summary(out_dir, summary)
         return summary
     from .gas import resolve_with_sources
 
@@ -551,13 +554,57 @@ def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Pat
         summary = _run_particles_once(case, new_npz, wall_stls, out_dir, progress=progress, settings=s)
     summary["coupling"] = f"two-way, {s.coupling_passes} frozen-field passes (gas re-solved with slice sources)"
     summary["coupling_history"] = history
+    summary["coupling_choice"] = choice
+    _update_meta_summary(out_dir, summary)
+    return summary
+
+
+def _update_meta_summary(out_dir: Path, summary: dict) -> None:
     from predictor.provenance import write_json_atomic
 
     meta_file = Path(out_dir) / "dem_meta.json"
     meta = json.loads(meta_file.read_text())
     meta["summary"] = summary
     write_json_atomic(meta_file, meta)
-    return summary
+
+
+MOMENTUM_COUPLING_THRESHOLD = 0.1
+
+
+def choose_coupling(case, settings: DemSettings | None = None) -> dict:
+    """One-way or two-way coupling, from the momentum coupling parameter
+    Pi_mom = Z / (1 + St) (Crowe, Sommerfeld & Tsuji, Multiphase Flows with Droplets and Particles, ch. 1):
+    Z = inserted solids / gas mass flow (loading), St = tau_p / tau_f with tau_p the finite-Re
+    relaxation time of the mass-median particle at a slip of the gas velocity and tau_f = D / u_g.
+    Below 0.1 the particles change the gas momentum by under ~10 %: one-way (the cheaper model)
+    is the default; above it, two-way. ``dem.two_way_coupling = true/false`` overrides."""
+    from predictor.drag import relaxation_time_s
+
+    s = settings or DemSettings.from_case(case)
+    mat = _material_of(case)
+    lay = case.layout
+    u = float(case.u_gas_mps)
+    D = float(lay.pipe.diameter_m)
+    rho_g = float(case.rho_gas_kgpm3)
+    gas_kgps = rho_g * u * math.pi * D ** 2 / 4.0
+    Z = s.feed_fraction * lay.solids.mass_flow_kgps / gas_kgps
+    w = np.asarray(lay.solids.psd.mass_fractions, float)
+    mid = np.asarray(lay.solids.psd.mid_m, float)
+    d50 = float(mid[np.searchsorted(np.cumsum(w), 0.5)])
+    tau_p = float(relaxation_time_s(d50, u, mat.density_kgpm3, rho_g, float(case.mu_gas_Pas), mat.sphericity))
+    St = tau_p / (D / u)
+    pi_mom = Z / (1.0 + St)
+    requested = getattr(getattr(case, "dem", None), "two_way_coupling", "auto")
+    if isinstance(requested, bool):
+        two_way = requested
+        reason = f"set in the case file (dem.two_way_coupling = {str(requested).lower()})"
+    else:
+        two_way = pi_mom > MOMENTUM_COUPLING_THRESHOLD
+        reason = (f"momentum coupling parameter Z/(1+St) = {pi_mom:.3g} "
+                  f"{'above' if two_way else 'below'} {MOMENTUM_COUPLING_THRESHOLD:g} "
+                  f"(loading Z = {Z:.3g}, Stokes number St = {St:.3g})")
+    return {"two_way": bool(two_way), "reason": reason, "loading_ratio": Z, "stokes_number": St,
+            "momentum_coupling_parameter": pi_mom, "threshold": MOMENTUM_COUPLING_THRESHOLD}
 
 
 def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Path, *,
