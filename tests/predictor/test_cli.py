@@ -94,3 +94,23 @@ def test_console_script_version_and_help(repo):
     assert res.returncode == 0 and res.stdout.startswith("predictor ")
     res = subprocess.run([str(exe), "run", "--help"], capture_output=True, text=True)
     assert "m/s" in res.stdout and "Pa" in res.stdout
+
+
+def test_validate_new_scheme_without_measurements(tmp_path, capsys):
+    csv = tmp_path / "new.csv"
+    csv.write_text("scheme,alpha_deg,d_lo_mm,d_hi_mm,va_mps,pa_mpa,pbr_pct,dp_kpa\nX1,100,8,10,28,0.5,,\n")
+    code, so, se = run(["validate", "gangue_elbow", str(csv), "--out", str(tmp_path / "v"), "--particles", "500"], capsys)
+    assert code == 0, se
+    import csv as _csv
+
+    rows = list(_csv.DictReader(open(tmp_path / "v/predictions.csv")))
+    assert rows[0]["scheme"] == "X1" and float(rows[0]["pred_pbr_pct"]) > 0 and float(rows[0]["pred_dp_kpa"]) > 0
+    assert rows[0]["dev_pbr_pct"] == ""
+
+
+def test_validate_bad_csv_names_row_and_column(tmp_path, capsys):
+    csv = tmp_path / "bad.csv"
+    csv.write_text("scheme,alpha_deg,d_lo_mm,d_hi_mm,va_mps,pa_mpa,pbr_pct,dp_kpa\nX1,100,8,10,fast,0.5,,\n")
+    code, so, se = run(["validate", "gangue_elbow", str(csv), "--out", str(tmp_path / "v")], capsys)
+    assert code == 2 and "row 2.va_mps" in se and "bad.csv" in se
+    assert not (tmp_path / "v").exists()
