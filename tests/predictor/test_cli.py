@@ -103,7 +103,8 @@ def test_validate_new_scheme_without_measurements(tmp_path, capsys):
     assert code == 0, se
     import csv as _csv
 
-    rows = list(_csv.DictReader(open(tmp_path / "v/predictions.csv")))
+    with open(tmp_path / "v/predictions.csv") as fh:
+        rows = list(_csv.DictReader(fh))
     assert rows[0]["scheme"] == "X1" and float(rows[0]["pred_pbr_pct"]) > 0 and float(rows[0]["pred_dp_kpa"]) > 0
     assert rows[0]["dev_pbr_pct"] == ""
 
