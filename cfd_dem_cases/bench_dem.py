@@ -9,7 +9,8 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
 
 1. :func:`bench_cfd_dem` - ``cases/smoke.toml`` (0.3 m + 90 deg bend + 0.3 m, D = 50 mm,
    2-3 mm gangue, 20 m/s) at the full layout feed (``feed_fraction`` 1, 50 g/s) for a short
-   simulated time, real stiffness (no softening), logging from t = 0. One ``cfd-dem gas``
+   simulated time, the case's own softening (``dem.extra.softening``, the same for DPMFoam),
+   logging from t = 0. One ``cfd-dem gas``
    solve; its ``gas_field.npz`` drives three LIGGGHTS runs of identical steps: *plain DEM*
    (``DemSettings(gas_drag=False, log_collisions=False)``: gravity, feed velocity and
    contacts only), *coupled* (``fix gas/drag``, no ``fix attrition/log``) and *coupled +
@@ -46,10 +47,10 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    particles whose whole transit (feed to outlet) lies in the log window, divided by their
    number (particle-particle contacts count for both partners, as in ``fitting``).
 
-Measured in quick mode (2026-12-13 11:18-11:24 UTC, this machine, 2 cores shared with a
+Measured in quick mode (2026-12-13 11:18-11:27 UTC, this machine, 2 cores shared with a
 parallel CFD-DEM sweep, load 1.3-2.0, every run -np 1):
 
-- bench_cfd_dem (101 s): smoke, 0.12 s, dt 7.79e-7 s, 154,036 steps, ~340 particles
+- bench_cfd_dem (101 s): smoke (softening 10), 0.12 s, dt 7.79e-7 s, 154,036 steps, ~340 particles
   inserted. LIGGGHTS loop time / particle-steps: plain DEM 3.48 s / 2.64e7 (7.6e6 /s),
   coupled 3.89 s / 2.57e7 (6.6e6 /s), coupled + logging 8.69 s / 2.57e7 (3.0e6 /s; run
   wall 9.5 s). Per particle-step: coupling 1.15x plain, coupling + logging 2.56x plain
@@ -71,6 +72,25 @@ parallel CFD-DEM sweep, load 1.3-2.0, every run -np 1):
   3.0; mean wall v_n straight 0.88 vs 0.74 / 0.75 vs 0.67 m/s, bend 2.91 vs 2.55 / 2.58 vs
   2.19 m/s; whole line 1.29 vs 1.23 / 1.10 vs 1.06 m/s. (CFD-DEM solids fraction 0.0052 vs
   the machine functions' reference 0.0039.)
+
+Default mode (same day, 11:27-11:39 UTC, same load):
+
+- bench_cfd_dem (249 s): 0.25 s, 320,909 steps, 500 particles inserted (cap). Loop time /
+  particle-steps: plain 10.02 s / 8.48e7 (plain-DEM particles pile up: 269 in the line at
+  the end vs 105 coupled), coupled 10.16 s / 6.83e7, coupled + logging 14.26 s / 6.83e7.
+  Same steps: coupling 1.01x, coupling + logging 1.42x the plain loop time; per
+  particle-step 1.26x and 1.77x (goal <= 1.3x: NOT met either way). DPMFoam 8.27e7
+  particle-steps in 207.6 s = 3.98e5 /s; ours 4.55e6 /s = 11.4x (loop: 12.0x; goal >= 10x:
+  met at this size, not at the quick size, 7.0x); DPMFoam wall 13.8x ours.
+- bench_resolution (265 s): 0.45 / 0.6 / 1.2 s against 2.4 s: runtime 25.1 / 34.6 / 65.6 s
+  (reference 143.7 s), RMS error 7.9 / 4.0 / 1.9 % (sampling error 5.7 / 3.9 / 2.3 %,
+  reference 1.5 %).
+- bench_unseen_layout (121 s): CFD-DEM 118.7 s (1.6 s simulated, 346 / 119 transits) vs
+  predictor 1.68 s (2 x 10,000 particles x 5 seeds; warm-up 0.48 s apart). 5-8 / 8-11 mm,
+  CFD-DEM vs predictor: wall collisions per particle 31.9 vs 21.1 / 36.1 vs 24.3 (predictor
+  -34 %); particle collisions 4.0 vs 1.8 / 6.0 vs 3.0; wall v_n straight 0.88 vs 0.75 /
+  0.75 vs 0.67 m/s, bend 2.76 vs 2.54 / 2.49 vs 2.19 m/s, whole line 1.27 vs 1.24 / 1.08
+  vs 1.07 m/s.
 """
 from __future__ import annotations
 
@@ -153,6 +173,7 @@ def bench_cfd_dem(quick: bool = False) -> dict:
     """Particle-steps per second and wall time of plain DEM, coupled, coupled + logging and
     DPMFoam on ``cases/smoke.toml`` (full feed, short run); ratios and the two goals."""
     from .case import load_case
+    from .dem import DemSettings
     from .dpmfoam_baseline import run_dpmfoam
 
     duration = 0.12 if quick else 0.25
@@ -214,7 +235,8 @@ def bench_cfd_dem(quick: bool = False) -> dict:
                        "0.5 s resolution / DPMFoam run), ours coupled + logging, equal DEM step"},
     }
     return {"case": SMOKE.name, "quick": quick,
-            "settings": {"feed_fraction": 1.0, "duration_s": duration, "log_start_s": 0.0, "softening": 1.0,
+            "settings": {"feed_fraction": 1.0, "duration_s": duration, "log_start_s": 0.0,
+                         "softening": DemSettings.from_case(load_case(SMOKE)).softening,
                          "n_procs": 1, "dem_dt_s": lg["dt_s"], "dpmfoam_dem_dt_target_s": d.get("dem_dt_target_s")},
             "runs": runs, "ratios": ratios, "goals": goals,
             "note": "wall-clock on a shared 2-core machine; the plain-DEM particles are not carried by the gas, "
