@@ -35,7 +35,9 @@ def bench_one(cells_across: int, cells_radial: int, axial_cell_m: float, n_procs
         gas=dataclasses.replace(case.gas, n_procs=n_procs))
     out = work / f"c{cells_across}_r{cells_radial}_a{axial_cell_m:g}_np{n_procs}"
     t0 = time.perf_counter()
-    mesh = build_mesh(case, out / "openfoam", stl_dir=out / "stl")
+    # a gas-only resolution study: the unresolved CFD-DEM cell rule (cells >= 3 particle
+    # volumes) does not apply, and the finest meshes break it on purpose
+    mesh = build_mesh(case, out / "openfoam", stl_dir=out / "stl", enforce_rules=False)
     t_mesh = time.perf_counter() - t0
     t1 = time.perf_counter()
     result, summary = gas.run_gas_stage(case, out, mesh=mesh)

@@ -66,16 +66,20 @@ def bench_predictor(quick: bool = False) -> dict:
                              "breakage_rate": fc.summary["result"]["breakage_rate"]["mean"]},
            "targets": {"long_line_1km_runtime_s": 1.0, "events_per_s": 5e7}}
 
-    # line length: scale the 1 km layout's straights
+    # line length: the Monte Carlo cost on the 1 km layout with its straights scaled. One pipe of
+    # 10 km is not conveyable at these conditions (the gas would reach sonic speed), so every
+    # length runs through a uniform stand-in flow with the 1 km solution's mean velocities:
+    # this measures the cost of the ODBA alone, which is what scales with length.
+    from predictor import flow1d, odba
+
     table = tomllib.loads(lay_path.read_text())
+    ref_flow = flow1d.solve_flow(layout, material)
     lengths = [10.0, 100.0, 1000.0] if quick else [10.0, 100.0, 1000.0, 10000.0]
     rows = []
     base_len = layout.centreline().length_m
     for L in lengths:
         t = json.loads(json.dumps(table))
         t.pop("material"), t.pop("machine_functions")
-        # same gas and solids per unit pressure budget: a lighter load keeps 10 km within one line's pressure
-        t["solids"]["mass_flow_kgps"] = 0.5
         k = L / base_len
         for s in t["segments"]:
             if s["kind"] == "straight":
@@ -83,13 +87,15 @@ def bench_predictor(quick: bool = False) -> dict:
             else:
                 s["radius_over_D"] = max(1.0, s["radius_over_D"] * min(k, 1.0))
         lay = parse_layout(t, f"scaled to {L:g} m")
-        try:
-            fc, dt = _timed_forecast(lay, material, mf, 10000, [0])
-        except Exception as exc:  # e.g. a line that runs out of pressure
-            rows.append({"length_m": lay.centreline().length_m, "error": str(exc)[:300]})
-            continue
-        rows.append({"length_m": lay.centreline().length_m, "runtime_s": dt,
-                     "monte_carlo_s": fc.summary["cost"]["monte_carlo_s"], "events": fc.summary["cost"]["collision_events"]})
+        fl = uniform_flow(lay, ref_flow)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            t0 = time.perf_counter()
+            r = odba.run_odba(lay, fl, mf, material, n_particles=10000, seed=0)
+            dt = time.perf_counter() - t0
+        ev = int(np.sum(r.collisions_total))
+        rows.append({"length_m": lay.centreline().length_m, "runtime_s": dt, "events": ev,
+                     "events_per_s": ev / dt, "flow": "uniform stand-in (1 km mean velocities)"})
     res["length_scaling"] = rows
 
     # particle count: runtime and Monte Carlo error (spread over seeds) on the 1 km line
@@ -109,6 +115,24 @@ def bench_predictor(quick: bool = False) -> dict:
         yt = np.log([r["runtime_per_seed_s"] for r in rows[-3:]])
         res["runtime_slope_large_n"] = float(np.polyfit(x[-3:], yt, 1)[0])  # 1 expected (linear in N)
     return res
+
+
+def uniform_flow(layout, ref):
+    """A FlowSolution with the mean gas/particle velocities and solids fraction of ``ref`` everywhere."""
+    from predictor.flow1d import FlowSolution
+
+    cl = layout.centreline()
+    s = cl.s_edges_m.astype(float)
+    n = s.size
+    up = ref.u_p_mps.mean(axis=1)
+    return FlowSolution(
+        s_m=s, segment_index=np.r_[np.arange(len(cl.segments)), len(cl.segments) - 1],
+        P_Pa=np.full(n, ref.P_Pa.mean()), rho_g_kgpm3=np.full(n, ref.rho_g_kgpm3.mean()),
+        u_g_mps=np.full(n, ref.u_g_mps.mean()), u_g_interstitial_mps=np.full(n, ref.u_g_interstitial_mps.mean()),
+        d_class_m=ref.d_class_m, u_p_mps=np.repeat(up[:, None], n, axis=1), alpha_s=np.full(n, ref.alpha_s.mean()),
+        pressure_drop_Pa=float("nan"),
+        bend_inlet_u_g_mps={i: float(ref.u_g_mps.mean()) for i, g in enumerate(cl.segments) if g.kind == "bend"},
+        solids_loading_ratio=ref.solids_loading_ratio)
 
 
 def draw_charts(results: dict, docs: Path) -> None:
@@ -150,7 +174,12 @@ def draw_charts(results: dict, docs: Path) -> None:
         ax.bar(xs - 0.2, [q["cfd_dem_mean_vn_mps"] for q in cl], 0.4, label=f"CFD-DEM ({v['cfd_dem_runtime_s']:.0f} s)")
         ax.bar(xs + 0.2, [q["predictor_mean_vn_mps"] for q in cl], 0.4, label=f"predictor ({v['predictor_runtime_s']:.2f} s)")
         ax.set_xticks(xs, [q["label"] for q in cl], fontsize=7)
-        ax.set_ylabel("mean wall impact velocity (m/s)")
+        for x, q in zip(xs, cl):
+            if "cfd_dem_wall_collisions_per_particle" in q:
+                ax.annotate(f"wall collisions/particle\nCFD-DEM {q['cfd_dem_wall_collisions_per_particle']:.1f}\n"
+                            f"predictor {q['predictor_wall_collisions_per_particle']:.1f}",
+                            (x, 0.05 * max(q["cfd_dem_mean_vn_mps"], 1e-9)), ha="center", fontsize=7, color="white")
+        ax.set_ylabel("mean normal impact velocity, all walls (m/s)")
         ax.legend(fontsize=7)
         ax.set_title("unseen layout: predictor against CFD-DEM")
     else:
@@ -165,7 +194,7 @@ def draw_charts(results: dict, docs: Path) -> None:
         ls = [r for r in p["length_scaling"] if "runtime_s" in r]
         ax[0].loglog([r["length_m"] for r in ls], [r["runtime_s"] for r in ls], "o-")
         ax[0].set_xlabel("line length (m)")
-        ax[0].set_ylabel("runtime, 10,000 particles (s)")
+        ax[0].set_ylabel("Monte Carlo runtime, 10,000 particles (s)")
         ps = p["particle_scaling"]
         ax[1].loglog([r["particles"] for r in ps], [r["runtime_per_seed_s"] for r in ps], "o-")
         ax[1].set_xlabel("representative particles N")
@@ -186,7 +215,7 @@ def _run_part(name: str, fn, results: dict, out: Path) -> None:
         r = {"skipped": f"{exc.__class__.__name__}: {exc}", "traceback": traceback.format_exc(limit=3)}
     r["bench_wall_s"] = time.perf_counter() - t
     results[name] = r
-    if name in ("predictor", "fitting", "gas", "cfd_dem"):
+    if True:  # every part has its own file (speed_accuracy.json gathers the chart's data)
         write_json_atomic(out / f"{name}.json", {"format_version": 1, "machine": results["machine"], **r,
                                                   "provenance": provenance(f"bench.{name}")})
 
@@ -229,6 +258,12 @@ def main(argv=None) -> int:
     for name, fn in parts.items():
         if only is None or name in only:
             _run_part(name, fn, results, out)
+        elif (out / f"{name}.json").exists():  # keep the earlier measurement of a part not rerun
+            results[name] = json.loads((out / f"{name}.json").read_text())
+        elif (out / "speed_accuracy.json").exists():
+            earlier = json.loads((out / "speed_accuracy.json").read_text()).get(name)
+            if earlier:
+                results[name] = earlier
 
     from predictor.provenance import provenance, write_json_atomic
 
