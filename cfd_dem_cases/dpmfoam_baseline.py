@@ -320,15 +320,11 @@ def write_dpm_case(case: Case, case_dir: Path, par: dict, centres_m: np.ndarray,
     """constant/, system/ and 0/ of the DPMFoam case (the mesh must exist)."""
     from foamlib import DimensionSet, FoamFieldFile, FoamFile
 
-    from .gas import inlet_epsilon_m2ps3, inlet_k_m2ps2
+    from .gas import inlet_conditions
 
     g = case.gas
-    U = case.u_gas_mps
-    nu = case.mu_gas_Pas / case.rho_gas_kgpm3
     cl = case.centreline
-    t_in = cl.segments[0].t_start
-    k_in = inlet_k_m2ps2(U, g.turbulence_intensity)
-    eps_in = inlet_epsilon_m2ps3(k_in, g.mixing_length_over_D * case.diameter_m)
+    U, nu, t_in, k_in, eps_in = inlet_conditions(case)
     const, sysd, zero = case_dir / "constant", case_dir / "system", case_dir / "0"
     zero.mkdir(exist_ok=True)
     for p in (const / "transportProperties", const / "turbulenceProperties.air", const / "g",

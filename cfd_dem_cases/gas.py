@@ -78,6 +78,16 @@ def inlet_epsilon_m2ps3(k_m2ps2: float, mixing_length_m: float) -> float:
 
 
 # --------------------------------------------------------------------------- case files
+def inlet_conditions(case) -> tuple[float, float, np.ndarray, float, float]:
+    """Inlet gas state of a case: (U m/s, nu m^2/s, inlet direction, k m^2/s^2, epsilon m^2/s^3)."""
+    g = case.gas
+    U = case.u_gas_mps
+    nu = case.mu_gas_Pas / case.rho_gas_kgpm3
+    k_in = inlet_k_m2ps2(U, g.turbulence_intensity)
+    eps_in = inlet_epsilon_m2ps3(k_in, g.mixing_length_over_D * case.diameter_m)
+    return U, nu, case.centreline.segments[0].t_start, k_in, eps_in
+
+
 def _patches(case_dir: Path) -> list[tuple[str, str]]:
     from foamlib import FoamFile
 
@@ -93,12 +103,8 @@ def write_gas_case(case: Case, case_dir: str | Path, centres_m: np.ndarray | Non
 
     case_dir = Path(case_dir)
     g = case.gas
-    U = case.u_gas_mps
-    nu = case.mu_gas_Pas / case.rho_gas_kgpm3
     cl = case.centreline
-    t_in = cl.segments[0].t_start
-    k_in = inlet_k_m2ps2(U, g.turbulence_intensity)
-    eps_in = inlet_epsilon_m2ps3(k_in, g.mixing_length_over_D * case.diameter_m)
+    U, nu, t_in, k_in, eps_in = inlet_conditions(case)
     patches = _patches(case_dir)
 
     const = case_dir / "constant"
