@@ -165,33 +165,53 @@ def run_deck(deck: str, work_dir: Path, *, n_procs: int = 1, progress: bool = Fa
     if n_procs > 1:
         cmd = ["mpirun", "--allow-run-as-root", "-np", str(n_procs)] + cmd
     t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total_steps, desc="LIGGGHTS", unit="step", unit_scale=True, file=sys.stderr,
+                   mininterval=2.0)
     with open(work_dir / "stderr.txt", "w") as err, open(work_dir / "screen.txt", "w") as scr:
         proc = subprocess.Popen(cmd, cwd=work_dir, stdout=scr, stderr=err)
         last = 0.0
         while proc.poll() is None:
             time.sleep(0.5)
-            if progress and time.perf_counter() - last > 10.0:
+            if bar is not None and time.perf_counter() - last > 2.0:
                 last = time.perf_counter()
-                step = _last_thermo_step(log)
-                if step is not None:
-                    frac = f" ({100 * step / total_steps:.0f} %)" if total_steps else ""
-                    print(f"[dem] step {step}{frac}, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+                state = _last_thermo_state(log)
+                if state is not None:
+                    step, t_sim, atoms = state
+                    bar.update(max(0, step - bar.n))
+                    bar.set_postfix_str(f"t = {t_sim:.3f} s, particles {atoms}, events {_events_logged(work_dir)}",
+                                        refresh=False)
+    if bar is not None:
+        bar.close()
     wall = time.perf_counter() - t0
     return {"returncode": proc.returncode, "wall_time_s": wall, "log": log,
             "error": liggghts_error(log) if proc.returncode else "",
             "stderr": (work_dir / "stderr.txt").read_text()[-2000:]}
 
 
-def _last_thermo_step(log: Path) -> int | None:
+def _last_thermo_state(log: Path) -> tuple[int, float, int] | None:
+    """(step, simulated time s, particles) of the last thermo line (``step time atoms ...``)."""
     try:
         lines = log.read_text(errors="replace").splitlines()[-20:]
     except OSError:
         return None
     for line in reversed(lines):
         parts = line.split()
-        if parts and parts[0].isdigit():
-            return int(parts[0])
+        if len(parts) >= 3 and parts[0].isdigit():
+            try:
+                return int(parts[0]), float(parts[1]), int(float(parts[2]))
+            except ValueError:
+                continue
     return None
+
+
+def _events_logged(work_dir: Path) -> int:
+    """Collision events written so far by fix attrition/log (all ranks; raw records of doubles)."""
+    width = len(collision_log.EVENT_FIELDS) * 8
+    return sum(f.stat().st_size // width for f in (Path(work_dir) / "raw").glob("*.events.*.bin"))
 
 
 def liggghts_error(log: Path) -> str:
