@@ -212,7 +212,6 @@ def write_control_dict(case: Case, case_dir: Path, end_iteration: int) -> None:
     """controlDict with the stop criteria (residualControl lives in fvSolution)."""
     from foamlib import FoamFile
 
-    g = case.gas
     cd = case_dir / "system" / "controlDict"
     cd.unlink(missing_ok=True)
     f = FoamFile(cd)

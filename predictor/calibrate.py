@@ -12,9 +12,7 @@
 from __future__ import annotations
 
 import csv
-import json
 import math
-import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,12 +54,9 @@ def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_fact
                    mf: MachineFunctions | None = None) -> float:
     """Pressure drop of one scheme from the 1D flow model alone, kPa."""
     from . import flow1d
-    from .layout import Bend
 
     layout = scheme_layout(rig, s, rig_params)
-    vr = None
-    if mf is not None and mf.velocity_ratio_law is not None:
-        vr = lambda d, u, th: mf.velocity_ratio(d, u, th)  # noqa: E731
+    vr = mf.velocity_ratio if mf is not None and mf.velocity_ratio_law is not None else None
     flow = flow1d.solve_flow(layout, material, solids_friction_factor=solids_friction_factor, bend_velocity_ratio=vr)
     return flow.pressure_drop_Pa / 1e3
 
@@ -207,17 +202,24 @@ def write_predictions_csv(path: Path, rows: list[dict]) -> None:
             w.writerow({k: ("" if r.get(k) is None else (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k])) for k in cols})
 
 
+def _set_toml_value(text: str, key: str, value: float) -> tuple[str, int]:
+    """Replace the value of ``key = ...`` lines in TOML text, keeping comments; returns (text, count)."""
+    import re
+
+    return re.subn(rf"(?m)^(\s*{re.escape(key)}\s*=\s*)[^#\n]+", lambda m: f"{m.group(1)}{value:.6g}", text)
+
+
 def _material_toml(material_path: Path, params: dict, sff: float | None) -> str:
     """The material file with calibrated values substituted, keeping the user's comments."""
     import re
 
     text = Path(material_path).read_text()
     for name, value in params.items():
-        text, n = re.subn(rf"(?m)^(\s*{re.escape(name)}\s*=\s*)[^#\n]+", lambda m: f"{m.group(1)}{value:.6g}", text)
+        text, n = _set_toml_value(text, name, value)
         if n == 0:
             raise InputError(str(material_path), name, None, "parameter to calibrate is not written in the material file")
     if sff is not None:
-        text, n = re.subn(r"(?m)^(solids_friction_factor\s*=\s*)[^#\n]+", lambda m: f"{m.group(1)}{sff:.6g}", text)
+        text, n = _set_toml_value(text, "solids_friction_factor", sff)
         if n == 0:
             text = re.sub(r"(?m)^(sphericity\s*=.*)$", lambda m: f"{m.group(1)}\nsolids_friction_factor = {sff:.6g}", text, count=1)
     note = f"# calibrated by `predictor calibrate`: {', '.join(f'{k} = {v:.6g}' for k, v in params.items())}"
@@ -242,12 +244,10 @@ def calibrate_cli(args) -> int:
             write_predictions_csv(tmp / "loo.csv", cal.loo)
         (tmp / "material_calibrated.toml").write_text(_material_toml(Path(args.material), cal.params, cal.solids_friction_factor))
         if cal.feed_velocity_ratio is not None:
-            import re as _re
-
             from .rigs import RIG_DIR
 
-            rig_text = (RIG_DIR / args.rig / "rig.toml").read_text()
-            rig_text = _re.sub(r"(?m)^(feed_velocity_ratio\s*=\s*)[^#\n]+", lambda m: f"{m.group(1)}{cal.feed_velocity_ratio:.6g}", rig_text)
+            rig_text, _ = _set_toml_value((RIG_DIR / args.rig / "rig.toml").read_text(), "feed_velocity_ratio",
+                                          cal.feed_velocity_ratio)
             (tmp / "rig_calibrated.toml").write_text(rig_text)
         write_json_atomic(tmp / "calibration.json", {
             "format_version": 1, "kind": "calibration", "rig": args.rig, "params": cal.params,

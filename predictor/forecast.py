@@ -6,7 +6,6 @@ comminution; the CLI (``predictor run``) is a thin wrapper around :func:`forecas
 from __future__ import annotations
 
 import json
-import sys
 import time
 import warnings
 from dataclasses import dataclass
@@ -53,8 +52,6 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
              override_regime: bool = False, progress: bool = False, solids_friction_factor: float | None = None,
              station_spacing_m: float | None = None, engine: str = "auto") -> Forecast:
     """Run the predictor on one layout; returns the summary dict, the stations table and the flow."""
-    import pandas as pd
-
     from . import flow1d, odba, regime
 
     t0 = time.perf_counter()
@@ -70,9 +67,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     for m in msgs:
         warnings.warn(m, OutOfRangeWarning, stacklevel=2)
 
-    vr = None
-    if mf.velocity_ratio_law is not None:
-        vr = lambda d_m, u_gas_mps, deflection_deg: mf.velocity_ratio(d_m, u_gas_mps, deflection_deg)  # noqa: E731
+    vr = mf.velocity_ratio if mf.velocity_ratio_law is not None else None
     t_flow = time.perf_counter()
     flow = flow1d.solve_flow(layout, material, bend_velocity_ratio=vr, solids_friction_factor=solids_friction_factor)
     t_flow = time.perf_counter() - t_flow

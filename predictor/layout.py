@@ -7,7 +7,7 @@ the geometry fully: :meth:`Layout.centreline` turns the segments into a 3D centr
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np

@@ -9,7 +9,6 @@ docs/formats.md section 3 (written by ``fitting fit``).
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 

@@ -5,10 +5,10 @@ that uses the comminution parameters lives in :mod:`predictor.comminution`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-from .validation import Fields, InputError, check_format_version, read_toml
+from .validation import Fields, check_format_version, read_toml
 
 
 @dataclass(frozen=True)

@@ -183,6 +183,15 @@ def _gas_profile(layout, material, flow):
     return flow.s_m, flow.segment_index, flow.rho_g_kgpm3, flow.u_g_mps, slr, flow.gas_mass_flow_kgps
 
 
+def _worst_station(u_mps: np.ndarray, required_mps: np.ndarray) -> tuple[tuple, float, float, bool]:
+    """The station (and size, for a 2D ``required_mps`` of shape (classes, stations)) with the
+    largest required/actual velocity ratio: (index, actual, required, actual >= required)."""
+    ratio = required_mps / u_mps
+    idx = np.unravel_index(np.argmax(ratio), ratio.shape)
+    val, lim = float(u_mps[idx[-1]]), float(required_mps[idx])
+    return tuple(int(k) for k in idx), val, lim, val >= lim
+
+
 def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimits()) -> list[RegimeCheck]:
     """All regime checks for ``layout`` (with ``flow`` if already solved; otherwise a gas-only
     solve gives the pressure profile, which slightly underestimates the inlet pressure)."""
@@ -218,11 +227,7 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
     if np.any(horiz) and m_s > 0:
         U_pu = np.array([pickup_velocity_mps(d, D, rho_p, rho[horiz], mu, phi, limits.pickup_D50_m,
                                              limits.pickup_sphericity_exponent) for d in d_cls])
-        req = limits.pickup_margin * U_pu
-        ratio = req / ug[horiz][None, :]
-        i, j = np.unravel_index(np.argmax(ratio), ratio.shape)
-        val, lim = float(ug[horiz][j]), float(req[i, j])
-        ok = val >= lim
+        (i, j), val, lim, ok = _worst_station(ug[horiz], limits.pickup_margin * U_pu)
         msg = (f"pick-up: gas velocity {val:.2f} m/s at s = {s[horiz][j]:.2f} m vs pick-up velocity {lim:.2f} m/s "
                f"of {d_cls[i] * 1e3:.3g} mm particles (Kalman et al. 2005, D50 = {limits.pickup_D50_m} m, "
                f"sphericity {phi:g})")
@@ -236,10 +241,7 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
     if np.any(horiz) and m_s > 0:
         V = np.array([saltation_velocity_mps(m_s, d_mean, rho_p, float(r), D, mu, phi, limits.saltation_method)
                       for r in rho[horiz]])
-        req = limits.saltation_margin * V
-        j = int(np.argmax(req / ug[horiz]))
-        val, lim = float(ug[horiz][j]), float(req[j])
-        ok = val >= lim
+        (j,), val, lim, ok = _worst_station(ug[horiz], limits.saltation_margin * V)
         msg = (f"saltation: gas velocity {val:.2f} m/s at s = {s[horiz][j]:.2f} m vs {limits.saltation_margin:g} x "
                f"saltation velocity {V[j]:.2f} m/s ({limits.saltation_method}, mass-mean d = {d_mean * 1e3:.3g} mm)")
         if not ok:
@@ -264,10 +266,7 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
         for n, k in enumerate(idx):
             ut = float(np.sum(w_cls * np.array([terminal_velocity_mps(d, rho_p, float(rho[k]), mu, phi) for d in d_cls])) / np.sum(w_cls))
             U_ch[n] = choking_velocity_mps(G_s, D, rho_p, ut, float(rho[k]), limits.choking_method)
-        req = limits.choking_margin * U_ch
-        j = int(np.argmax(req / ug[idx]))
-        val, lim = float(ug[idx][j]), float(req[j])
-        ok = val >= lim
+        (j,), val, lim, ok = _worst_station(ug[idx], limits.choking_margin * U_ch)
         msg = (f"choking: gas velocity {val:.2f} m/s at s = {s[idx][j]:.2f} m (vertical leg, segment {int(seg[idx][j])}) "
                f"vs choking velocity {lim:.2f} m/s ({limits.choking_method})")
         if not ok:
