@@ -4,8 +4,10 @@
   predicted breakage rate from each measured scheme, over log-parameters, with common random
   numbers (the same seeds for every evaluation) so the objective is smooth enough to
   difference.
-- Pressure drop: one multiplier on the solids friction correlation, fitted the same way on
-  the measured pressure drops (flow model only, no Monte Carlo).
+- Pressure drop: the solids friction multiplier and the rig parameters that only the pressure
+  drop sees (feed velocity ratio, line pressure fraction beta), fitted the same way on the
+  measured pressure drops (flow model only, no Monte Carlo), before the breakage fit.
+- Rig parameters that act on breakage only (the cyclone impact ratio) can join the breakage fit.
 - Leave-one-out: every scheme predicted by a calibration that did not see it, the honest
   figure of merit.
 """
@@ -25,7 +27,15 @@ from .rigs import Scheme, read_schemes, scheme_layout
 from .validation import InputError
 
 SOLIDS_FRICTION_BOUNDS = (0.1, 10.0)
-FEED_VELOCITY_RATIO_BOUNDS = (0.02, 0.6)
+# Rig parameters (fields of rigs.ElbowRig) a calibration may fit, with physical bounds:
+# - feed_velocity_ratio: particle / gas velocity at the upstream pressure transmitter; particles
+#   picked up from a feed pile are still accelerating there, never at gas speed;
+# - line_gauge_fraction_of_pa: beta, line gauge pressure at the feed / air pressure Pa
+#   (0 = line open to the atmosphere, 1 = line at the supply pressure);
+# - outlet_impact_velocity_ratio: normal impact speed on the cyclone body / outlet particle speed.
+RIG_PARAM_BOUNDS = {"feed_velocity_ratio": (0.02, 0.8), "line_gauge_fraction_of_pa": (0.0, 1.0),
+                    "outlet_impact_velocity_ratio": (0.05, 1.0)}
+DP_PARAMS = ("solids_friction_factor", "feed_velocity_ratio", "line_gauge_fraction_of_pa")
 PARAM_BOUNDS = {
     "strength_F50_N": (1e-2, 1e6), "strength_shape": (0.3, 30.0), "strength_size_exponent": (0.5, 3.5),
     "equivalence_prefactor": (1e-3, 10.0), "fatigue_coefficient": (1e-6, 1.0), "t10_max": (0.01, 1.0),
@@ -63,9 +73,10 @@ def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_fact
 
 @dataclass
 class Calibration:
-    params: dict
-    solids_friction_factor: float | None
-    feed_velocity_ratio: float | None
+    params: dict                  # calibrated comminution parameters
+    solids_friction_factor: float
+    rig: object                   # rigs.ElbowRig with the calibrated rig parameters
+    values: dict                  # every calibrated value by name (comminution, friction, rig)
     residuals: list  # per scheme dicts
     mean_rel_dev_pbr: float
     mean_rel_dev_dp: float | None
@@ -74,62 +85,104 @@ class Calibration:
     loo_mean_rel_dev_dp: float | None = None
 
 
+def _rig_with(rig_params, values: dict):
+    """The rig with some of its fields replaced (rig parameters being calibrated)."""
+    from dataclasses import replace
+
+    from .rigs import gangue_rig
+
+    rig_values = {k: float(v) for k, v in values.items() if k in RIG_PARAM_BOUNDS}
+    base = rig_params or gangue_rig()
+    return replace(base, **rig_values) if rig_values else base
+
+
 def fit_breakage(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str],
-                 *, n_particles: int, seed: int, sff: float = 1.0, rig_params=None) -> dict:
+                 *, n_particles: int, seed: int, sff: float = 1.0, rig_params=None, starts: int = 2) -> dict:
+    """Least squares on the relative breakage-rate deviations over log-parameters; ``names`` may mix
+    comminution parameters (PARAM_BOUNDS) and rig parameters (RIG_PARAM_BOUNDS)."""
     from scipy.optimize import least_squares
 
     meas = [s for s in schemes if s.pbr_pct is not None]
     if not meas:
         raise InputError("<schemes>", "pbr_pct", None, "calibration needs at least one measured breakage rate")
+    bounds = {**PARAM_BOUNDS, **RIG_PARAM_BOUNDS}
     x0 = []
     for n in names:
-        if n not in PARAM_BOUNDS:
-            raise InputError("<command line>", "--params", n, "known parameters: " + ", ".join(PARAM_BOUNDS))
-        cur = _current(material, n)
-        lo, hi = PARAM_BOUNDS[n]
+        if n not in bounds:
+            raise InputError("<command line>", "--params", n, "known parameters: " + ", ".join(bounds))
+        lo, hi = bounds[n]
+        cur = getattr(rig_params, n) if n in RIG_PARAM_BOUNDS and rig_params is not None else _current(material, n)
         x0.append(math.log(min(max(cur, lo * 1.0001), hi / 1.0001)))
-    lb = [math.log(PARAM_BOUNDS[n][0]) for n in names]
-    ub = [math.log(PARAM_BOUNDS[n][1]) for n in names]
+    lb = [math.log(bounds[n][0]) for n in names]
+    ub = [math.log(bounds[n][1]) for n in names]
+
+    def split(x):
+        vals = {n: float(math.exp(v)) for n, v in zip(names, x)}
+        return ({k: v for k, v in vals.items() if k not in RIG_PARAM_BOUNDS}, _rig_with(rig_params, vals))
 
     def residual(x):
-        mat = material.with_comminution(**{n: float(math.exp(v)) for n, v in zip(names, x)})
+        comm, rp = split(x)
+        mat = material.with_comminution(**comm) if comm else material
         return np.array([(predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed],
-                                         solids_friction_factor=sff, rig_params=rig_params)["pred_pbr_pct"] - s.pbr_pct)
+                                         solids_friction_factor=sff, rig_params=rp)["pred_pbr_pct"] - s.pbr_pct)
                           / s.pbr_pct for s in meas])
 
-    res = least_squares(residual, np.array(x0), bounds=(lb, ub), diff_step=0.05, xtol=1e-3, ftol=1e-4, max_nfev=60)
-    return {n: float(math.exp(v)) for n, v in zip(names, res.x)}
+    # Search in z = log p - log p_start + 1, so that least_squares' relative step test (xtol) is not
+    # met at once by the size of log p itself. Two starts (the Monte Carlo objective with common
+    # random numbers is rough on small scales): the current values, and all 30 % lower.
+    best = None
+    for shift in (0.0, math.log(0.7))[:starts]:
+        xs = np.clip(np.array(x0) + shift, np.array(lb) + 1e-6, np.array(ub) - 1e-6)
+        off = xs - 1.0  # z starts at 1: finite-difference steps of 0.05 in log p, xtol relative to 1
+        res = least_squares(lambda z, off=off: residual(off + z), np.ones(len(xs)), bounds=(np.array(lb) - off, np.array(ub) - off),
+                            diff_step=0.2, xtol=1e-4, ftol=1e-6, max_nfev=80)
+        if best is None or res.cost < best[0]:
+            best = (res.cost, off + res.x)
+    return {n: float(math.exp(v)) for n, v in zip(names, best[1])}
 
 
-def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions | None = None
-                      ) -> tuple[float | None, float | None]:
-    """Fit the solids friction multiplier and the feed velocity ratio of the rig to the measured pressure drops."""
-    from dataclasses import replace
-
+def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions | None = None,
+                      names: tuple[str, ...] = DP_PARAMS, rig_params=None) -> dict:
+    """Fit the solids friction multiplier and rig parameters (feed velocity ratio, line pressure
+    fraction beta) to the measured pressure drops: least squares on the relative deviations,
+    flow model only. Returns {} when no pressure drop is measured."""
     from scipy.optimize import least_squares
-
-    from .rigs import gangue_rig
 
     meas = [s for s in schemes if s.dp_kpa is not None]
     if not meas:
-        return None, None
-    base = gangue_rig()
+        return {}
+    bounds = {"solids_friction_factor": SOLIDS_FRICTION_BOUNDS, **RIG_PARAM_BOUNDS}
+    for n in names:
+        if n not in bounds:
+            raise InputError("<command line>", "pressure-drop parameter", n, "known: " + ", ".join(bounds))
+    base = _rig_with(rig_params, {})
+    # the multiplier in log space; the ratios on their own scale (beta may sit at 0, an open line)
+    logs = [n == "solids_friction_factor" for n in names]
+
+    def unpack(x):
+        return {n: (math.exp(v) if lg else float(v)) for n, v, lg in zip(names, x, logs)}
 
     def residual(x):
-        rp = replace(base, feed_velocity_ratio=float(1.0 / (1.0 + math.exp(-x[1]))))
-        return np.array([(predict_dp_kpa(rig, s, material, math.exp(x[0]), rp, mf) - s.dp_kpa) / s.dp_kpa for s in meas])
+        v = unpack(x)
+        rp = _rig_with(base, v)
+        k = v.get("solids_friction_factor", material.solids_friction_factor)
+        try:
+            return np.array([(predict_dp_kpa(rig, s, material, k, rp, mf) - s.dp_kpa) / s.dp_kpa for s in meas])
+        except Exception:  # a trial state outside dilute flow: steer away from it
+            return np.full(len(meas), 10.0)
 
-    x0 = np.array([math.log(max(material.solids_friction_factor, 1e-3)),
-                   math.log(base.feed_velocity_ratio / (1.0 - base.feed_velocity_ratio))])
-    # physical bounds: solids friction within 0.1-10 x the correlation, particles fed at 2-60 %
-    # of the gas velocity (an injector or rotary valve never delivers them at gas speed)
-    lo_f, hi_f = FEED_VELOCITY_RATIO_BOUNDS
-    x0[1] = min(max(x0[1], math.log(lo_f / (1 - lo_f)) + 1e-6), math.log(hi_f / (1 - hi_f)) - 1e-6)
-    x0[0] = min(max(x0[0], math.log(SOLIDS_FRICTION_BOUNDS[0]) + 1e-6), math.log(SOLIDS_FRICTION_BOUNDS[1]) - 1e-6)
-    res = least_squares(residual, x0, bounds=([math.log(SOLIDS_FRICTION_BOUNDS[0]), math.log(lo_f / (1 - lo_f))],
-                                              [math.log(SOLIDS_FRICTION_BOUNDS[1]), math.log(hi_f / (1 - hi_f))]),
-                        diff_step=1e-3, xtol=1e-6, max_nfev=200)
-    return float(math.exp(res.x[0])), float(1.0 / (1.0 + math.exp(-res.x[1])))
+    lb = [math.log(bounds[n][0]) if lg else bounds[n][0] for n, lg in zip(names, logs)]
+    ub = [math.log(bounds[n][1]) if lg else bounds[n][1] for n, lg in zip(names, logs)]
+    best = None
+    # two starts: the current values and the middle of the box (the objective has shallow valleys)
+    cur = [material.solids_friction_factor if n == "solids_friction_factor" else getattr(base, n) for n in names]
+    mid = [math.sqrt(bounds[n][0] * bounds[n][1]) if lg else 0.5 * (bounds[n][0] + bounds[n][1]) for n, lg in zip(names, logs)]
+    for start in (cur, mid):
+        x0 = [min(max(math.log(v) if lg else v, lo + 1e-6), hi - 1e-6) for v, lg, lo, hi in zip(start, logs, lb, ub)]
+        res = least_squares(residual, np.array(x0), bounds=(lb, ub), diff_step=1e-3, xtol=1e-6, max_nfev=200)
+        if best is None or res.cost < best.cost:
+            best = res
+    return unpack(best.x)
 
 
 def _current(material: Material, name: str) -> float:
@@ -141,37 +194,41 @@ def _current(material: Material, name: str) -> float:
 
 
 def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
-              n_particles: int = 2000, seed: int = 0, loo: bool = False, progress: bool = False) -> Calibration:
-    from dataclasses import replace
+              n_particles: int = 2000, seed: int = 0, loo: bool = False, progress: bool = False,
+              dp_names: tuple[str, ...] = DP_PARAMS) -> Calibration:
+    """Pressure-drop parameters first (flow model only), then the breakage parameters ``names``
+    in the calibrated flow; with ``loo`` every scheme is also predicted by a calibration without it."""
+    def one(train: list[Scheme], warm: dict | None = None):
+        dp = fit_pressure_drop(rig, train, material, mf, dp_names)
+        sff = dp.get("solids_friction_factor", material.solids_friction_factor)
+        rp = _rig_with(None, dp)
+        start = material
+        if warm:  # leave-one-out refits start from the full calibration (one start, not two)
+            start = material.with_comminution(**{k: v for k, v in warm.items() if k in names and k not in RIG_PARAM_BOUNDS})
+            rp = _rig_with(rp, {k: v for k, v in warm.items() if k in names})
+        params = fit_breakage(rig, train, start, mf, names, n_particles=n_particles, seed=seed, sff=sff, rig_params=rp,
+                              starts=1 if warm else 2)
+        rp = _rig_with(rp, params)
+        return {k: v for k, v in params.items() if k not in RIG_PARAM_BOUNDS}, sff, rp, {**dp, **params}
 
-    from .rigs import gangue_rig
+    def predict(s, params, sff, rp):
+        mat = material.with_comminution(**params) if params else material
+        return predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed], solids_friction_factor=sff,
+                              rig_params=rp)
 
-    def one(train: list[Scheme]):
-        sff, fvr = fit_pressure_drop(rig, train, material, mf)
-        rp = replace(gangue_rig(), feed_velocity_ratio=fvr) if fvr is not None else None
-        params = fit_breakage(rig, train, material, mf, names, n_particles=n_particles, seed=seed,
-                              sff=sff or material.solids_friction_factor, rig_params=rp)
-        return params, sff, fvr, rp
-
-    params, sff, fvr, rp = one(schemes)
-    mat = material.with_comminution(**params)
-    sff_use = sff or material.solids_friction_factor
-    rows = [_row(s, predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed], solids_friction_factor=sff_use,
-                                   rig_params=rp)) for s in schemes]
-    cal = Calibration(params, sff, fvr, rows, _mrd(rows, "pbr"), _mrd(rows, "dp"))
+    params, sff, rp, values = one(schemes)
+    rows = [_row(s, predict(s, params, sff, rp)) for s in schemes]
+    cal = Calibration(params, sff, rp, values, rows, _mrd(rows, "pbr"), _mrd(rows, "dp"))
     if loo:
         loo_rows = []
-        meas = [s for s in schemes if s.pbr_pct is not None]
-        it = meas
+        it = [s for s in schemes if s.pbr_pct is not None or s.dp_kpa is not None]
         if progress:
             from tqdm import tqdm
 
-            it = tqdm(meas, desc="leave-one-out", unit="scheme")
+            it = tqdm(it, desc="leave-one-out", unit="scheme")
         for s in it:
-            p_i, sff_i, fvr_i, rp_i = one([t for t in schemes if t is not s])
-            pred = predict_scheme(rig, s, material.with_comminution(**p_i), mf, n_particles=n_particles, seeds=[seed],
-                                  solids_friction_factor=sff_i or material.solids_friction_factor, rig_params=rp_i)
-            loo_rows.append({**_row(s, pred), "params": p_i, "solids_friction_factor": sff_i, "feed_velocity_ratio": fvr_i})
+            p_i, sff_i, rp_i, values_i = one([t for t in schemes if t is not s], warm=values)
+            loo_rows.append({**_row(s, predict(s, p_i, sff_i, rp_i)), "calibrated": values_i})
         cal.loo = loo_rows
         cal.loo_mean_rel_dev_pbr = _mrd(loo_rows, "pbr")
         cal.loo_mean_rel_dev_dp = _mrd(loo_rows, "dp")
@@ -238,20 +295,25 @@ def calibrate_cli(args) -> int:
     names = [n.strip() for n in args.params.split(",") if n.strip()]
     cal = calibrate(args.rig, schemes, material, mf, names, n_particles=args.particles, seed=args.seed,
                     loo=args.loo, progress=True)
+    rig_values = {k: v for k, v in cal.values.items() if k in RIG_PARAM_BOUNDS}
     with atomic_output_dir(Path(args.out)) as tmp:
         write_predictions_csv(tmp / "residuals.csv", cal.residuals)
         if cal.loo:
             write_predictions_csv(tmp / "loo.csv", cal.loo)
         (tmp / "material_calibrated.toml").write_text(_material_toml(Path(args.material), cal.params, cal.solids_friction_factor))
-        if cal.feed_velocity_ratio is not None:
+        if rig_values:
             from .rigs import RIG_DIR
 
-            rig_text, _ = _set_toml_value((RIG_DIR / args.rig / "rig.toml").read_text(), "feed_velocity_ratio",
-                                          cal.feed_velocity_ratio)
+            rig_path = RIG_DIR / args.rig / "rig.toml"
+            rig_text = rig_path.read_text()
+            for k, v in rig_values.items():
+                rig_text, n = _set_toml_value(rig_text, k, v)
+                if n == 0:
+                    raise InputError(str(rig_path), k, None, "rig parameter to calibrate is not written in the rig file")
             (tmp / "rig_calibrated.toml").write_text(rig_text)
         write_json_atomic(tmp / "calibration.json", {
-            "format_version": 1, "kind": "calibration", "rig": args.rig, "params": cal.params,
-            "solids_friction_factor": cal.solids_friction_factor, "feed_velocity_ratio": cal.feed_velocity_ratio,
+            "format_version": 2, "kind": "calibration", "rig": args.rig, "params": cal.params,
+            "solids_friction_factor": cal.solids_friction_factor, "rig_params": rig_values, "values": cal.values,
             "mean_rel_dev_pbr_pct": cal.mean_rel_dev_pbr,
             "mean_rel_dev_dp_pct": cal.mean_rel_dev_dp, "loo_mean_rel_dev_pbr_pct": cal.loo_mean_rel_dev_pbr,
             "loo_mean_rel_dev_dp_pct": cal.loo_mean_rel_dev_dp,
@@ -259,12 +321,12 @@ def calibrate_cli(args) -> int:
             "provenance": provenance("predictor calibrate", inputs={"schemes": Path(args.schemes),
                                      "material": Path(args.material), "machine_functions": Path(args.machine_functions)},
                                      seed=args.seed)})
-    print(f"calibrated {cal.params}; solids friction multiplier {cal.solids_friction_factor}; "
-          f"feed velocity ratio {cal.feed_velocity_ratio}")
+    print("calibrated " + ", ".join(f"{k} = {v:.4g}" for k, v in cal.values.items()))
     print(f"mean relative deviation: breakage {cal.mean_rel_dev_pbr:.2f} %, pressure drop "
           f"{cal.mean_rel_dev_dp if cal.mean_rel_dev_dp is not None else float('nan'):.2f} %")
     if cal.loo_mean_rel_dev_pbr is not None:
-        print(f"leave-one-out mean relative deviation of breakage: {cal.loo_mean_rel_dev_pbr:.2f} %")
+        print(f"leave-one-out mean relative deviation: breakage {cal.loo_mean_rel_dev_pbr:.2f} %, pressure drop "
+              f"{cal.loo_mean_rel_dev_dp if cal.loo_mean_rel_dev_dp is not None else float('nan'):.2f} %")
     print(f"wrote {args.out}/calibration.json, residuals.csv, material_calibrated.toml")
     return 0
 

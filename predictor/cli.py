@@ -124,7 +124,11 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--material", required=True, help="material TOML with starting values")
     cal.add_argument("--machine-functions", required=True, help="machine-function JSON")
     cal.add_argument("--params", default="strength_F50_N,strength_shape",
-                     help="comma-separated comminution parameters to fit (default strength_F50_N,strength_shape)")
+                     help="comma-separated parameters to fit on the breakage rates: comminution parameters "
+                          "(strength_F50_N [N], strength_shape, strength_size_exponent, ...) and rig parameters "
+                          "(outlet_impact_velocity_ratio); default strength_F50_N,strength_shape. The solids friction "
+                          "multiplier, the feed velocity ratio and the line pressure fraction beta are always fitted "
+                          "first on the measured pressure drops")
     cal.add_argument("--particles", type=int, default=2000, help="representative particles per scheme (default 2000)")
     cal.add_argument("--seed", type=int, default=0)
     cal.add_argument("--loo", action="store_true", help="also run leave-one-out cross-validation")

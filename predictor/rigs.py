@@ -4,12 +4,14 @@ Gangue elbow rig (Zhang, Chen & Ji, Processes 13 (2025) 1408; ../shared/referenc
 - 50 mm horizontal pipe, 3.0 m (60 D) from the flow meter to the cyclone, one elbow.
   The elbow position is not published: we place it halfway (1.5 m + elbow + 1.5 m).
 - Bend radius is not published: we assume R/D = 1.5, the common long-radius elbow.
-- "Air pressure" Pa (0.4-1.0 MPa) is read as the gauge pressure in the conveying line at the
-  feed point, so the absolute inlet pressure is Pa + 101325 Pa. Reason: at a fixed air
-  velocity a supply-tank pressure would not change the flow in the line at all, yet the paper
-  finds Pa the strongest factor for the pressure drop; only a line pressure acts on the gas
-  density, and through it on drag and the gas-phase losses. It also keeps the solids loading
-  ratio dilute (about 2-4 instead of 15-25 at atmospheric density).
+- "Air pressure" Pa (0.4-1.0 MPa) is read as the supply pressure; the gauge pressure of the
+  line at the feed point is a fixed fraction beta of it (``line_gauge_fraction_of_pa``), so the
+  absolute inlet pressure is beta Pa + 101325 Pa. beta = 0 is a line open to the atmosphere
+  at the cyclone, beta = 1 a line at the full supply pressure. Reason: at a fixed air velocity
+  only a line pressure acts on the flow (through the gas density, hence drag and the gas-phase
+  losses), and the paper finds Pa the strongest factor for the pressure drop; where between
+  tank and line the pressure falls is not published, so beta is calibrated on the measured
+  pressure drops (with the feed velocity ratio and the solids friction multiplier).
 - 1 kg/s of gangue, one narrow size class per scheme (d_lo-d_hi mm).
 """
 from __future__ import annotations
@@ -38,7 +40,7 @@ class ElbowRig:
     bend_radius_over_D: float = 1.5
     solids_mass_flow_kgps: float = 1.0
     feed_velocity_ratio: float = 0.1
-    line_pressure_is_gauge_at_feed: bool = True
+    line_gauge_fraction_of_pa: float = 1.0  # beta: line gauge pressure at the feed / air pressure Pa
     outlet_impact_velocity_ratio: float = 0.0
 
 
@@ -56,11 +58,24 @@ def load_rig(path: str | Path) -> ElbowRig:
         bend_radius_over_D=f.number("bend_radius_over_D", lo=1.0, hi=1000.0),
         solids_mass_flow_kgps=f.number("solids_mass_flow_kgps", lo=0.0, hi=1e3, unit="kg/s"),
         feed_velocity_ratio=f.number("feed_velocity_ratio", lo=0.0, hi=1.0, lo_open=True, default=0.1),
-        line_pressure_is_gauge_at_feed=bool(f.raw("line_pressure_is_gauge_at_feed", True)),
+        line_gauge_fraction_of_pa=_line_gauge_fraction(f),
         outlet_impact_velocity_ratio=f.number("outlet_impact_velocity_ratio", lo=0.0, hi=1.5, default=0.0),
     )
     f.reject_unknown()
     return rig
+
+
+def _line_gauge_fraction(f) -> float:
+    """beta from ``line_gauge_fraction_of_pa`` (0-1), or from the older boolean
+    ``line_pressure_is_gauge_at_feed`` (true = 1, false = 0); not both."""
+    if f.has("line_pressure_is_gauge_at_feed"):
+        if f.has("line_gauge_fraction_of_pa"):
+            raise f.error("line_pressure_is_gauge_at_feed", True, "give either this or line_gauge_fraction_of_pa, not both")
+        v = f.raw("line_pressure_is_gauge_at_feed")
+        if not isinstance(v, bool):
+            raise f.error("line_pressure_is_gauge_at_feed", v, "true or false")
+        return 1.0 if v else 0.0
+    return f.number("line_gauge_fraction_of_pa", lo=0.0, hi=1.0, default=1.0)
 
 
 def gangue_rig() -> ElbowRig:
@@ -83,7 +98,7 @@ def gangue_elbow_layout(alpha_deg: float, d_lo_mm: float, d_hi_mm: float, va_mps
                         name: str | None = None, rig: ElbowRig | None = None) -> Layout:
     """Layout of the gangue elbow rig for one scheme (see module docstring for the assumptions)."""
     rig = rig or gangue_rig()
-    p_abs = pa_mpa * 1e6 + P_ATM_PA if rig.line_pressure_is_gauge_at_feed else P_ATM_PA
+    p_abs = rig.line_gauge_fraction_of_pa * pa_mpa * 1e6 + P_ATM_PA
     table = {
         "format_version": 1,
         "name": name or f"gangue elbow alpha={alpha_deg:g} deg d={d_lo_mm:g}-{d_hi_mm:g} mm va={va_mps:g} m/s Pa={pa_mpa:g} MPa",

@@ -15,6 +15,7 @@ impact velocities drop by ~10 %. The test pins softening 10 against 100 at 20 %.
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -27,7 +28,11 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def rig_run(tmp: Path, softening: float):
-    case = parse_case({"format_version": 1, "name": "rig", "layout": str(REPO / "examples/demo_elbow.toml"),
+    # the demo layout at the line pressure these numbers were measured at (0.6 MPa gauge)
+    text = (REPO / "examples/demo_elbow.toml").read_text().replace('"../data/', f'"{REPO}/data/')
+    layout = tmp / "layout.toml"
+    layout.write_text(re.sub(r"(?m)^pressure_Pa = .*$", "pressure_Pa = 701325.0", text))
+    case = parse_case({"format_version": 1, "name": "rig", "layout": str(layout),
                        "dem": {"duration_s": 0.5, "log_start_s": 0.3, "extra": {"softening": softening}}},
                       str(tmp / "case.toml"), tmp)
     out = tmp / f"soft{softening:g}"

@@ -40,8 +40,13 @@ def test_loading_too_dense_for_dilute_phase(tmp_path, repo, capsys):
     lay = _layout(tmp_path, repo, **{"mass_flow_kgps = 1.0": "mass_flow_kgps = 12.0"})
     code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
     assert code == 2 and "solids loading ratio" in err and "dilute" in err
-    # the explicit override runs, and the summary records the failed check
+    # overriding the check does not buy a number: the 1D flow itself runs out of pressure
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o1"), "--override-regime", *FAST], capsys)
+    assert code == 2 and "pressure" in err and not (tmp_path / "o1").exists()
+    # just beyond the loading limit (SLR about 26 > 15) the override runs and the summary records the failed check
+    lay = _layout(tmp_path, repo, **{"mass_flow_kgps = 1.0": "mass_flow_kgps = 2.5"})
     code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o2"), "--override-regime", *FAST], capsys)
+    assert code == 0
     import json
 
     s = json.loads((tmp_path / "o2/summary.json").read_text())
