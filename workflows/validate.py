@@ -149,11 +149,18 @@ def render_markdown(r: dict, cal: dict | None) -> str:
     lines += ["", f"Mean relative deviation: breakage rate **{r['mean_rel_dev_pbr_pct']:.2f} %**, pressure drop "
               f"**{r['mean_rel_dev_dp_pct']:.2f} %** (aims: 5 % on unseen schemes, 10 %).", ""]
     if cal:
-        lines += [f"Calibration (`make calibrate`): parameters {cal['params']}, solids friction multiplier "
-                  f"{cal['solids_friction_factor']:.4g}.",
-                  f"Leave-one-out cross-validated mean relative deviation of the breakage rate (each scheme predicted by a "
-                  f"calibration that did not see it): **{cal['loo_mean_rel_dev_pbr_pct']:.2f} %**." if cal.get("loo_mean_rel_dev_pbr_pct") is not None else
-                  "Leave-one-out: not run.", ""]
+        vals = cal.get("values") or {**cal.get("params", {}), "solids_friction_factor": cal.get("solids_friction_factor")}
+        lines += ["Calibrated values (`make calibrate`): pressure drops first (flow model only), then breakage rates:", "",
+                  "| value | calibrated on all 12 |", "|---|---|"]
+        lines += [f"| `{k}` | {v:.4g} |" for k, v in vals.items() if v is not None]
+        lines += [""]
+        if cal.get("loo_mean_rel_dev_pbr_pct") is not None:
+            dp_loo = cal.get("loo_mean_rel_dev_dp_pct")
+            lines += [f"Leave-one-out cross-validated mean relative deviation (each scheme predicted by a calibration that "
+                      f"did not see it, the honest figure of merit): breakage rate **{cal['loo_mean_rel_dev_pbr_pct']:.2f} %**"
+                      + (f", pressure drop **{dp_loo:.2f} %**." if dp_loo is not None else "."), ""]
+        else:
+            lines += ["Leave-one-out: not run.", ""]
     else:
         lines += ["Calibration: not run yet (`make calibrate`).", ""]
     lines += ["![parity](validation_gangue.png)", "", "## Range analysis (predictor runs of a full L16 design)", "",
@@ -166,16 +173,22 @@ def render_markdown(r: dict, cal: dict | None) -> str:
     lines += ["", f"Predicted ranking for breakage: {rb}. Paper: air velocity > elbow angle > particle size, air pressure small.",
               f"Predicted ranking for pressure drop: {rp}. Paper: air pressure largest.", "",
               "## Known gaps", "",
-              "- Pressure drop: with the air pressure read as the line pressure at the feed, the gas-phase loss alone "
-              "(0.5 rho u^2 (f L/D + K)) already exceeds the measured pressure drop in the high-velocity schemes, and the "
-              "calibration drives the solids friction and the feed velocity ratio to their physical bounds. No single "
-              "reading of the air pressure (line gauge pressure, atmospheric line, or a fixed fraction of the supply "
-              "pressure) brings the 1D model below about 18 % on these 12 schemes (scan in the issue notes); the data "
-              "sheet does not say where the pressure is measured.",
-              "- Breakage: the rig's line ends in a cyclone; its head-on impact dominates at 20 m/s, where the in-pipe "
-              "normal impacts from CFD-DEM are only 1-4 m/s. The predicted breakage therefore depends less on the elbow "
-              "angle than the paper reports. Sizes above 11 mm are outside the fitted CFD-DEM range (5-11 mm; larger "
-              "particles cannot meet the unresolved-coupling cell rule in a 50 mm pipe) and are extrapolated.", ""]
+              "- Pressure drop: the air pressure Pa is read as a supply pressure of which a calibrated fraction beta acts "
+              "in the line (`line_gauge_fraction_of_pa`); reading it as the line pressure itself (beta = 1) gives a "
+              "gas-phase loss alone above the measured pressure drop at 30-35 m/s (55 % mean deviation with that "
+              "reading). The remaining misfit has one pattern: the 13-15 mm schemes at 20-25 m/s come out about 35-40 % "
+              "low. There the gas is slower than the particles' terminal velocity (about 28 m/s at 14 mm), so the "
+              "particles are not carried in suspension but bounce and slide along the pipe bottom, a regime the dilute "
+              "1D model does not contain. Two candidate terms were tried on the 12 schemes and not adopted, each "
+              "improving the mean deviation by only about 1 %-point: a Coulomb sliding friction mu_w rho_b g and a "
+              "suspension-work term rho_b g w_t / u_p (Siegel's lift work).",
+              "- Breakage: the line ends in a cyclone; the calibrated impact on its body is 0.31 of the outlet "
+              "particle speed (a glancing hit, as in a tangential inlet). The predicted ranking puts the elbow angle third "
+              "behind particle size; the paper has it second. Leave-one-out refits start from the all-12 values (one "
+              "start instead of two, to keep `make calibrate` near 10 min); they moved the strength F50 by -27 % to "
+              "+76 % and the cyclone ratio by up to -37 %, so they are real refits. Sizes above 11 mm are outside the "
+              "fitted CFD-DEM range (5-11 mm; larger particles cannot meet the unresolved-coupling cell rule in a 50 mm "
+              "pipe) and are extrapolated.", ""]
     return "\n".join(lines)
 
 
