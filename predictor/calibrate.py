@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .flow1d import FlowError
 from .machine_functions import MachineFunctions
 from .material import Material
 from .rigs import Scheme, read_schemes, scheme_layout
@@ -168,7 +169,7 @@ def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: M
         k = v.get("solids_friction_factor", material.solids_friction_factor)
         try:
             return np.array([(predict_dp_kpa(rig, s, material, k, rp, mf) - s.dp_kpa) / s.dp_kpa for s in meas])
-        except Exception:  # a trial state outside dilute flow: steer away from it
+        except FlowError:  # a trial state outside dilute flow: steer away from it
             return np.full(len(meas), 10.0)
 
     lb = [math.log(bounds[n][0]) if lg else bounds[n][0] for n, lg in zip(names, logs)]
