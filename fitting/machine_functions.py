@@ -11,6 +11,15 @@ particle) and size class ("group"):
   Weibull / gamma by censored MLE; ``rate_per_s`` = impacts / residence time (residence from
   residence.parquet, clipped to the logging window);
 * bends, wall: ``collisions_per_passage`` = mean impacts per completed bend passage;
+* straights after a bend, wall ("post-bend"): particles thrown against the outer wall in the
+  bend keep bouncing along the next straight, with an impact density that decays with the
+  distance x from the bend exit. Per complete passage of such a straight (length L): the
+  impacts in excess of the upstream-straight rate, N_L, and the decay length lambda of a
+  truncated exponential density exp(-x/lambda) on [0, L] (maximum likelihood, with the known
+  share of uniform upstream-rate impacts as a mixture component); reported as
+  N_inf = N_L / (1 - exp(-L/lambda)),
+  the count of an unbounded straight. The straight wall *rate* (and waiting times) then come
+  from the straights not downstream of a bend; impact velocities from all straights;
 * bends: ``velocity_ratio`` = mean exit speed / mean entry speed over all bend passages when
   residence.parquet carries ``v_enter_mps``/``v_exit_mps``; for older logs, mean particle speed
   in the first 10 D of the straight after the bend / in the last 10 D before it (speeds from
@@ -43,7 +52,7 @@ from fitting.logs import COLLISION_KINDS, SEGMENT_KINDS, CaseLog, read_log
 from predictor.provenance import PROJECT_VERSION, provenance
 from predictor.validation import InputError
 
-MF_FORMAT_VERSION = 1
+MF_FORMAT_VERSION = 2  # 2: correlations.straight.post_bend
 VELOCITY_WINDOW_DIAMETERS = 10.0
 QUANTILE_P = tuple((i - 0.5) / 100.0 for i in range(1, 101))
 
@@ -137,10 +146,11 @@ def _contacts(log: CaseLog) -> dict[str, np.ndarray]:
     ev = dict(ev)
     log.ev = None
     speed = np.sqrt(ev.pop("vx_mps") ** 2 + ev.pop("vy_mps") ** 2 + ev.pop("vz_mps") ** 2)
-    for c in ("kind", "s_m"):
-        ev.pop(c, None)
+    ev.pop("kind", None)
+    if "s_m" not in ev:
+        ev["s_m"] = np.full(ev["t_s"].size, np.nan)
     out = {}
-    for c in ("t_s", "segment_index", "segment_kind", "vn_mps", "vt_mps", "id_i", "d_i_m", "d_j_m"):
+    for c in ("t_s", "segment_index", "segment_kind", "s_m", "vn_mps", "vt_mps", "id_i", "d_i_m", "d_j_m"):
         src_mirror = ev[swap.get(c, c)][mir_idx]
         out[c] = np.concatenate([ev[c][wall_idx], ev[c][pp_idx], src_mirror])
         if c not in swap:
@@ -199,8 +209,8 @@ def _passages(log: CaseLog, c: dict[str, np.ndarray]) -> np.ndarray:
     return out
 
 
-def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list[Group], list[dict], dict]:
-    """Groups of one case, the skipped groups, and the bend velocity ratios."""
+def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list[Group], list[dict], list, list]:
+    """Groups of one case, the skipped groups, the bend velocity ratios and the post-bend records."""
     ratios = _velocity_ratios(log, edges, opts)
     n_rows = int(log.ev["t_s"].size)
     c = _contacts(log)  # frees log.ev: the contacts hold what is needed from here on
@@ -229,6 +239,10 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
 
     d_geo = np.sqrt(edges[:-1] * edges[1:])
     groups, skipped = [], []
+    # straights directly downstream of a bend (post-bend law), when the layout's arc lengths are known
+    pb_segs = [] if log.segment_s_edges_m is None else \
+        sorted(j + 1 for j in log.deflection_by_segment if j + 1 < log.segment_s_edges_m.size - 1)
+    pb_rows = []   # (class, impacts in post-bend straights, their passage mask)
     key_df = pd.DataFrame({"sk": c["segment_kind"], "defl": defl, "kind": c["kind"], "cls": cls})
     valid = cls >= 0
     for (sk, th, kind, k), idx in sorted(key_df[valid].groupby(["sk", "defl", "kind", "cls"]).indices.items()):
@@ -276,6 +290,14 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
         pmask = (r["segment_kind"] == sk) & (r_cls == k) & (end > start)
         if sk == 1:
             pmask &= r_defl == th
+        if seg_kind == "straight" and coll == "wall" and pb_segs:
+            r_pb = np.isin(np.asarray(r["segment_index"]), pb_segs)
+            if np.any(pmask & ~r_pb):   # upstream straights exist: they alone give the rate
+                e_pb = np.isin(c["segment_index"][idx_k], pb_segs)
+                pb_rows.append((k, idx_k[e_pb], pmask & r_pb))
+                idx_k = idx_k[~e_pb]
+                pmask &= ~r_pb
+                g.n_impacts = int(idx_k.size)
         pidx = np.flatnonzero(pmask)
         g.exposure_s = float((end[pidx] - start[pidx]).sum())
         if g.exposure_s <= 0:
@@ -313,6 +335,12 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
             g.partner_d_mean_m = float(dj.mean()) if dj.size else None
         groups.append(g)
 
+    post_bend = []
+    by_cls = {g.cls: g for g in groups if g.segment_kind == "straight" and g.collision_kind == "wall"}
+    for k, idx_pb, pm in pb_rows:
+        if k in by_cls:
+            post_bend += _post_bend_records(log, c, passage, idx_pb, pm & complete, by_cls[k], pb_segs, edges, opts)
+
     # classes that passed through a segment kind but had no contact at all: report them too
     seen = {(s_["segment_kind"], s_["deflection_deg"], s_["collision_kind"], s_["d_lo_m"]) for s_ in skipped}
     seen |= {(g.segment_kind, g.deflection_deg, g.collision_kind, g.d_lo_m) for g in groups}
@@ -327,7 +355,101 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
                                 "deflection_deg": th, "collision_kind": coll, "d_lo_m": float(edges[k]),
                                 "d_hi_m": float(edges[k + 1]), "n_samples": 0, "n_contacts": 0,
                                 "reason": f"no {coll} contact of this class in this segment kind"})
-    return groups, skipped, ratios
+    return groups, skipped, ratios, post_bend
+
+
+def truncated_exponential_decay_length_m(x_m: np.ndarray, L_m: float, uniform_fraction: float = 0.0) -> float:
+    """MLE of lambda for positions x on [0, L] with density w/L + (1-w) exp(-x/lambda) / (lambda (1 - exp(-L/lambda)))
+    (w = ``uniform_fraction``, the known share of the uniform upstream-rate impacts); with w = 0
+    the root of mean x = lambda - L/(exp(L/lambda) - 1). inf when the positions show no decay."""
+    from scipy.optimize import brentq, minimize_scalar
+
+    x = np.asarray(x_m, float)
+    w = float(min(max(uniform_fraction, 0.0), 0.999))
+    lo, hi = np.log(1e-4 * L_m), np.log(1e4 * L_m)
+    if w == 0.0:
+        xm = float(np.mean(x))
+        if xm >= 0.5 * L_m * (1.0 - 1e-9):
+            return float("inf")
+        if xm <= 0.0:
+            return 1e-4 * L_m
+
+        def f(log_lam):
+            lam = np.exp(log_lam)
+            z = L_m / lam
+            return (lam - L_m / np.expm1(z) if z < 700 else lam) - xm
+        if f(lo) >= 0.0:
+            return 1e-4 * L_m
+        return float(np.exp(brentq(f, lo, hi, xtol=1e-12))) if f(hi) > 0.0 else float("inf")
+
+    def nll(log_lam):
+        lam = np.exp(log_lam)
+        dens = (1.0 - w) * np.exp(-x / lam) / (lam * -np.expm1(-L_m / lam)) + w / L_m
+        return -float(np.sum(np.log(dens)))
+    res = minimize_scalar(nll, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6})
+    return float("inf") if res.x > hi - 1e-3 else float(np.exp(res.x))
+
+
+def _post_bend_records(log: CaseLog, c: dict, passage: np.ndarray, idx: np.ndarray, pmask: np.ndarray,
+                       g: Group, pb_segs: list, edges: np.ndarray, opts: FitOptions) -> list[dict]:
+    """Post-bend wall impacts of one size class, one record per straight after a bend (module docstring)."""
+    r = log.res
+    seg_r = np.asarray(r["segment_index"])
+    dt = np.asarray(r["t_exit_s"], float) - np.asarray(r["t_enter_s"], float)
+    r_up = g.rate_per_s
+    out = []
+    for j in pb_segs:
+        rows = np.flatnonzero(pmask & (seg_r == j))
+        if rows.size < 10:
+            continue
+        e = idx[np.isin(passage[idx], rows)]
+        s0, s1 = float(log.segment_s_edges_m[j]), float(log.segment_s_edges_m[j + 1])
+        L = s1 - s0
+        x = np.clip(c["s_m"][e] - s0, 0.0, L)
+        x = x[np.isfinite(x)]
+        counts = np.bincount(np.searchsorted(rows, passage[e]), minlength=rows.size).astype(float)
+        excess = counts - r_up * dt[rows]
+        if x.size < opts.min_samples:
+            continue
+        w_up = float(np.clip(r_up * dt[rows].mean() / max(counts.mean(), 1e-12), 0.0, 0.999))
+        lam = truncated_exponential_decay_length_m(x, L, w_up)
+        n_L = max(float(excess.mean()), 0.0)
+        frac = -np.expm1(-L / lam) if np.isfinite(lam) else 1.0
+        rng = _rng(opts.seed, (log.name, "post_bend", j, g.cls))
+        boot_n = dist.bootstrap_mean(rng, excess, opts.n_boot)
+        boot_lam = np.array([truncated_exponential_decay_length_m(x[rng.integers(0, x.size, x.size)], L, w_up)
+                             for _ in range(opts.n_boot)])
+        boot_frac = np.where(np.isfinite(boot_lam), -np.expm1(-L / boot_lam), 1.0)
+        boot_ninf = np.clip(boot_n, 0.0, None) / boot_frac
+        th = log.deflection_by_segment[j - 1]
+        out.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "deflection_deg": th, "segment_index": int(j),
+                    "d_lo_m": g.d_lo_m, "d_hi_m": g.d_hi_m, "d_rep_m": g.d_rep_m, "length_m": L,
+                    "n_passages": int(rows.size), "n_impacts": int(e.size),
+                    "impacts_per_passage_in_segment": float(counts.mean()), "upstream_rate_per_s": r_up,
+                    "impacts_per_passage": n_L / frac, "impacts_per_passage_ci95": dist.ci95(boot_ninf),
+                    "decay_length_m": lam, "decay_length_ci95_m": dist.ci95(np.minimum(boot_lam, 1e6 * L)),
+                    "_boot_n": boot_ninf, "_boot_lam": np.minimum(boot_lam, 1e6 * L)})
+    return out
+
+
+def _post_bend_correlation(records: list[dict]) -> dict | None:
+    """Power laws of N_inf and lambda in u, d and the upstream bend's deflection."""
+    recs = [r for r in records if np.isfinite(r["decay_length_m"]) and r["impacts_per_passage"] > 0]
+    if not recs:
+        return None
+    u = np.array([r["u_gas_mps"] for r in recs])
+    d = np.array([r["d_rep_m"] for r in recs])
+    th = np.array([r["deflection_deg"] for r in recs], float)
+    w = np.array([r["n_passages"] for r in recs], float)
+    n = fit_power_law(u, d, th, np.array([r["impacts_per_passage"] for r in recs]), w,
+                      np.array([r["_boot_n"] for r in recs]))
+    lam = fit_power_law(u, d, th, np.array([r["decay_length_m"] for r in recs]), w,
+                        np.array([r["_boot_lam"] for r in recs]))
+    if n is None or lam is None:
+        return None
+    return {"impacts_per_passage": n, "decay_length_m": lam,
+            "fitted_length_m": [min(r["length_m"] for r in recs), max(r["length_m"] for r in recs)],
+            "n_records": len(recs)}
 
 
 def _velocity_ratios(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> list[dict]:
@@ -627,12 +749,13 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
     _unique_names(logs)
     phi_ref = float(np.mean([log.solids_fraction for log in logs]))
 
-    groups, skipped, ratios = [], [], []
+    groups, skipped, ratios, post_bend = [], [], [], []
     for log in logs:
-        g, s, r = case_groups(log, edges, opts)
+        g, s, r, pb = case_groups(log, edges, opts)
         groups += g
         skipped += s
         ratios += r
+        post_bend += pb
         log.ev = log.res = None  # free memory early
     if not groups:
         raise InputError(", ".join(map(str, paths)), "groups", 0,
@@ -659,6 +782,10 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
     elif any(g.segment_kind == "bend" for g in groups):
         warn("fitting: no bend velocity ratio: too few events in the straights before/after the bends")
 
+    pbc = _post_bend_correlation(post_bend)
+    if pbc is not None and "wall" in corr.get("straight", {}):
+        corr["straight"]["post_bend"] = pbc
+
     ratio_by = {(r["case"], r["deflection_deg"], r["d_lo_m"]): r for r in ratios}
     group_docs = [_group_json(g, opts, ratio_by.get((g.case, g.deflection_deg, g.d_lo_m))
                               if g.segment_kind == "bend" and g.collision_kind == "wall" else None)
@@ -684,6 +811,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         "correlations": corr,
         "groups": group_docs,
         "velocity_ratios": ratios,
+        "post_bend": post_bend,
         "cases": [log.summary for log in logs],
         "skipped_groups": skipped,
         "methods": {
@@ -695,6 +823,10 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
                             "censored); rate_per_s = impacts / residence time",
             "velocity_ratio": "mean particle speed (events' vx, vy, vz) in the first 10 D after / last 10 D "
                               "before the bend",
+            "post_bend": "straights directly after a bend: wall impacts per complete passage in excess of the "
+                         "upstream-straight rate x residence; decay length lambda of exp(-x/lambda) on [0, L] by "
+                         "maximum likelihood; impacts_per_passage = N_L / (1 - exp(-L/lambda)) (unbounded straight); "
+                         "the straight wall rate and waiting times from the other straights",
             "particle_particle": "pp contacts counted for both particles; rates scaled to "
                                  "reference_solids_fraction linearly",
             "bootstrap": f"{opts.n_boot} resamples of the events within each group; power laws refitted "

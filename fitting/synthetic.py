@@ -9,6 +9,9 @@ Normal impact velocities are drawn from the true family; slow "resting" wall con
 the censor threshold are added in straights and must be ignored by the fit.
 
 Truth parameters are power laws (coef, exp_u, exp_d, exp_theta) as in docs/formats.md sec. 3.
+An optional ``truth["post_bend"]`` ({"impacts_per_passage", "decay_length_m"} laws; the decay
+length is taken at the smallest class) adds post-bend wall impacts to the second straight:
+Poisson(N_inf (1 - exp(-L/lambda))) per passage at distances from a truncated exponential.
 The files carry ``provenance.synthetic = true``.
 """
 from __future__ import annotations
@@ -115,13 +118,18 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
     rows = {c: [] for c in ("t_s", "kind", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index", "segment_kind",
                             "s_m", "vn_mps", "vt_mps", "vx_mps", "vy_mps", "vz_mps")}
 
-    def emit(mask_src, seg, kind, lam, vn_fn):
+    def emit(mask_src, seg, kind, lam, vn_fn, mean_count=None, x_fn=None):
+        """Contacts of segment ``seg``: Poisson(lam T) per passage at uniform times, or
+        Poisson(mean_count) per passage at distances x_fn(n) from the segment start."""
         T = t_exit[seg] - t_enter[seg]
         # particle-particle: every particle initiates contacts at lam/2 with a random partner of its
         # class present in the same segment, so that each particle takes part at rate lam
-        cnt = rng.poisson((0.5 if kind == "particle" else 1.0) * lam * T)
+        cnt = rng.poisson(mean_count if mean_count is not None else (0.5 if kind == "particle" else 1.0) * lam * T)
         p = np.repeat(pid, cnt)
-        te = t_enter[seg][p] + rng.uniform(0.0, 1.0, p.size) * T[p]
+        if x_fn is None:
+            te = t_enter[seg][p] + rng.uniform(0.0, 1.0, p.size) * T[p]
+        else:
+            te = t_enter[seg][p] + x_fn(p.size) / speeds[seg][p]
         partner = np.full(p.size, -1, np.int64)
         if kind == "particle":
             ok = np.zeros(p.size, bool)
@@ -175,6 +183,13 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
                 return out
 
             emit(None, seg, ck, lam, vn_fn)
+            if seg == 2 and ck == "wall" and "post_bend" in case.truth:
+                # post-bend: N_inf exp(-x/lam_pb)/lam_pb per passage at distance x from the bend exit
+                pb = case.truth["post_bend"]
+                n_inf = law(pb["impacts_per_passage"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
+                lam_pb = float(law(pb["decay_length_m"], case.u_gas_mps, d_cls[:1], case.deflection_deg)[0])
+                emit(None, seg, ck, None, vn_fn, mean_count=n_inf * -np.expm1(-L / lam_pb),
+                     x_fn=lambda n, lp=lam_pb: -lp * np.log1p(rng.uniform(0.0, 1.0, n) * np.expm1(-L / lp)))
         if sk == "straight" and case.slow_contact_fraction > 0:
             lam = case.slow_contact_fraction * law(case.truth[sk]["wall"]["rate_per_s"], case.u_gas_mps, d_cls)[cls]
             emit(None, seg, "wall", lam, lambda p: rng.uniform(0.0, 0.5 * thr_wall, p.size))

@@ -3,7 +3,8 @@
 For each segment kind (straight, bend) and collision kind (wall, particle) the file gives
 the impact-velocity distribution and the distribution of waiting times between collisions
 of one particle, each parameter as a power law in gas velocity, size and deflection; bends
-also give wall impacts per passage and the particle velocity ratio out/in. Format:
+also give wall impacts per passage and the particle velocity ratio out/in; straights after a
+bend (format 2) give the post-bend wall impacts N_inf and their decay length. Format:
 docs/formats.md section 3 (written by ``fitting fit``).
 """
 from __future__ import annotations
@@ -75,6 +76,17 @@ class MachineFunctions:
     provenance: dict
     groups: list
     source: str = "<machine functions>"
+    post_bend_laws: tuple | None = None  # (impacts_per_passage, decay_length_m) power laws, format 2
+
+    def post_bend(self, d_m, u_gas_mps, deflection_deg) -> tuple[np.ndarray, np.ndarray] | None:
+        """Wall impacts in a straight after a bend of this deflection: (N_inf, lambda_m) of the
+        density N_inf exp(-x/lambda)/lambda at distance x from the bend exit (an unbounded
+        straight holds N_inf), or None when the file has no post-bend law."""
+        if self.post_bend_laws is None:
+            return None
+        n_law, lam_law = self.post_bend_laws
+        return (np.maximum(n_law(u_gas_mps, d_m, deflection_deg), 0.0),
+                np.maximum(lam_law(u_gas_mps, d_m, deflection_deg), 1e-6))
 
     @property
     def synthetic(self) -> bool:
@@ -196,7 +208,7 @@ def _distribution(f: Fields, families: dict) -> DistributionLaw:
 
 def parse_machine_functions(data: dict, source: str = "<machine functions>") -> MachineFunctions:
     f = Fields(data, source)
-    check_format_version(f)
+    check_format_version(f, (1, 2))
     kind = f.string("kind", default="machine_functions")
     if kind != "machine_functions":
         raise f.error("kind", kind, "must be 'machine_functions'")
@@ -218,6 +230,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     laws = {}
     cpp = None
     vr = None
+    post_bend = None
     for sk in SEGMENT_KINDS:
         s = corr.sub(sk, required=False)
         if s is None:
@@ -234,6 +247,11 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
                 c.used.add(k)
         if sk == "bend" and s.has("velocity_ratio"):
             vr = _power_law(s.sub("velocity_ratio"))
+        if sk == "straight" and s.has("post_bend"):
+            pb = s.sub("post_bend")
+            post_bend = (_power_law(pb.sub("impacts_per_passage")), _power_law(pb.sub("decay_length_m")))
+            for k in list(pb.table):
+                pb.used.add(k)  # fitted_length_m, n_records
         s.reject_unknown()
     corr.reject_unknown()
     if not laws:
@@ -241,7 +259,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     groups = f.raw("groups", default=[])
     for k in list(f.table):
         f.used.add(k)  # other top-level diagnostics (skipped_groups, notes)
-    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source)
+    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend)
 
 
 def load_machine_functions(path: str | Path) -> MachineFunctions:

@@ -51,6 +51,12 @@ draws Poisson(mean) wall impacts placed uniformly along the bend (sampled as suc
 order statistics, which lets pp collisions interleave); a fragment born inside a bend draws
 Poisson(mean x remaining bend fraction). Otherwise wall impacts use the waiting times.
 
+After a bend. With a post-bend law (machine functions format 2), a particle entering a
+straight that follows a bend draws Poisson(N_inf (exp(-x0/lam) - exp(-L/lam))) extra wall
+impacts, x0 its distance from the bend exit (0 on entry, larger for a fragment born there),
+placed as successive order statistics of the density exp(-x/lam) on what is left of the
+straight; they compete with the straight's own wall clock, which keeps running.
+
 Impacts. Normal impact velocities from the machine functions. For a particle-particle impact
 a partner diameter is drawn from the particles in the chunk at its start (number-weighted by
 parcel count, fines excluded; ``partner_weighting="mass"`` weights by mass instead); only the
@@ -207,7 +213,7 @@ class ResidenceTable:
 
 
 # --------------------------------------------------------------------------- population
-_FIELDS_F = ("d", "m", "cnt", "s", "tc", "tb", "tw", "tp", "lw", "lp", "cw", "cp")
+_FIELDS_F = ("d", "m", "cnt", "s", "tc", "tb", "tw", "tp", "lw", "lp", "cw", "cp", "lam")
 _FIELDS_I = ("row", "wl")
 _FIELDS_B = ("alive", "nb")
 
@@ -557,7 +563,7 @@ def _k_impact(code, cp, d, st0, st1, v, pd, K1, F50):
 
 
 @_njit
-def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_arr, st_arr, cw_arr, cp_arr,
+def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_arr, lam_arr, st_arr, cw_arr, cp_arr,
              d_arr, cnt_arr, row_arr, cache_arr, Fflat, Sflat, total, off_k, s0_k, ds_k, npts_k, T0_k, DT_k,
              b, s1, cpp, lfam, leu, ub, Uflat, Aflat, alpha_ref, pool_d, pool_c, pool_guide,
              code, cpar, breakage, out_broke, out_P, acc, do_init, init_w, init_p):
@@ -586,6 +592,7 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
         lw = lw_arr[i]
         lp = lp_arr[i]
         wl = wl_arr[i]
+        lam = lam_arr[i]
         st0 = st_arr[i, 0]
         st1 = st_arr[i, 1]
         cw = cw_arr[i]
@@ -611,21 +618,27 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
                 tp = tc + wt / g if g > 0.0 else inf
         while True:
             sw = inf
-            twe = tw
-            if cpp:
-                twe = inf
-                if wl > 0:
-                    uu = 1.0 - rng.random()
-                    sw = s + (s1 - s) * (1.0 - uu ** (1.0 / wl))
-                    if sw < b:
-                        twe = max(_k_lerp(Fflat, fo, s0_k, ids, npts_k, sw), tc)
+            twe = tw  # the rate clock (inf in bends)
+            from_cpp = False
+            if cpp and wl > 0:  # next of wl impacts placed with density ~ exp(-x/lam) (uniform: lam inf)
+                uu = 1.0 - rng.random()
+                qq = 1.0 - uu ** (1.0 / wl)
+                if lam < inf:
+                    sw = s - lam * math.log1p(qq * math.expm1(-(s1 - s) / lam))
+                else:
+                    sw = s + (s1 - s) * qq
+                if sw < b:
+                    tcpp = max(_k_lerp(Fflat, fo, s0_k, ids, npts_k, sw), tc)
+                    if tcpp <= twe:
+                        twe = tcpp
+                        from_cpp = True
             te = min(twe, tp)
             if te >= tb:
                 s = b
                 tc = tb
                 break
             wall = twe <= tp
-            if cpp and wall:
+            if from_cpp and wall:
                 se = sw
             else:
                 se = _k_lerp(Sflat, fo, t0r, idt, npts_k, te)
@@ -641,7 +654,7 @@ def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl
                 a_v_w += cnt * v
                 cw += 1.0
                 lw = te
-                if cpp:
+                if from_cpp:
                     wl -= 1
                 else:
                     tw = te + _k_sample_w(rng, wfw, _k_param(c2, e2, ug), _k_param(c3, e3, ug))
@@ -866,6 +879,12 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         Lk = s1 - s0
         has_w, has_p = mf.has(sk, "wall"), mf.has(sk, "particle")
         cpp_law = sk == "bend" and has_w and mf.collisions_per_passage(np.array([1e-3]), 20.0, th) is not None
+        # straight after a bend: its post-bend wall impacts, placed like the bend's, on top of the rate clock
+        th_up = defl[k - 1] if k > 0 and kinds[k - 1] == "bend" else None
+        pb_law = (sk == "straight" and has_w and th_up is not None and hasattr(mf, "post_bend")
+                  and mf.post_bend(np.array([1e-3]), 20.0, th_up) is not None)
+        cpp_pos = cpp_law or pb_law
+        u_pb = float(flow.gas_velocity(np.array([s0]))[0]) if pb_law else None
         fam_w = mf.waiting_family(sk, "wall") if has_w else None
         fam_p = mf.waiting_family(sk, "particle") if has_p else None
         ub = bend_u.get(k, None) if sk == "bend" else None
@@ -905,12 +924,20 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 w = _residual_wait(rng, mf, sk, "particle", d, u, th, elapsed, g)
             return pop.tc[ix] + w
 
-        def init_bend_walls(ix, s_at):
-            if not cpp_law or ix.size == 0:
+        def init_placed_walls(ix, s_at):
+            """Wall impacts placed along the segment: Poisson(mean x share of the segment ahead)."""
+            if not cpp_pos or ix.size == 0:
                 return
-            mean = mf.collisions_per_passage(pop.d[ix], np.full(ix.size, ub), th)
-            frac = np.clip((s1 - s_at) / Lk, 0.0, 1.0)
-            pop.wl[ix] = rng.poisson(np.asarray(mean, float) * frac)
+            if cpp_law:  # bend: uniform along the arc
+                mean = np.asarray(mf.collisions_per_passage(pop.d[ix], np.full(ix.size, ub), th), float)
+                mean = mean * np.clip((s1 - s_at) / Lk, 0.0, 1.0)
+                pop.lam[ix] = np.inf
+            else:  # post-bend: N_inf exp(-x/lam)/lam at distance x from the bend exit
+                n_inf, lam = mf.post_bend(pop.d[ix], np.full(ix.size, u_pb), th_up)
+                x = np.clip(s_at - s0, 0.0, Lk)
+                mean = n_inf * (np.exp(-x / lam) - np.exp(-Lk / lam))
+                pop.lam[ix] = lam
+            pop.wl[ix] = rng.poisson(mean)
 
         def make_fragments(par, d_par, s_par, P_par, b):
             """Replace broken entities ``par`` by their fragments; returns the tracked new ones."""
@@ -941,7 +968,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             if live.size:
                 pop.cache[live] = laws.base(fd)
                 pop.tb[live] = table.tau(pop.row[live], k, np.full(live.size, b))
-                init_bend_walls(live, s_f)
+                init_placed_walls(live, s_f)
                 pop.tw[live] = draw_wall(live, s_f) if (has_w and not cpp_law) else np.inf
                 pop.tp[live] = draw_pp(live, s_f) if has_p else np.inf
             return live
@@ -964,7 +991,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 pop.s[act] = a_chunk
                 if first:
                     pop.cache[act] = laws.base(pop.d[act])
-                    init_bend_walls(act, s_here)
+                    init_placed_walls(act, s_here)
                 if not (has_w and not cpp_law):
                     pop.tw[act] = np.inf
                 if not has_p:
@@ -1005,10 +1032,10 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                     oP = np.zeros(a.size)
                     kacc = np.zeros(5)
                     t_k = time.perf_counter()
-                    _k_chunk(a, rng, pop.s, pop.tc, pop.tb, pop.tw, pop.tp, pop.lw, pop.lp, pop.wl, pop.st,
+                    _k_chunk(a, rng, pop.s, pop.tc, pop.tb, pop.tw, pop.tp, pop.lw, pop.lp, pop.wl, pop.lam, pop.st,
                              pop.cw, pop.cp, pop.d, pop.cnt, pop.row, pop.cache, table.Fflat, table.Sflat,
                              table.total, int(table.off[k]), s0, float(table.ds[k]), int(table.npts[k]), k_T0, k_DT,
-                             b, s1, bool(cpp_law), k_lfam, k_leu, float(ub) if ub is not None else np.nan,
+                             b, s1, bool(cpp_pos), k_lfam, k_leu, float(ub) if ub is not None else np.nan,
                              table.U, table.A, alpha_ref, pool_d, pool_c, pool_guide, k_code, k_cpar,
                              bool(breakage), ob, oP, kacc, do_init, exp_w, exp_p)
                     do_init = False  # fragments come with their clocks
@@ -1034,14 +1061,20 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 s = pop.s[a]
                 row = pop.row[a]
                 tb = pop.tb[a]
-                if cpp_law:
+                tw = pop.tw[a]  # the rate clock (inf in bends)
+                if cpp_pos:
                     r = pop.wl[a]
+                    lam = pop.lam[a]
                     uu = 1.0 - rng.random(a.size)
-                    sw = s + (s1 - s) * (1.0 - uu ** (1.0 / np.maximum(r, 1)))
+                    qq = 1.0 - uu ** (1.0 / np.maximum(r, 1))
+                    sw = s + (s1 - s) * qq
+                    fin = np.isfinite(lam)
+                    if fin.any():  # density ~ exp(-x/lam) on [s, s1]
+                        sw[fin] = s[fin] - lam[fin] * np.log1p(qq[fin] * np.expm1(-(s1 - s[fin]) / lam[fin]))
                     ok = (r > 0) & (sw < b)
-                    tw = np.where(ok, np.maximum(table.tau(row, k, np.where(ok, sw, s)), pop.tc[a]), np.inf)
-                else:
-                    tw = pop.tw[a]
+                    tcpp = np.where(ok, np.maximum(table.tau(row, k, np.where(ok, sw, s)), pop.tc[a]), np.inf)
+                    from_cpp = ok & (tcpp <= tw)
+                    tw = np.where(from_cpp, tcpp, tw)
                 tp = pop.tp[a]
                 te = np.minimum(tw, tp)
                 ex = te >= tb
@@ -1051,16 +1084,16 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                     pop.tc[e_ix] = tb[ex]
                     keep = ~ex
                     a, s, row, tw, tp, te = a[keep], s[keep], row[keep], tw[keep], tp[keep], te[keep]
-                    if cpp_law:
-                        sw = sw[keep]
+                    if cpp_pos:
+                        sw, from_cpp = sw[keep], from_cpp[keep]
                     if a.size == 0:
                         break
                 nev = a.size
                 total_events += nev
                 acc["ev"] += nev
                 wall = tw <= tp
-                if cpp_law:
-                    se = np.where(wall, sw, table.position(row, k, te))
+                if cpp_pos:
+                    se = np.where(wall & from_cpp, sw, table.position(row, k, te))
                 else:
                     se = table.position(row, k, te)
                 se = np.clip(se, s, b)
@@ -1086,8 +1119,11 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 pop.cp[ap] += 1.0
                 # next clocks of the kind that fired
                 if iw.size:
-                    if cpp_law:
-                        pop.wl[aw] -= 1
+                    if cpp_pos:
+                        fc = from_cpp[iw]
+                        pop.wl[aw[fc]] -= 1
+                        if not fc.all():
+                            pop.tw[aw[~fc]] = draw_wall(aw[~fc], se[iw][~fc])
                     else:
                         pop.tw[aw] = draw_wall(aw, se[iw])
                     pop.lw[aw] = te[iw]

@@ -419,3 +419,32 @@ def test_outlet_target_impact_breaks_more_and_conserves_mass(repo):
     # the Monte Carlo standard error of each rate is about sqrt(p (1 - p) / 2000) = 0.008, so a
     # difference of 0.03 is more than 2.5 standard errors of the difference
     assert rates[1.0] > rates[0.0] + 0.03
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_post_bend_wall_impacts_decay_from_the_bend_exit(line, engine):
+    """Format-2 post-bend law: a straight of length L after a bend holds N_inf (1 - exp(-L/lam))
+    extra wall impacts on top of rate x residence, with N_inf (exp(-a/lam) - exp(-b/lam)) of
+    them between distances a and b from the bend exit."""
+    n_inf, lam, n = 6.0, 0.8, 4000
+    tab = mf_table(cpp=1.5)
+    tab["format_version"] = 2
+    tab["correlations"]["straight"]["post_bend"] = {"impacts_per_passage": _law(n_inf), "decay_length_m": _law(lam)}
+    mf_pb = parse_machine_functions(tab, "mf.json")
+    assert mf_pb.post_bend(np.array([0.005]), 20.0, 90.0)[0][0] == n_inf
+    cl = line.centreline()
+    s_exit = cl.s_edges_m[2]
+    x = np.array([0.0, 0.4, 1.0, 2.0, 5.0])   # distances from the bend exit, m (straight of 5 m)
+    r = odba.run_odba(line, StubFlow(line), mf_pb, material(), n_particles=n, seed=6, breakage=False,
+                      engine=engine, stations_m=s_exit + x)
+    j = [int(np.flatnonzero(np.isclose(r.stations_m, s))[0]) for s in s_exit + x]
+    got = np.diff(r.collisions_wall_mean[j])
+    rate = 3.0 * np.diff(x) / 10.0           # straight wall rate 3/s at u_p = 10 m/s
+    expect = n_inf * (np.exp(-x[:-1] / lam) - np.exp(-x[1:] / lam)) + rate
+    np.testing.assert_allclose(got, expect, atol=4 * np.sqrt(expect.max() / n))
+    # the straight before the bend has no post-bend impacts: rate x residence only
+    j_in = int(np.flatnonzero(np.isclose(r.stations_m, cl.s_edges_m[1]))[0])
+    assert r.collisions_wall_mean[j_in] == pytest.approx(3.0 * 1.0, abs=4 * np.sqrt(3.0 / n))
+    # with breakage the fragments born in the straight draw their remaining share: mass still closes
+    rb = odba.run_odba(line, StubFlow(line), mf_pb, material(F50=50.0), n_particles=1000, seed=6, engine=engine)
+    assert abs(rb.mass_balance_rel_error) < 1e-12

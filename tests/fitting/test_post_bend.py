@@ -1,0 +1,76 @@
+"""Post-bend wall impacts: the truncated-exponential decay length and the recovery of known
+post-bend laws from synthetic logs (fitting.synthetic with truth["post_bend"])."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fitting.machine_functions import FitOptions, fit_logs, truncated_exponential_decay_length_m
+from fitting.synthetic import SyntheticCase, default_truth, write_case
+
+
+def within(ci, value):
+    return ci[0] <= value <= ci[1]
+
+
+@pytest.mark.parametrize("lam_over_L", [0.1, 0.3, 1.0, 3.0])
+def test_decay_length_mle_recovers_a_truncated_exponential(lam_over_L):
+    rng = np.random.default_rng(7)
+    L, lam = 1.0, lam_over_L
+    x = -lam * np.log1p(rng.uniform(0, 1, 20000) * np.expm1(-L / lam))   # inverse CDF on [0, L]
+    assert x.max() <= L
+    est = truncated_exponential_decay_length_m(x, L)
+    # asymptotic relative error of the MLE grows as the density flattens (lam >> L)
+    assert est == pytest.approx(lam, rel=0.03 if lam_over_L <= 1 else 0.15)
+
+
+def test_uniform_positions_give_no_decay():
+    x = np.linspace(0.0, 2.0, 1001)
+    assert truncated_exponential_decay_length_m(x, 2.0) == np.inf
+
+
+@pytest.fixture(scope="module")
+def post_bend_fit(tmp_path_factory):
+    root = tmp_path_factory.mktemp("post_bend")
+    truth = default_truth()
+    truth["post_bend"] = {"impacts_per_passage": (40.0, -0.5, 0.3, -0.4), "decay_length_m": (0.3, 0.0, 0.0, 0.0)}
+    logs = []
+    for i, (u, th) in enumerate([(15.0, 45.0), (30.0, 45.0), (15.0, 135.0), (30.0, 135.0)]):
+        logs.append(write_case(root / f"c{i}", SyntheticCase(name=f"c{i}", u_gas_mps=u, deflection_deg=th,
+                                                             particles_per_class=600, truth=truth), seed=20 + i))
+    doc = fit_logs(logs, options=FitOptions(n_boot=100, seed=2, deterministic=True), warn=lambda m: None)
+    return doc, truth
+
+
+def test_post_bend_laws_recovered(post_bend_fit):
+    doc, truth = post_bend_fit
+    pb = doc["correlations"]["straight"]["post_bend"]
+    n_true = truth["post_bend"]["impacts_per_passage"]
+    n = pb["impacts_per_passage"]
+    for k, true in zip(("exp_u", "exp_d", "exp_theta"), n_true[1:]):
+        assert abs(n[k] - true) < 0.1, (k, n[k])
+    # per record: N_inf and lambda against the truth at the record's conditions
+    for r in doc["post_bend"]:
+        d = r["d_rep_m"]
+        expect = n_true[0] * r["u_gas_mps"] ** n_true[1] * (d / 1e-3) ** n_true[2] * (r["deflection_deg"] / 90) ** n_true[3]
+        assert r["impacts_per_passage"] == pytest.approx(expect, rel=0.1)
+        assert r["decay_length_m"] == pytest.approx(0.3, rel=0.15)
+    assert pb["decay_length_m"]["coef"] == pytest.approx(0.3, rel=0.1)
+
+
+def test_straight_rate_comes_from_the_upstream_straight(post_bend_fit):
+    """The excess post-bend impacts must not leak into the straight wall rate."""
+    doc, truth = post_bend_fit
+    rate = doc["correlations"]["straight"]["wall"]["rate_per_s"]
+    c, eu, ed, _ = truth["straight"]["wall"]["rate_per_s"]
+    assert within(rate["ci95"]["exp_u"], eu)
+    assert rate["coef"] == pytest.approx(c, rel=0.2)
+
+
+def test_decay_length_mle_with_a_known_uniform_share():
+    rng = np.random.default_rng(8)
+    L, lam, n = 2.0, 0.3, 20000
+    x_exp = -lam * np.log1p(rng.uniform(0, 1, n) * np.expm1(-L / lam))
+    x = np.concatenate([x_exp, rng.uniform(0, L, n // 3)])     # uniform share 0.25
+    assert truncated_exponential_decay_length_m(x, L) > 1.3 * lam   # ignoring it biases lambda up
+    assert truncated_exponential_decay_length_m(x, L, 0.25) == pytest.approx(lam, rel=0.04)
