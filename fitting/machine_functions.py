@@ -360,32 +360,18 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
 
 def truncated_exponential_decay_length_m(x_m: np.ndarray, L_m: float, uniform_fraction: float = 0.0) -> float:
     """MLE of lambda for positions x on [0, L] with density w/L + (1-w) exp(-x/lambda) / (lambda (1 - exp(-L/lambda)))
-    (w = ``uniform_fraction``, the known share of the uniform upstream-rate impacts); with w = 0
-    the root of mean x = lambda - L/(exp(L/lambda) - 1). inf when the positions show no decay."""
-    from scipy.optimize import brentq, minimize_scalar
+    (w = ``uniform_fraction``, the known share of uniform upstream-rate impacts); inf when the
+    positions show no decay (the likelihood peaks at lambda >= 1e4 L)."""
+    from scipy.optimize import minimize_scalar
 
     x = np.asarray(x_m, float)
     w = float(min(max(uniform_fraction, 0.0), 0.999))
     lo, hi = np.log(1e-4 * L_m), np.log(1e4 * L_m)
-    if w == 0.0:
-        xm = float(np.mean(x))
-        if xm >= 0.5 * L_m * (1.0 - 1e-9):
-            return float("inf")
-        if xm <= 0.0:
-            return 1e-4 * L_m
-
-        def f(log_lam):
-            lam = np.exp(log_lam)
-            z = L_m / lam
-            return (lam - L_m / np.expm1(z) if z < 700 else lam) - xm
-        if f(lo) >= 0.0:
-            return 1e-4 * L_m
-        return float(np.exp(brentq(f, lo, hi, xtol=1e-12))) if f(hi) > 0.0 else float("inf")
 
     def nll(log_lam):
         lam = np.exp(log_lam)
         dens = (1.0 - w) * np.exp(-x / lam) / (lam * -np.expm1(-L_m / lam)) + w / L_m
-        return -float(np.sum(np.log(dens)))
+        return -float(np.sum(np.log(np.maximum(dens, 1e-300))))
     res = minimize_scalar(nll, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6})
     return float("inf") if res.x > hi - 1e-3 else float(np.exp(res.x))
 
