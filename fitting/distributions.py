@@ -300,6 +300,14 @@ def bootstrap_mean(rng: np.random.Generator, x: np.ndarray, n_boot: int) -> np.n
     return _rescale(np.concatenate(out), x.mean(), f)
 
 
+def bootstrap_statistic(rng: np.random.Generator, x: np.ndarray, stat, n_boot: int) -> np.ndarray:
+    """Replicates of a scalar statistic ``stat(sample)`` (m-out-of-n above BOOT_MAX_N, as the others)."""
+    n = x.size
+    m, f = _m_of_n(n)
+    reps = np.array([stat(x[rng.integers(0, n, size=m)]) for _ in range(n_boot)])
+    return _rescale(reps, stat(x), f)
+
+
 def ci95(reps: np.ndarray) -> list[float]:
     lo, hi = np.nanpercentile(reps, [2.5, 97.5])
     return [float(lo), float(hi)]

@@ -403,8 +403,9 @@ def _post_bend_records(log: CaseLog, c: dict, passage: np.ndarray, idx: np.ndarr
         frac = -np.expm1(-L / lam) if np.isfinite(lam) else 1.0
         rng = _rng(opts.seed, (log.name, "post_bend", j, g.cls))
         boot_n = dist.bootstrap_mean(rng, excess, opts.n_boot)
-        boot_lam = np.array([truncated_exponential_decay_length_m(x[rng.integers(0, x.size, x.size)], L, w_up)
-                             for _ in range(opts.n_boot)])
+        # capped at 1e6 L (no decay) so that replicates stay finite
+        boot_lam = dist.bootstrap_statistic(
+            rng, x, lambda xs: min(truncated_exponential_decay_length_m(xs, L, w_up), 1e6 * L), opts.n_boot)
         boot_frac = np.where(np.isfinite(boot_lam), -np.expm1(-L / boot_lam), 1.0)
         boot_ninf = np.clip(boot_n, 0.0, None) / boot_frac
         th = log.deflection_by_segment[j - 1]
@@ -413,8 +414,8 @@ def _post_bend_records(log: CaseLog, c: dict, passage: np.ndarray, idx: np.ndarr
                     "n_passages": int(rows.size), "n_impacts": int(e.size),
                     "impacts_per_passage_in_segment": float(counts.mean()), "upstream_rate_per_s": r_up,
                     "impacts_per_passage": n_L / frac, "impacts_per_passage_ci95": dist.ci95(boot_ninf),
-                    "decay_length_m": lam, "decay_length_ci95_m": dist.ci95(np.minimum(boot_lam, 1e6 * L)),
-                    "_boot_n": boot_ninf, "_boot_lam": np.minimum(boot_lam, 1e6 * L)})
+                    "decay_length_m": lam, "decay_length_ci95_m": dist.ci95(boot_lam),
+                    "_boot_n": boot_ninf, "_boot_lam": boot_lam})
     return out
 
 
@@ -532,9 +533,9 @@ def _boot(g: Group, what: str, family: str, opts: FitOptions) -> np.ndarray:
     if key not in g.boot_cache:
         g.boot_cache[key] = _boot_raw(g, what, family, opts)
         f = _pair_inflation(g)
-        if what in ("rate", "wait") and f != 1.0:
-            reps = g.boot_cache[key]
-            centre = np.median(reps, axis=0)
+        reps = g.boot_cache[key]
+        centre = np.median(reps, axis=0)
+        if what in ("rate", "wait") and f != 1.0 and np.all(centre > 0):  # (a rate of 0 has nothing to widen)
             g.boot_cache[key] = centre * (reps / centre) ** f
     return g.boot_cache[key]
 

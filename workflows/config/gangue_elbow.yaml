@@ -1,7 +1,7 @@
 # CFD-DEM sweep that pins down the gangue elbow rig's machine functions.
 # "Model no more than a scene needs": two gas velocities (the ends of the L16 range), two
 # deflections (90 and 30 deg, the ends of the elbow-angle range 90-150 deg) and two size classes
-# carried in every case (7-11 and 11-15 mm), i.e. 4 cases; the predictor interpolates through the
+# carried in every case (5-8 and 8-11 mm), i.e. 4 cases; the predictor interpolates through the
 # fitted power laws in u_gas, d and deflection. Short sections (1 m + elbow + 1 m) keep each
 # case small; the predictor extends them to the rig's 3 m.
 rig: gangue_elbow
