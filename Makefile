@@ -44,7 +44,7 @@ validate: setup
 	$(PY) -m workflows.validate --out docs --bench bench/results
 
 # Calibrate the solids friction, the feed velocity ratio and the line pressure fraction on the 12
-# published pressure drops, then the gangue strength and the cyclone impact ratio on the 12
+# published pressure drops, then the gangue strength on the 12
 # breakage rates, with leave-one-out cross-validation (about 3.5 min on 2 cores);
 # the calibrated material and rig files replace data/materials/gangue.toml and
 # data/validation/gangue_elbow/rig.toml (git shows the change).
@@ -52,7 +52,7 @@ CAL_DIR := data/validation/gangue_elbow/calibration
 calibrate: setup
 	$(VENV)/bin/predictor calibrate gangue_elbow data/validation/gangue_elbow/schemes.csv \
 	  --material data/materials/gangue.toml --machine-functions data/machine_functions/$(RIG).json \
-	  --params strength_F50_N,strength_shape,strength_size_exponent,outlet_impact_velocity_ratio --loo --out $(CAL_DIR)
+	  --params strength_F50_N,strength_shape,strength_size_exponent --loo --out $(CAL_DIR)
 	cp $(CAL_DIR)/material_calibrated.toml data/materials/gangue.toml
 	cp $(CAL_DIR)/rig_calibrated.toml data/validation/gangue_elbow/rig.toml
 

@@ -196,9 +196,15 @@ def _current(material: Material, name: str) -> float:
 
 def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
               n_particles: int = 2000, seed: int = 0, loo: bool = False, progress: bool = False,
-              dp_names: tuple[str, ...] = DP_PARAMS) -> Calibration:
+              dp_names: tuple[str, ...] = DP_PARAMS, eval_particles: int | None = None) -> Calibration:
     """Pressure-drop parameters first (flow model only), then the breakage parameters ``names``
-    in the calibrated flow; with ``loo`` every scheme is also predicted by a calibration without it."""
+    in the calibrated flow; with ``loo`` every scheme is also predicted by a calibration without it.
+
+    The fits run ``n_particles`` with ``seed`` (common random numbers); the reported residuals and
+    leave-one-out predictions are independent runs with ``eval_particles`` (default 4 x
+    n_particles) on seeds seed + 1 and seed + 2, so that they carry no fitted noise and about a
+    third of the Monte Carlo error of one fitting run (8x the particles)."""
+    n_eval = int(eval_particles or 4 * n_particles)
     def one(train: list[Scheme], warm: dict | None = None):
         dp = fit_pressure_drop(rig, train, material, mf, dp_names)
         sff = dp.get("solids_friction_factor", material.solids_friction_factor)
@@ -214,8 +220,8 @@ def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFu
 
     def predict(s, params, sff, rp):
         mat = material.with_comminution(**params) if params else material
-        return predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed], solids_friction_factor=sff,
-                              rig_params=rp)
+        return predict_scheme(rig, s, mat, mf, n_particles=n_eval, seeds=[seed + 1, seed + 2],
+                              solids_friction_factor=sff, rig_params=rp)
 
     params, sff, rp, values = one(schemes)
     rows = [_row(s, predict(s, params, sff, rp)) for s in schemes]
@@ -319,6 +325,7 @@ def calibrate_cli(args) -> int:
             "mean_rel_dev_dp_pct": cal.mean_rel_dev_dp, "loo_mean_rel_dev_pbr_pct": cal.loo_mean_rel_dev_pbr,
             "loo_mean_rel_dev_dp_pct": cal.loo_mean_rel_dev_dp,
             "residuals": cal.residuals, "loo": cal.loo, "n_particles": args.particles,
+            "eval_particles": 4 * args.particles, "eval_seeds": [args.seed + 1, args.seed + 2],
             "provenance": provenance("predictor calibrate", inputs={"schemes": Path(args.schemes),
                                      "material": Path(args.material), "machine_functions": Path(args.machine_functions)},
                                      seed=args.seed)})

@@ -137,8 +137,12 @@ def _breakage_gap(cal: dict | None) -> str:
     vals = (cal or {}).get("values") or {}
     ratio = vals.get("outlet_impact_velocity_ratio")
     text = "- Breakage: the line ends in a cyclone"
-    text += (f"; the calibrated impact on its body is {ratio:.2f} of the outlet particle speed (a glancing hit, as in "
-             "a tangential inlet)." if ratio is not None else ".")
+    if ratio:
+        text += (f"; the calibrated impact on its body is {ratio:.2f} of the outlet particle speed (a glancing hit, as "
+                 "in a tangential inlet).")
+    else:
+        text += ("; its body impact is left out (`outlet_impact_velocity_ratio` = 0, see the rig's README): ratios up "
+                 "to 0.25 change no breakage rate.")
     text += (" Wall impacts in the straight after the elbow follow the fitted post-bend law (machine functions "
              "format 2: impacts decaying with the distance from the bend exit).")
     text += " The predicted ranking of the factors for breakage is in the range analysis above; the paper has the elbow angle second."

@@ -47,13 +47,14 @@ def test_pressure_drop_rises_with_line_pressure(rig_inputs):
     assert dps[0] < dps[1] < dps[2]
 
 
-@pytest.mark.parametrize("name, factor", [("strength_F50_N", 0.7), ("outlet_impact_velocity_ratio", 1.8)])
+@pytest.mark.parametrize("name, factor", [("strength_F50_N", 0.7), ("outlet_impact_velocity_ratio", 1.5)])
 def test_breakage_parameter_recovered(rig_inputs, name, factor):
     """A strength or rig parameter from breakage rates made with a planted value (same seed: common
     random numbers, so the planted value gives zero residual)."""
     schemes, material, mf = rig_inputs
     train = [schemes[i] for i in (0, 3, 8, 11)]  # all four elbow angles and sizes
-    rig = gangue_rig()
+    # the cyclone ratio acts only above about 0.25 (weaker impacts stay below the strength): start there
+    rig = replace(gangue_rig(), outlet_impact_velocity_ratio=0.4)
     if name in RIG_PARAM_BOUNDS:
         v = getattr(rig, name) * factor
         mat, rp = material, replace(rig, **{name: v})
