@@ -47,12 +47,14 @@ validate: setup
 # published pressure drops, then the gangue strength on the 12
 # breakage rates, with leave-one-out cross-validation (about 3.5 min on 2 cores);
 # the calibrated material and rig files replace data/materials/gangue.toml and
-# data/validation/gangue_elbow/rig.toml (git shows the change).
+# data/validation/gangue_elbow/rig.toml (git shows the change). Fixed starting values (--start)
+# make a repeated run give the same result.
 CAL_DIR := data/validation/gangue_elbow/calibration
 calibrate: setup
 	$(VENV)/bin/predictor calibrate gangue_elbow data/validation/gangue_elbow/schemes.csv \
 	  --material data/materials/gangue.toml --machine-functions data/machine_functions/$(RIG).json \
-	  --params strength_F50_N,strength_shape,strength_size_exponent --loo --out $(CAL_DIR)
+	  --params strength_F50_N,strength_shape,strength_size_exponent \
+	  --start strength_F50_N=1.45e4,strength_shape=0.47,strength_size_exponent=1.25 --particles 8000 --loo --out $(CAL_DIR)
 	cp $(CAL_DIR)/material_calibrated.toml data/materials/gangue.toml
 	cp $(CAL_DIR)/rig_calibrated.toml data/validation/gangue_elbow/rig.toml
 

@@ -175,11 +175,10 @@ def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: M
     lb = [math.log(bounds[n][0]) if lg else bounds[n][0] for n, lg in zip(names, logs)]
     ub = [math.log(bounds[n][1]) if lg else bounds[n][1] for n, lg in zip(names, logs)]
     best = None
-    # two starts: the current values and the middle of the box (the objective has shallow valleys)
-    cur = [material.solids_friction_factor if n == "solids_friction_factor" else getattr(base, n) for n in names]
-    mid = [math.sqrt(bounds[n][0] * bounds[n][1]) if lg else 0.5 * (bounds[n][0] + bounds[n][1]) for n, lg in zip(names, logs)]
-    for start in (cur, mid):
-        x0 = [min(max(math.log(v) if lg else v, lo + 1e-6), hi - 1e-6) for v, lg, lo, hi in zip(start, logs, lb, ub)]
+    # two fixed starts, the middle and the lower quarter of the box (the objective has shallow
+    # valleys); not the current values, so that a repeated calibration gives the same result
+    for q in (0.5, 0.25):
+        x0 = [lo + q * (hi - lo) for lo, hi in zip(lb, ub)]
         res = least_squares(residual, np.array(x0), bounds=(lb, ub), diff_step=1e-3, xtol=1e-6, max_nfev=200)
         if best is None or res.cost < best.cost:
             best = res
@@ -196,7 +195,8 @@ def _current(material: Material, name: str) -> float:
 
 def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
               n_particles: int = 2000, seed: int = 0, loo: bool = False, progress: bool = False,
-              dp_names: tuple[str, ...] = DP_PARAMS, eval_particles: int | None = None) -> Calibration:
+              dp_names: tuple[str, ...] = DP_PARAMS, eval_particles: int | None = None,
+              rig_start: dict | None = None) -> Calibration:
     """Pressure-drop parameters first (flow model only), then the breakage parameters ``names``
     in the calibrated flow; with ``loo`` every scheme is also predicted by a calibration without it.
 
@@ -208,7 +208,7 @@ def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFu
     def one(train: list[Scheme], warm: dict | None = None):
         dp = fit_pressure_drop(rig, train, material, mf, dp_names)
         sff = dp.get("solids_friction_factor", material.solids_friction_factor)
-        rp = _rig_with(None, dp)
+        rp = _rig_with(_rig_with(None, rig_start or {}), dp)
         start = material
         if warm:  # leave-one-out refits start from the full calibration (one start, not two)
             start = material.with_comminution(**{k: v for k, v in warm.items() if k in names and k not in RIG_PARAM_BOUNDS})
@@ -291,6 +291,28 @@ def _material_toml(material_path: Path, params: dict, sff: float | None) -> str:
     return note + "\n" + text
 
 
+def parse_start(text: str, names: list[str]) -> dict:
+    """``NAME=VALUE,...`` starting values; each name must be one of ``names`` and inside its bounds."""
+    bounds = {**PARAM_BOUNDS, **RIG_PARAM_BOUNDS}
+    out = {}
+    for item in (x.strip() for x in (text or "").split(",")):
+        if not item:
+            continue
+        name, sep, raw = item.partition("=")
+        name = name.strip()
+        if not sep or name not in names:
+            raise InputError("<command line>", "--start", item, "NAME=VALUE with NAME one of --params: " + ", ".join(names))
+        try:
+            v = float(raw)
+        except ValueError:
+            raise InputError("<command line>", f"--start {name}", raw, "must be a number") from None
+        lo, hi = bounds[name]
+        if not lo <= v <= hi:
+            raise InputError("<command line>", f"--start {name}", v, f"allowed range [{lo:g}, {hi:g}]")
+        out[name] = v
+    return out
+
+
 def calibrate_cli(args) -> int:
     from .machine_functions import load_machine_functions
     from .material import load_material
@@ -300,8 +322,13 @@ def calibrate_cli(args) -> int:
     material = load_material(args.material)
     mf = load_machine_functions(args.machine_functions)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
+    start = parse_start(args.start, names)
+    if start:
+        comm = {k: v for k, v in start.items() if k not in RIG_PARAM_BOUNDS}
+        material = material.with_comminution(**comm) if comm else material
     cal = calibrate(args.rig, schemes, material, mf, names, n_particles=args.particles, seed=args.seed,
-                    loo=args.loo, progress=True)
+                    loo=args.loo, progress=True,
+                    rig_start={k: v for k, v in start.items() if k in RIG_PARAM_BOUNDS})
     rig_values = {k: v for k, v in cal.values.items() if k in RIG_PARAM_BOUNDS}
     with atomic_output_dir(Path(args.out)) as tmp:
         write_predictions_csv(tmp / "residuals.csv", cal.residuals)

@@ -129,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "(outlet_impact_velocity_ratio); default strength_F50_N,strength_shape. The solids friction "
                           "multiplier, the feed velocity ratio and the line pressure fraction beta are always fitted "
                           "first on the measured pressure drops")
+    cal.add_argument("--start", default="",
+                     help="starting values of the breakage parameters, NAME=VALUE,... (default: the values in the "
+                          "material and rig files). A fixed start makes a repeated calibration give the same result "
+                          "(the Makefile passes one), where starting from the last calibrated file would not")
     cal.add_argument("--particles", type=int, default=2000, help="representative particles per scheme (default 2000)")
     cal.add_argument("--seed", type=int, default=0)
     cal.add_argument("--loo", action="store_true", help="also run leave-one-out cross-validation")

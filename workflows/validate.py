@@ -87,8 +87,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(REPO / "docs"))
     ap.add_argument("--bench", default=str(REPO / "bench/results"))
-    ap.add_argument("--particles", type=int, default=4000)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--particles", type=int, default=16000,
+                    help="particles per scheme and seed (2 seeds); Monte Carlo error of the mean deviation ~0.2 %-points")
+    ap.add_argument("--seed", type=int, default=10, help="first of the 2 seeds (apart from the calibration seeds 0-2)")
     a = ap.parse_args(argv)
 
     from predictor.calibrate import _mrd, _row, predict_scheme

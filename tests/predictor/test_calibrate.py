@@ -94,3 +94,25 @@ def test_rig_parameter_bounds_are_physical():
     lo, hi = RIG_PARAM_BOUNDS["feed_velocity_ratio"]
     assert 0.0 < lo < hi < 1.0  # particles never enter at or above gas speed
     assert _rig_with(None, {"feed_velocity_ratio": 0.3, "strength_F50_N": 1.0}).feed_velocity_ratio == 0.3
+
+
+def test_start_values_are_validated():
+    from predictor.calibrate import parse_start
+
+    names = ["strength_F50_N", "strength_shape"]
+    assert parse_start("strength_F50_N=1.4e4, strength_shape=0.5", names) == {"strength_F50_N": 1.4e4, "strength_shape": 0.5}
+    assert parse_start("", names) == {}
+    for bad, field in (("strength_size_exponent=1.2", "--start"), ("strength_F50_N=abc", "--start strength_F50_N"),
+                       ("strength_shape=100", "--start strength_shape"), ("strength_F50_N", "--start")):
+        with pytest.raises(InputError) as e:
+            parse_start(bad, names)
+        assert e.value.field == field
+
+
+def test_pressure_drop_fit_does_not_depend_on_the_current_values(rig_inputs):
+    """Fixed starts: a repeated calibration (whose inputs are the last one's outputs) gives the same values."""
+    schemes, material, mf = rig_inputs
+    a = fit_pressure_drop("gangue_elbow", schemes[:6], material, mf)
+    b = fit_pressure_drop("gangue_elbow", schemes[:6], replace(material, solids_friction_factor=0.3), mf,
+                          rig_params=replace(gangue_rig(), feed_velocity_ratio=0.1, line_gauge_fraction_of_pa=0.9))
+    assert a == b

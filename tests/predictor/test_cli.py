@@ -113,3 +113,14 @@ def test_validate_bad_csv_names_row_and_column(tmp_path, capsys):
     code, so, se = run(["validate", "gangue_elbow", str(csv), "--out", str(tmp_path / "v")], capsys)
     assert code == 2 and "row 2.va_mps" in se and "bad.csv" in se
     assert not (tmp_path / "v").exists()
+
+
+def test_calibrate_bad_start_exit_2_and_nothing_written(repo, tmp_path, capsys):
+    out = tmp_path / "cal"
+    code, so, se = run(["calibrate", "gangue_elbow", str(repo / "data/validation/gangue_elbow/schemes.csv"),
+                        "--material", str(repo / "data/materials/gangue.toml"),
+                        "--machine-functions", str(repo / "data/machine_functions/gangue_elbow.json"),
+                        "--params", "strength_F50_N", "--start", "strength_F50_N=-5", "--out", str(out)], capsys)
+    assert code == 2
+    assert "--start strength_F50_N" in se and "allowed range" in se
+    assert not out.exists()
