@@ -72,44 +72,50 @@ def sheet(doc: dict, out: str | Path) -> None:
     ncol = 2 * min(3, n)
     kinds = [(sk, ck) for sk in ("straight", "bend") for ck in ("wall", "particle")
              if isinstance(doc.get("correlations", {}).get(sk, {}).get(ck), dict)]
-    corr_rows = math.ceil(2 * len(kinds) / ncol)
+    # correlation panels: (title, parameter, law, records, value getter, by deflection)
+    panels = []
+    for sk, ck in kinds:
+        corr = doc["correlations"][sk][ck]
+        fam = corr["impact_velocity"]["family"]
+        pname = sorted(corr["impact_velocity"]["params"])[0] if fam != "lognormal" else "median_mps"
+        gs = [g for g in groups if g["segment_kind"] == sk and g["collision_kind"] == ck]
+        panels += [(f"{sk} {ck}", pname, corr["impact_velocity"]["params"][pname], gs,
+                    lambda g, fam=fam, pname=pname: g["impact_velocity"]["candidate_params"][fam][pname], sk == "bend"),
+                   (f"{sk} {ck}", "rate_per_s", corr.get("rate_per_s"), gs, lambda g: g["rate_per_s"], sk == "bend")]
+    pb = doc.get("correlations", {}).get("straight", {}).get("post_bend")
+    if isinstance(pb, dict):   # format 2: post-bend wall impacts, by the deflection of the bend upstream
+        recs = doc.get("post_bend", [])
+        panels += [("straight after a bend", name, pb[name], recs, lambda g, name=name: g[name], True)
+                   for name in ("impacts_per_passage", "decay_length_m")]
+    corr_rows = math.ceil(len(panels) / ncol)
     nrow = corr_rows + math.ceil(n / (ncol // 2))
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False)
     for ax in axes.flat:
         ax.set_visible(False)
-    for j, (sk, ck) in enumerate(kinds):
-        corr = doc["correlations"][sk][ck]
-        fam = corr["impact_velocity"]["family"]
-        pname = sorted(corr["impact_velocity"]["params"])[0] if fam != "lognormal" else "median_mps"
-        panels = [("impact_velocity", pname, corr["impact_velocity"]["params"][pname],
-                   lambda g: g["impact_velocity"]["candidate_params"][fam][pname]),
-                  ("rate_per_s", "rate_per_s", corr.get("rate_per_s"), lambda g: g["rate_per_s"])]
-        for q, (what, name, law, get) in enumerate(panels):
-            k = 2 * j + q
-            ax = axes[k // ncol, k % ncol]
-            if law is None:
-                continue
-            ax.set_visible(True)
-            gs = [g for g in groups if g["segment_kind"] == sk and g["collision_kind"] == ck]
-            series = sorted({(g["d_lo_m"], g.get("deflection_deg") or 90.0) for g in gs})
-            for i_s, (d_lo, th) in enumerate(series):
-                pts = sorted((g["u_gas_mps"], get(g), g["d_rep_m"]) for g in gs
-                             if g["d_lo_m"] == d_lo and (g.get("deflection_deg") or 90.0) == th)
-                u = np.array([p[0] for p in pts])
-                col = f"C{i_s % 10}"
-                ax.plot(u, [p[1] for p in pts], "o", color=col, ms=3,
-                        label=f"d={d_lo * 1e3:.3g}mm" + (f" {th:g}deg" if sk == "bend" else ""))
-                uu = np.linspace(u.min() * 0.9, u.max() * 1.1, 20)
-                ax.plot(uu, law["coef"] * uu ** law["exp_u"] * (pts[0][2] / 1e-3) ** law["exp_d"]
-                        * (th / 90.0) ** law["exp_theta"], "-", color=col, lw=0.8)
-            ax.set_title(f"{sk} {ck}: {name}", fontsize=7)
-            ax.text(0.02, 0.98, f"{law['coef']:.3g} u^{law['exp_u']:.2f} (d/mm)^{law['exp_d']:.2f} "
-                    f"(th/90)^{law['exp_theta']:.2f}\nR2 = {law.get('r2', float('nan')):.3f}",
-                    transform=ax.transAxes, fontsize=5, va="top")
-            ax.set_xlabel("u_gas (m/s)", fontsize=7)
-            ax.set_ylabel(name, fontsize=7)
-            ax.tick_params(labelsize=6)
-            ax.legend(fontsize=5, loc="lower right")
+    for k, (title, name, law, gs, get, deflected) in enumerate(panels):
+        ax = axes[k // ncol, k % ncol]
+        if law is None or not gs:
+            continue
+        ax.set_visible(True)
+        series = sorted({(g["d_lo_m"], g.get("deflection_deg") or 90.0) for g in gs})
+        for i_s, (d_lo, th) in enumerate(series):
+            pts = sorted((g["u_gas_mps"], get(g), g["d_rep_m"]) for g in gs
+                         if g["d_lo_m"] == d_lo and (g.get("deflection_deg") or 90.0) == th)
+            u = np.array([p_[0] for p_ in pts])
+            col = f"C{i_s % 10}"
+            ax.plot(u, [p_[1] for p_ in pts], "o", color=col, ms=3,
+                    label=f"d={d_lo * 1e3:.3g}mm" + (f" {th:g}deg" if deflected else ""))
+            uu = np.linspace(u.min() * 0.9, u.max() * 1.1, 20)
+            ax.plot(uu, law["coef"] * uu ** law["exp_u"] * (pts[0][2] / 1e-3) ** law["exp_d"]
+                    * (th / 90.0) ** law["exp_theta"], "-", color=col, lw=0.8)
+        ax.set_title(f"{title}: {name}", fontsize=7)
+        ax.text(0.02, 0.98, f"{law['coef']:.3g} u^{law['exp_u']:.2f} (d/mm)^{law['exp_d']:.2f} "
+                f"(th/90)^{law['exp_theta']:.2f}\nR2 = {law.get('r2', float('nan')):.3f}",
+                transform=ax.transAxes, fontsize=5, va="top")
+        ax.set_xlabel("u_gas (m/s)", fontsize=7)
+        ax.set_ylabel(name, fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.legend(fontsize=5, loc="lower right")
     for i, g in enumerate(groups):
         r, c = divmod(i, ncol // 2)
         r += corr_rows
