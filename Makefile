@@ -45,7 +45,7 @@ validate: setup
 
 # Calibrate the solids friction, the feed velocity ratio and the line pressure fraction on the 12
 # published pressure drops, then the gangue strength on the 12
-# breakage rates, with leave-one-out cross-validation (about 3.5 min on 2 cores);
+# breakage rates (8000 particles per scheme), with leave-one-out cross-validation (about 10 min);
 # the calibrated material and rig files replace data/materials/gangue.toml and
 # data/validation/gangue_elbow/rig.toml (git shows the change). Fixed starting values (--start)
 # make a repeated run give the same result.

@@ -133,7 +133,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def _breakage_gap(cal: dict | None) -> str:
+def _breakage_gap(cal: dict | None, rows: list) -> str:
     """Known-gap text on the cyclone impact and the leave-one-out refits, from calibration.json."""
     vals = (cal or {}).get("values") or {}
     ratio = vals.get("outlet_impact_velocity_ratio")
@@ -147,6 +147,14 @@ def _breakage_gap(cal: dict | None) -> str:
     text += (" Wall impacts in the straight after the elbow follow the fitted post-bend law (machine functions "
              "format 2: impacts decaying with the distance from the bend exit).")
     text += " The predicted ranking of the factors for breakage is in the range analysis above; the paper has the elbow angle second."
+    gentle = [x["dev_pbr_pct"] for x in rows if x.get("alpha_deg") == 150.0 and x.get("dev_pbr_pct") is not None]
+    if gentle:
+        text += (f" The predicted elbow effect is too weak: the 150 deg schemes deviate by {min(gentle):+.0f} % to "
+                 f"{max(gentle):+.0f} %. Our CFD-DEM cases do not show a strong elbow effect either: a gentle (30 deg "
+                 "deflection) elbow has few impacts inside the bend, but the particles then strike the straight just "
+                 "downstream, twice as often as after a 90 deg bend and harder (mean normal velocity within 0.2 m of "
+                 "the bend exit 2-3x). Whether the rig's elbows differ (radius not published; R/D 1.5 assumed) or the "
+                 "unresolved CFD-DEM misses it is not settled.")
     loo = (cal or {}).get("loo") or []
     moves = []
     for name, label in (("strength_F50_N", "the strength F50"), ("outlet_impact_velocity_ratio", "the cyclone ratio")):
@@ -213,7 +221,7 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "first transmitter instead of a fixed feed velocity ratio (particles start at 0.05 u_g at the pile, "
               "0.5-3 m upstream, so large particles arrive slower and accelerate more inside the measured section), "
               "gave 17-20 % after refitting beta and the friction multiplier, worse than the fixed ratio.",
-              _breakage_gap(cal) + " Sizes above 11 mm are outside the "
+              _breakage_gap(cal, r["rows"]) + " Sizes above 11 mm are outside the "
               "fitted CFD-DEM range (5-11 mm; larger particles cannot meet the unresolved-coupling cell rule in a 50 mm "
               "pipe) and are extrapolated.", ""]
     return "\n".join(lines)
