@@ -47,6 +47,12 @@ def machine_function_range_messages(layout: Layout, mf: MachineFunctions, flow=N
     return mf.out_of_range(u_gas_mps=u, d_m=[e[0], e[-1]], deflection_deg=defl or None)
 
 
+def _extrapolation_notes(layout: Layout, mf: MachineFunctions) -> list[str]:
+    segs = layout.segments
+    after = [s.length_m for prev, s in zip(segs[:-1], segs[1:]) if isinstance(prev, Bend) and not isinstance(s, Bend)]
+    return mf.extrapolation_notes(after) if hasattr(mf, "extrapolation_notes") else []
+
+
 def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_particles: int = 10000,
              seeds: list[int] | None = None, breakage: bool = True, strict: bool = False,
              override_regime: bool = False, progress: bool = False, solids_friction_factor: float | None = None,
@@ -131,7 +137,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
         "layout": layout_to_dict(layout),
         "material": material.name,
         "machine_functions": {"file": Path(mf.source).name, "synthetic": mf.synthetic,
-                              "out_of_range": msgs},
+                              "out_of_range": msgs, "extrapolated": _extrapolation_notes(layout, mf)},
         "regime": [{"name": c.name, "ok": bool(c.ok), "value": float(c.value), "limit": float(c.limit), "message": c.message} for c in checks],
         "settings": {"n_particles": n_particles, "seeds": seeds, "breakage": breakage, "engine": engine,
                      "comminution_model": material.comminution.model,

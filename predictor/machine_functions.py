@@ -77,6 +77,7 @@ class MachineFunctions:
     groups: list
     source: str = "<machine functions>"
     post_bend_laws: tuple | None = None  # (impacts_per_passage, decay_length_m) power laws, format 2
+    post_bend_fitted_length_m: tuple | None = None  # straight lengths the post-bend law was measured on
 
     def post_bend(self, d_m, u_gas_mps, deflection_deg) -> tuple[np.ndarray, np.ndarray] | None:
         """Wall impacts in a straight after a bend of this deflection: (N_inf, lambda_m) of the
@@ -161,6 +162,18 @@ class MachineFunctions:
             return None
         return np.clip(self.velocity_ratio_law(u_gas_mps, d_m, deflection_deg), 0.01, 1.0)
 
+    def extrapolation_notes(self, straights_after_bends_m) -> list[str]:
+        """Informational notes (not range violations): straights after a bend longer than those the
+        post-bend law was measured on, whose tail and developed wall rate are extrapolated."""
+        if self.post_bend_laws is None or self.post_bend_fitted_length_m is None or not len(straights_after_bends_m):
+            return []
+        longest, fitted = float(max(straights_after_bends_m)), float(self.post_bend_fitted_length_m[1])
+        if longest <= fitted * (1.0 + 1e-9):
+            return []
+        return [f"straights after bends up to {longest:.4g} m long; the post-bend law of {self.source} was measured "
+                f"on straights up to {fitted:.4g} m: its decay is extrapolated beyond that, and the straight wall rate "
+                f"there comes from the short feed straights of the fitting cases"]
+
     def out_of_range(self, u_gas_mps=None, d_m=None, deflection_deg=None) -> list[str]:
         """Messages for each requested condition outside the fitted range (empty if covered)."""
         msgs = []
@@ -231,6 +244,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     cpp = None
     vr = None
     post_bend = None
+    pb_len = None
     for sk in SEGMENT_KINDS:
         s = corr.sub(sk, required=False)
         if s is None:
@@ -250,8 +264,10 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
         if sk == "straight" and s.has("post_bend"):
             pb = s.sub("post_bend")
             post_bend = (_power_law(pb.sub("impacts_per_passage")), _power_law(pb.sub("decay_length_m")))
+            if pb.has("fitted_length_m"):
+                pb_len = tuple(pb.numbers("fitted_length_m", lo=0.0, hi=1e4, min_len=2, unit="m")[:2])
             for k in list(pb.table):
-                pb.used.add(k)  # fitted_length_m, n_records
+                pb.used.add(k)  # n_records
         s.reject_unknown()
     corr.reject_unknown()
     if not laws:
@@ -259,7 +275,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     groups = f.raw("groups", default=[])
     for k in list(f.table):
         f.used.add(k)  # other top-level diagnostics (skipped_groups, notes)
-    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend)
+    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len)
 
 
 def load_machine_functions(path: str | Path) -> MachineFunctions:

@@ -67,3 +67,26 @@ def test_unknown_version(demo):
     demo["format_version"] = 7
     with pytest.raises(InputError, match="format_version"):
         parse_machine_functions(demo)
+
+
+def test_post_bend_extrapolation_is_noted_not_warned(repo, tmp_path):
+    """Straights after bends longer than the post-bend law was measured on get a note in the summary
+    (no warning: the law decays to the straight's own rate), and format-1 files none."""
+    import warnings
+
+    from predictor.forecast import forecast
+    from predictor.layout import load_layout
+    from predictor.material import load_material
+
+    mf = load_machine_functions(repo / "data/machine_functions/gangue_elbow.json")
+    assert mf.post_bend_fitted_length_m == (1.0, 1.0)
+    assert mf.extrapolation_notes([0.8, 1.0]) == []
+    assert "1.5 m" in mf.extrapolation_notes([1.5])[0]
+    lay = load_layout(repo / "examples/demo_elbow.toml")   # 1.5 m after the elbow
+    mat = load_material(repo / "data/materials/gangue.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fc = forecast(lay, mat, mf, n_particles=200, seeds=[0, 1])
+    assert len(fc.summary["machine_functions"]["extrapolated"]) == 1
+    old = load_machine_functions(repo / "data/machine_functions/demo_synthetic.json")
+    assert old.extrapolation_notes([50.0]) == []
