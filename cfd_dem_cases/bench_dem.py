@@ -35,7 +35,7 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    relative standard errors (s / sqrt(n) / mean; 1 / sqrt(impacts)), the noise floor.
    ``runtime_s`` = gas solve + DEM run.
 3. :func:`bench_unseen_layout` - 0.8 m + 60 deg bend (left) + 0.6 m + 60 deg bend (right) +
-   0.6 m, horizontal, D = 50 mm, R/D = 1.5, 25 m/s, 0.7 MPa, gangue 5-8 / 8-11 mm, mesh and
+   0.6 m, horizontal, D = 50 mm, R/D of the sweep config, 25 m/s, 0.7 MPa, gangue in the sweep's size classes, mesh and
    gas numerics of gangue_elbow.yaml, feed fraction 0.2 of 1 kg/s; ``cfd-dem run`` (through
    :func:`cfd_dem_cases.cli.main`) against :func:`predictor.forecast.forecast` with
    ``data/machine_functions/gangue_elbow.json`` (``breakage=False``; the layout given to the
@@ -447,7 +447,12 @@ def bench_resolution(quick: bool = False) -> dict:
     # the reference (error 0 by definition) is kept apart, so that the plotted points are real errors;
     # its sampling_error is the noise floor of every point's error
     reference = pts.pop()
-    return {"case": "gangue_elbow u20_defl90 (1 m + 90 deg bend + 1 m, 20 m/s, 5-11 mm)", "quick": quick,
+    import yaml
+
+    cfg = yaml.safe_load(SWEEP_CONFIG.read_text())
+    case_label = (f"gangue_elbow u20_defl90 (1 m + 90 deg bend R/D {cfg['bend_radius_over_D']:g} + 1 m, 20 m/s, "
+                  f"{cfg['edges_m'][0] * 1e3:g}-{cfg['edges_m'][-1] * 1e3:g} mm)")
+    return {"case": case_label, "quick": quick,
             "resolution_parameter": "simulated duration (log window = duration - 0.3 s)",
             "reference": reference, "points": pts,
             "error_label": "RMS rel. error vs longest run",

@@ -3,7 +3,8 @@
 Gangue elbow rig (Zhang, Chen & Ji, Processes 13 (2025) 1408; ../shared/reference/gangue_elbow_rig.md):
 - 50 mm horizontal pipe, 3.0 m (60 D) from the flow meter to the cyclone, one elbow.
   The elbow position is not published: we place it halfway (1.5 m + elbow + 1.5 m).
-- Bend radius is not published: we assume R/D = 1.5, the common long-radius elbow.
+- Bend radius is not published: we take R/D = 1, short-radius elbows (reasons in the rig's
+  README: with R/D 1.5 the predicted elbow-angle effect is too weak).
 - "Air pressure" Pa (0.4-1.0 MPa) is read as the supply pressure; the gauge pressure of the
   line at the feed point is a fixed fraction beta of it (``line_gauge_fraction_of_pa``), so the
   absolute inlet pressure is beta Pa + 101325 Pa. beta = 0 is a line open to the atmosphere

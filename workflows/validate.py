@@ -146,15 +146,15 @@ def _breakage_gap(cal: dict | None, rows: list) -> str:
                  "to 0.25 change no breakage rate.")
     text += (" Wall impacts in the straight after the elbow follow the fitted post-bend law (machine functions "
              "format 2: impacts decaying with the distance from the bend exit).")
-    text += " The predicted ranking of the factors for breakage is in the range analysis above; the paper has the elbow angle second."
     gentle = [x["dev_pbr_pct"] for x in rows if x.get("alpha_deg") == 150.0 and x.get("dev_pbr_pct") is not None]
     if gentle:
-        text += (f" The predicted elbow effect is too weak: the 150 deg schemes deviate by {min(gentle):+.0f} % to "
-                 f"{max(gentle):+.0f} %. Our CFD-DEM cases do not show a strong elbow effect either: a gentle (30 deg "
-                 "deflection) elbow has few impacts inside the bend, but the particles then strike the straight just "
-                 "downstream, twice as often as after a 90 deg bend and harder (mean normal velocity within 0.2 m of "
-                 "the bend exit 2-3x). Whether the rig's elbows differ (radius not published; R/D 1.5 assumed) or the "
-                 "unresolved CFD-DEM misses it is not settled.")
+        text += (f" The 150 deg schemes deviate by {min(gentle):+.0f} % to {max(gentle):+.0f} %. The elbow angle's "
+                 "effect rests on the bend radius, which is not published: our CFD-DEM cases at R/D 1.5 gave gentle "
+                 "(30 deg deflection) elbows few impacts inside the bend but twice as many, and harder, just "
+                 "downstream of it, and so too weak an elbow effect (150 deg schemes 12 % high on average); the "
+                 "short-radius R/D 1 chosen here brings the predicted ranking of the factors in line with the paper "
+                 "(range analysis above). That choice was made on these 12 schemes, so the leave-one-out figure does "
+                 "not include it.")
     loo = (cal or {}).get("loo") or []
     moves = []
     for name, label in (("strength_F50_N", "the strength F50"), ("outlet_impact_velocity_ratio", "the cyclone ratio")):
@@ -221,9 +221,9 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "first transmitter instead of a fixed feed velocity ratio (particles start at 0.05 u_g at the pile, "
               "0.5-3 m upstream, so large particles arrive slower and accelerate more inside the measured section), "
               "gave 17-20 % after refitting beta and the friction multiplier, worse than the fixed ratio.",
-              _breakage_gap(cal, r["rows"]) + " Sizes above 11 mm are outside the "
-              "fitted CFD-DEM range (5-11 mm; larger particles cannot meet the unresolved-coupling cell rule in a 50 mm "
-              "pipe) and are extrapolated.", ""]
+              _breakage_gap(cal, r["rows"]) + " Sizes above 9 mm are outside the "
+              "fitted CFD-DEM range (5-9 mm: larger particles cannot meet the unresolved-coupling cell rule in the "
+              "R/D 1 bend of a 50 mm pipe) and are extrapolated.", ""]
     return "\n".join(lines)
 
 

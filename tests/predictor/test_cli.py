@@ -60,7 +60,7 @@ def test_same_seed_same_bytes(repo, tmp_path, capsys):
 
 def test_bad_layout_exit_2_and_nothing_written(repo, tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    text = (repo / "examples/demo_elbow.toml").read_text().replace("radius_over_D = 1.5", "radius_over_D = 0.5")
+    text = (repo / "examples/demo_elbow.toml").read_text().replace("radius_over_D = 1.0", "radius_over_D = 0.5")
     bad.write_text(text.replace('"../data/', f'"{repo}/data/'))
     out = tmp_path / "out"
     code, so, se = run(["run", str(bad), "--out", str(out), *ARGS], capsys)

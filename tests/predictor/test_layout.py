@@ -44,9 +44,10 @@ def test_demo_example_loads(repo):
     lay = load_layout(repo / "examples/demo_elbow.toml")
     cl = lay.centreline()
     assert [g.kind for g in cl.segments] == ["straight", "bend", "straight"]
-    # elbow angle 90 deg = deflection 90 deg: the line leaves along +y
-    np.testing.assert_allclose(cl.segments[-1].t_end, [0, 1, 0], atol=1e-12)
-    assert cl.length_m == pytest.approx(3.0 + 0.075 * math.pi / 2)
+    # elbow angle 120 deg = deflection 60 deg; R/D 1 in a 50 mm pipe: arc 0.05 m x pi/3
+    t = cl.segments[-1].t_end
+    assert abs(float(np.dot(t, [1.0, 0.0, 0.0]))) == pytest.approx(0.5, abs=1e-12)
+    assert cl.length_m == pytest.approx(3.0 + 0.05 * math.pi / 3)
 
 
 def test_elbow_angle_convention():

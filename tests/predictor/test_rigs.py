@@ -73,8 +73,8 @@ def test_bad_scheme_row_names_row_and_column(tmp_path, row, field):
     assert field in str(e.value)
 
 
-def test_demo_is_scheme_2_of_the_shipped_rig():
-    """examples/demo_elbow.toml must stay the rig's scheme 2 as calibrated (line pressure, feed, cyclone)."""
+def test_demo_is_scheme_5_of_the_shipped_rig():
+    """examples/demo_elbow.toml must stay the rig's scheme 5 as calibrated (line pressure, feed, cyclone)."""
     from pathlib import Path
 
     from predictor.layout import load_layout
@@ -82,7 +82,7 @@ def test_demo_is_scheme_2_of_the_shipped_rig():
 
     root = Path(__file__).resolve().parents[2]
     demo = load_layout(root / "examples/demo_elbow.toml")
-    ref = gangue_elbow_layout(90.0, 9.0, 11.0, 25.0, 0.6, rig=gangue_rig())
+    ref = gangue_elbow_layout(120.0, 7.0, 9.0, 25.0, 0.8, rig=gangue_rig())
     assert demo.gas.pressure_Pa == pytest.approx(ref.gas.pressure_Pa, rel=1e-4)
     assert demo.gas.superficial_velocity_mps == ref.gas.superficial_velocity_mps
     assert demo.solids.feed_velocity_ratio == pytest.approx(ref.solids.feed_velocity_ratio, rel=1e-3)

@@ -54,13 +54,13 @@ def test_loading_too_dense_for_dilute_phase(tmp_path, repo, capsys):
 
 
 def test_bend_tighter_than_r_over_d_1(tmp_path, repo, capsys):
-    lay = _layout(tmp_path, repo, **{"radius_over_D = 1.5": "radius_over_D = 0.8"})
+    lay = _layout(tmp_path, repo, **{"radius_over_D = 1.0": "radius_over_D = 0.8"})
     code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
     assert code == 2 and "radius_over_D" in err and "[1, 1000]" in err
 
 
 def test_machine_functions_outside_fitted_range(tmp_path, repo, capsys):
-    lay = _layout(tmp_path, repo, **{"edges_m = [0.009, 0.011]": "edges_m = [0.017, 0.019]"})
+    lay = _layout(tmp_path, repo, **{"edges_m = [0.007, 0.009]": "edges_m = [0.017, 0.019]"})
     code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), "--strict", *FAST], capsys)
     assert code == 2 and "d_m" in err and "fitted range" in err
 
