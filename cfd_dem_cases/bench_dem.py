@@ -22,7 +22,7 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    by the gas, so the particle numbers differ: the cost ratios are per particle-step *and*
    per run (same steps). VTK dumps are reduced to the start and end of every run.
 2. :func:`bench_resolution` - the gangue elbow sweep case ``u20_defl90`` of
-   ``workflows/config/gangue_elbow.yaml`` (1 m + 90 deg bend + 1 m, 5-8 / 8-11 mm, 0.7 MPa,
+   ``workflows/config/gangue_elbow.yaml`` (1 m + 90 deg bend + 1 m, its size classes and R/D, 0.7 MPa,
    20 m/s, feed fraction 0.2), one gas solve, DEM runs of increasing simulated duration
    (log window = duration - 0.3 s); the longest is the reference (returned apart, as
    ``reference``; ``points`` are the shorter runs). Accuracy: relative errors
@@ -47,50 +47,9 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    particles whose whole transit (feed to outlet) lies in the log window, divided by their
    number (particle-particle contacts count for both partners, as in ``fitting``).
 
-Measured in quick mode (2026-12-13 11:18-11:27 UTC, this machine, 2 cores shared with a
-parallel CFD-DEM sweep, load 1.3-2.0, every run -np 1):
-
-- bench_cfd_dem (101 s): smoke (softening 10), 0.12 s, dt 7.79e-7 s, 154,036 steps, ~340 particles
-  inserted. LIGGGHTS loop time / particle-steps: plain DEM 3.48 s / 2.64e7 (7.6e6 /s),
-  coupled 3.89 s / 2.57e7 (6.6e6 /s), coupled + logging 8.69 s / 2.57e7 (3.0e6 /s; run
-  wall 9.5 s). Per particle-step: coupling 1.15x plain, coupling + logging 2.56x plain
-  (goal <= 1.3x: NOT met; ``fix attrition/log``'s per-step wall and pair contact search
-  costs 2.2x the coupled run). DPMFoam (same mesh, 343 particles, realised mean DEM sub-step
-  7.05e-7 s vs 7.79e-7 s): 3.00e7 particle-steps in 77.7 s = 3.9e5 /s; ours (coupled +
-  logging, run wall time) 2.7e6 /s = 7.0x DPMFoam (loop time: 7.7x; goal >= 10x: NOT met);
-  DPMFoam wall 8.2x ours, 6.6x with mesh vs our gas solve (2.1 s) included.
-- bench_resolution (119 s): u20_defl90, durations 0.4 / 0.5 / 0.65 s against the 0.9 s
-  reference (log windows 0.1 / 0.2 / 0.35 / 0.6 s), runtime 20.4 / 23.5 / 30.9 s (reference
-  47.9 s), RMS relative error 5.8 % / 3.6 % / 2.6 % (max 12.7 / 6.1 / 4.5 %), each below its
-  own sampling error 7.4 / 4.8 / 3.7 % (reference 2.8 %): the statistics are limited by the
-  number of impacts, i.e. by the simulated time. Reference: bend wall v_n 1.69 (5-8 mm) /
-  1.40 m/s (8-11 mm), straight 0.41 / 0.39 m/s, bend wall impacts per passage 7.3 / 8.4.
-- bench_unseen_layout (54 s): CFD-DEM 53.0 s (gas 0.4 s, particles 49.5 s, 0.8 s simulated,
-  log 0.3-0.8 s, 85 / 29 complete transits) vs predictor 0.74 s (2 x 2000 particles x 2 seeds,
-  in range, regime ok). Per class 5-8 / 8-11 mm, CFD-DEM vs predictor: wall collisions per
-  particle 31.7 vs 21.1 / 33.2 vs 24.3; particle collisions per particle 4.3 vs 1.8 / 6.1 vs
-  3.0; mean wall v_n straight 0.88 vs 0.74 / 0.75 vs 0.67 m/s, bend 2.91 vs 2.55 / 2.58 vs
-  2.19 m/s; whole line 1.29 vs 1.23 / 1.10 vs 1.06 m/s. (CFD-DEM solids fraction 0.0052 vs
-  the machine functions' reference 0.0039.)
-
-Default mode (same day, 11:27-11:39 UTC, same load):
-
-- bench_cfd_dem (249 s): 0.25 s, 320,909 steps, 500 particles inserted (cap). Loop time /
-  particle-steps: plain 10.02 s / 8.48e7 (plain-DEM particles pile up: 269 in the line at
-  the end vs 105 coupled), coupled 10.16 s / 6.83e7, coupled + logging 14.26 s / 6.83e7.
-  Same steps: coupling 1.01x, coupling + logging 1.42x the plain loop time; per
-  particle-step 1.26x and 1.77x (goal <= 1.3x: NOT met either way). DPMFoam 8.27e7
-  particle-steps in 207.6 s = 3.98e5 /s; ours 4.55e6 /s = 11.4x (loop: 12.0x; goal >= 10x:
-  met at this size, not at the quick size, 7.0x); DPMFoam wall 13.8x ours.
-- bench_resolution (265 s): 0.45 / 0.6 / 1.2 s against 2.4 s: runtime 25.1 / 34.6 / 65.6 s
-  (reference 143.7 s), RMS error 7.9 / 4.0 / 1.9 % (sampling error 5.7 / 3.9 / 2.3 %,
-  reference 1.5 %).
-- bench_unseen_layout (121 s): CFD-DEM 118.7 s (1.6 s simulated, 346 / 119 transits) vs
-  predictor 1.68 s (2 x 10,000 particles x 5 seeds; warm-up 0.48 s apart). 5-8 / 8-11 mm,
-  CFD-DEM vs predictor: wall collisions per particle 31.9 vs 21.1 / 36.1 vs 24.3 (predictor
-  -34 %); particle collisions 4.0 vs 1.8 / 6.0 vs 3.0; wall v_n straight 0.88 vs 0.75 /
-  0.75 vs 0.67 m/s, bend 2.76 vs 2.54 / 2.49 vs 2.19 m/s, whole line 1.27 vs 1.24 / 1.08
-  vs 1.07 m/s.
+Results: ``make bench`` writes the measurements of one run to ``bench/results/cfd_dem.json``,
+``cfd_dem_resolution.json`` and ``predictor_vs_cfd_dem.json`` (with the machine they ran on);
+README.md and docs/speed_accuracy.png quote them. No figures are kept here, so none go stale.
 """
 from __future__ import annotations
 

@@ -74,13 +74,11 @@ collision per particle per round). ``engine="numba"`` runs the same algorithm co
 particle at a time through the chunk until it leaves it or breaks (fragments are then made by
 :mod:`predictor.comminution` in Python and marched from their birth point); it is the default
 ("auto") when numba is importable. The two draw random numbers in a different order, so they
-agree statistically, not bitwise; the tests run both. Measured (CPU time, one core of the
-shared 2-core build machine, +-30 %) on examples/long_line_1km.toml (1 km, 20 bends) with a
-uniform stand-in flow and 10,000 particles: no breakage, 1.16e7 collision events in about
-1.0 s (numba, about 1.2e7 events/s) against 2.0 s (numpy, 5.8e6 events/s); with the gangue
-starting parameters (96 % breakage, 1.7e6 events) about 0.3-0.5 s against 1.1 s. Cost is
-linear in particles and line length (100 m / 1 km / 10 km: 0.4 / 1.1 / 8.2 s without
-breakage).
+agree statistically, not bitwise; the tests run both. Speed: ``make bench`` measures the
+1 km example, the scaling in particles and line length, and the Monte Carlo error, into
+``bench/results/predictor.json`` (the compiled kernel costs about 70 ns per collision event
+without breakage and 95 ns with it on the 2-core development machine). Cost is linear in
+particles and line length.
 
 Deterministic: one ``numpy.random.default_rng(seed)`` drives everything in a fixed order.
 """

@@ -24,7 +24,7 @@ mesh:
   cells_across: 2
   cells_radial: 1
   core_fraction: 0.7
-  # 5-11 mm particles in a 50 mm pipe need cells of >= 3 particle volumes (unresolved coupling),
+  # 5-9 mm particles in a 50 mm pipe need cells of >= 3 particle volumes (unresolved coupling),
   # so the first cell centre sits at y/R ~ 0.15, y+ ~ 2500-5000 at 0.7 MPa and 20-35 m/s. That is still inside the
   # logarithmic layer (y/R < 0.2), where Spalding's wall function holds; the default limit of
   # 300 would make every case of this rig impossible. Stated in the fitted file's provenance.
