@@ -339,7 +339,7 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
     by_cls = {g.cls: g for g in groups if g.segment_kind == "straight" and g.collision_kind == "wall"}
     for k, idx_pb, pm in pb_rows:
         if k in by_cls:
-            post_bend += _post_bend_records(log, c, passage, idx_pb, pm & complete, by_cls[k], pb_segs, edges, opts)
+            post_bend += _post_bend_records(log, c, passage, idx_pb, pm & complete, by_cls[k], pb_segs, opts)
 
     # classes that passed through a segment kind but had no contact at all: report them too
     seen = {(s_["segment_kind"], s_["deflection_deg"], s_["collision_kind"], s_["d_lo_m"]) for s_ in skipped}
@@ -377,7 +377,7 @@ def truncated_exponential_decay_length_m(x_m: np.ndarray, L_m: float, uniform_fr
 
 
 def _post_bend_records(log: CaseLog, c: dict, passage: np.ndarray, idx: np.ndarray, pmask: np.ndarray,
-                       g: Group, pb_segs: list, edges: np.ndarray, opts: FitOptions) -> list[dict]:
+                       g: Group, pb_segs: list, opts: FitOptions) -> list[dict]:
     """Post-bend wall impacts of one size class, one record per straight after a bend (module docstring)."""
     r = log.res
     seg_r = np.asarray(r["segment_index"])

@@ -84,6 +84,8 @@ class Calibration:
     loo: list | None = None
     loo_mean_rel_dev_pbr: float | None = None
     loo_mean_rel_dev_dp: float | None = None
+    eval_particles: int | None = None   # residuals and leave-one-out predictions: particles per seed
+    eval_seeds: list | None = None
 
 
 def _rig_with(rig_params, values: dict):
@@ -134,7 +136,7 @@ def fit_breakage(rig: str, schemes: list[Scheme], material: Material, mf: Machin
     best = None
     for shift in (0.0, math.log(0.7))[:starts]:
         xs = np.clip(np.array(x0) + shift, np.array(lb) + 1e-6, np.array(ub) - 1e-6)
-        off = xs - 1.0  # z starts at 1: finite-difference steps of 0.05 in log p, xtol relative to 1
+        off = xs - 1.0  # z starts at 1: finite-difference steps of 0.2 in log p, xtol relative to 1
         res = least_squares(lambda z, off=off: residual(off + z), np.ones(len(xs)), bounds=(np.array(lb) - off, np.array(ub) - off),
                             diff_step=0.2, xtol=1e-4, ftol=1e-6, max_nfev=80)
         if best is None or res.cost < best[0]:
@@ -196,36 +198,43 @@ def _current(material: Material, name: str) -> float:
 def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
               n_particles: int = 2000, seed: int = 0, loo: bool = False, progress: bool = False,
               dp_names: tuple[str, ...] = DP_PARAMS, eval_particles: int | None = None,
-              rig_start: dict | None = None) -> Calibration:
+              start: dict | None = None) -> Calibration:
     """Pressure-drop parameters first (flow model only), then the breakage parameters ``names``
     in the calibrated flow; with ``loo`` every scheme is also predicted by a calibration without it.
 
     The fits run ``n_particles`` with ``seed`` (common random numbers); the reported residuals and
     leave-one-out predictions are independent runs with ``eval_particles`` (default 4 x
     n_particles) on seeds seed + 1 and seed + 2, so that they carry no fitted noise and about a
-    third of the Monte Carlo error of one fitting run (8x the particles)."""
+    third of the Monte Carlo error of one fitting run (8x the particles). ``start`` replaces the
+    starting values of breakage parameters (comminution or rig) taken from the files."""
     n_eval = int(eval_particles or 4 * n_particles)
+    eval_seeds = [seed + 1, seed + 2]
+    start = start or {}
+    comm_start = {k: v for k, v in start.items() if k not in RIG_PARAM_BOUNDS}
+    material = material.with_comminution(**comm_start) if comm_start else material
+
     def one(train: list[Scheme], warm: dict | None = None):
         dp = fit_pressure_drop(rig, train, material, mf, dp_names)
         sff = dp.get("solids_friction_factor", material.solids_friction_factor)
-        rp = _rig_with(_rig_with(None, rig_start or {}), dp)
-        start = material
+        rp = _rig_with(None, {**start, **dp})
+        mat0 = material
         if warm:  # leave-one-out refits start from the full calibration (one start, not two)
-            start = material.with_comminution(**{k: v for k, v in warm.items() if k in names and k not in RIG_PARAM_BOUNDS})
+            mat0 = material.with_comminution(**{k: v for k, v in warm.items() if k in names and k not in RIG_PARAM_BOUNDS})
             rp = _rig_with(rp, {k: v for k, v in warm.items() if k in names})
-        params = fit_breakage(rig, train, start, mf, names, n_particles=n_particles, seed=seed, sff=sff, rig_params=rp,
+        params = fit_breakage(rig, train, mat0, mf, names, n_particles=n_particles, seed=seed, sff=sff, rig_params=rp,
                               starts=1 if warm else 2)
         rp = _rig_with(rp, params)
         return {k: v for k, v in params.items() if k not in RIG_PARAM_BOUNDS}, sff, rp, {**dp, **params}
 
     def predict(s, params, sff, rp):
         mat = material.with_comminution(**params) if params else material
-        return predict_scheme(rig, s, mat, mf, n_particles=n_eval, seeds=[seed + 1, seed + 2],
+        return predict_scheme(rig, s, mat, mf, n_particles=n_eval, seeds=eval_seeds,
                               solids_friction_factor=sff, rig_params=rp)
 
     params, sff, rp, values = one(schemes)
     rows = [_row(s, predict(s, params, sff, rp)) for s in schemes]
-    cal = Calibration(params, sff, rp, values, rows, _mrd(rows, "pbr"), _mrd(rows, "dp"))
+    cal = Calibration(params, sff, rp, values, rows, _mrd(rows, "pbr"), _mrd(rows, "dp"),
+                      eval_particles=n_eval, eval_seeds=eval_seeds)
     if loo:
         loo_rows = []
         it = [s for s in schemes if s.pbr_pct is not None or s.dp_kpa is not None]
@@ -322,13 +331,8 @@ def calibrate_cli(args) -> int:
     material = load_material(args.material)
     mf = load_machine_functions(args.machine_functions)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
-    start = parse_start(args.start, names)
-    if start:
-        comm = {k: v for k, v in start.items() if k not in RIG_PARAM_BOUNDS}
-        material = material.with_comminution(**comm) if comm else material
     cal = calibrate(args.rig, schemes, material, mf, names, n_particles=args.particles, seed=args.seed,
-                    loo=args.loo, progress=True,
-                    rig_start={k: v for k, v in start.items() if k in RIG_PARAM_BOUNDS})
+                    loo=args.loo, progress=True, start=parse_start(args.start, names))
     rig_values = {k: v for k, v in cal.values.items() if k in RIG_PARAM_BOUNDS}
     with atomic_output_dir(Path(args.out)) as tmp:
         write_predictions_csv(tmp / "residuals.csv", cal.residuals)
@@ -352,7 +356,7 @@ def calibrate_cli(args) -> int:
             "mean_rel_dev_dp_pct": cal.mean_rel_dev_dp, "loo_mean_rel_dev_pbr_pct": cal.loo_mean_rel_dev_pbr,
             "loo_mean_rel_dev_dp_pct": cal.loo_mean_rel_dev_dp,
             "residuals": cal.residuals, "loo": cal.loo, "n_particles": args.particles,
-            "eval_particles": 4 * args.particles, "eval_seeds": [args.seed + 1, args.seed + 2],
+            "eval_particles": cal.eval_particles, "eval_seeds": cal.eval_seeds,
             "provenance": provenance("predictor calibrate", inputs={"schemes": Path(args.schemes),
                                      "material": Path(args.material), "machine_functions": Path(args.machine_functions)},
                                      seed=args.seed)})

@@ -149,12 +149,9 @@ def _breakage_gap(cal: dict | None, rows: list) -> str:
     gentle = [x["dev_pbr_pct"] for x in rows if x.get("alpha_deg") == 150.0 and x.get("dev_pbr_pct") is not None]
     if gentle:
         text += (f" The 150 deg schemes deviate by {min(gentle):+.0f} % to {max(gentle):+.0f} %. The elbow angle's "
-                 "effect rests on the bend radius, which is not published: our CFD-DEM cases at R/D 1.5 gave gentle "
-                 "(30 deg deflection) elbows few impacts inside the bend but twice as many, and harder, just "
-                 "downstream of it, and so too weak an elbow effect (150 deg schemes 12 % high on average); the "
-                 "short-radius R/D 1 chosen here brings the predicted ranking of the factors in line with the paper "
-                 "(range analysis above). That choice was made on these 12 schemes, so the leave-one-out figure does "
-                 "not include it.")
+                 "effect rests on the bend radius, which is not published; R/D 1 was chosen over 1.5 on these 12 "
+                 "schemes (reasons and figures: data/validation/gangue_elbow/README.md), so the leave-one-out figure "
+                 "does not include that choice.")
     loo = (cal or {}).get("loo") or []
     moves = []
     for name, label in (("strength_F50_N", "the strength F50"), ("outlet_impact_velocity_ratio", "the cyclone ratio")):
