@@ -39,6 +39,25 @@ def range_analysis(rows: list[dict], response: str) -> dict:
     return {"factors": out, "ranking": order}
 
 
+def regression_yardstick(rows: list[dict], measured: str) -> dict | None:
+    """Linear main-effects regression y = b0 + b1 alpha + b2 d + b3 va + b4 Pa on the measured rows (least squares),
+    its mean relative deviation and its leave-one-out one: how well a linear description of the four factors
+    predicts an unseen scheme, a measure of the data's scatter (a yardstick for the physics model, not a model of ours). None with fewer than 7 measured rows (2 degrees of freedom left)."""
+    data = [r for r in rows if r.get(measured) is not None]
+    if len(data) < 7:
+        return None
+    X = np.array([[1.0, r["alpha_deg"], 0.5 * (r["d_lo_mm"] + r["d_hi_mm"]), r["va_mps"], r["pa_mpa"]] for r in data])
+    y = np.array([r[measured] for r in data], float)
+    coef = np.linalg.lstsq(X, y, rcond=None)[0]
+    loo = []
+    for i in range(len(y)):
+        keep = np.arange(len(y)) != i
+        loo.append(float(X[i] @ np.linalg.lstsq(X[keep], y[keep], rcond=None)[0]))
+    return {"terms": ["1", "alpha_deg", "d_mid_mm", "va_mps", "pa_mpa"], "coefficients": coef.tolist(),
+            "mean_rel_dev_pct": float(100.0 * np.mean(np.abs(X @ coef - y) / y)),
+            "loo_mean_rel_dev_pct": float(100.0 * np.mean(np.abs(np.array(loo) - y) / y))}
+
+
 def gangue_l16(material, mf, n_particles: int, seed: int) -> list[dict]:
     from predictor.calibrate import predict_scheme
     from predictor.rigs import Scheme
@@ -122,6 +141,9 @@ def main(argv=None) -> int:
               "n_particles": a.particles, "rows": rows,
               "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
               "loo_mean_rel_dev_pbr_pct": cal.get("loo_mean_rel_dev_pbr_pct") if cal else None,
+              "loo_mean_rel_dev_dp_pct": cal.get("loo_mean_rel_dev_dp_pct") if cal else None,
+              "regression_yardstick": {"breakage": regression_yardstick(rows, "pbr_pct"),
+                                       "pressure_drop": regression_yardstick(rows, "dp_kpa")},
               "range_analysis": {"breakage": ra_b, "pressure_drop": ra_p}, "l16": l16,
               "runtime_s": time.perf_counter() - t0,
               "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
@@ -196,6 +218,19 @@ def render_markdown(r: dict, cal: dict | None) -> str:
             lines += ["Leave-one-out: not run.", ""]
     else:
         lines += ["Calibration: not run yet (`make calibrate`).", ""]
+    yb, yp = (r.get("regression_yardstick") or {}).get("breakage"), (r.get("regression_yardstick") or {}).get("pressure_drop")
+    if yb and yp:
+        lines += ["Yardstick: a linear regression of the measured values on the four factors (5 coefficients, "
+                  "`regression_yardstick` in validation.json) shows how well a linear description of the four factors "
+                  "predicts an unseen scheme from these 12: a measure of the data's scatter, not a model of ours:", "",
+                  "| mean relative deviation | predictor, calibrated | predictor, leave-one-out | regression, fitted | regression, leave-one-out |",
+                  "|---|---|---|---|---|"]
+        for label, y_, k in (("breakage rate", yb, "pbr"), ("pressure drop", yp, "dp")):
+            loo_k = r.get(f"loo_mean_rel_dev_{k}_pct")
+            lines.append(f"| {label} | {r[f'mean_rel_dev_{k}_pct']:.2f} % | "
+                         + (f"{loo_k:.2f} %" if loo_k is not None else "not run")
+                         + f" | {y_['mean_rel_dev_pct']:.2f} % | {y_['loo_mean_rel_dev_pct']:.2f} % |")
+        lines += [""]
     lines += ["![parity](validation_gangue.png)", "", "## Range analysis (predictor runs of a full L16 design)", "",
               "| factor | range of mean P_br (%) | range of mean dP (kPa) |", "|---|---|---|"]
     for f in ("alpha_deg", "d_lo_mm", "va_mps", "pa_mpa"):
@@ -217,7 +252,11 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "suspension-work term rho_b g w_t / u_p (Siegel's lift work). A third, a pick-up length upstream of the "
               "first transmitter instead of a fixed feed velocity ratio (particles start at 0.05 u_g at the pile, "
               "0.5-3 m upstream, so large particles arrive slower and accelerate more inside the measured section), "
-              "gave 17-20 % after refitting beta and the friction multiplier, worse than the fixed ratio.",
+              "gave 17-20 % after refitting beta and the friction multiplier, worse than the fixed ratio."
+              + (f" The 10 % aim on unseen schemes lies below the scatter of the data: the regression yardstick above "
+                 f"predicts unseen schemes to {yp['loo_mean_rel_dev_pct']:.1f} % (fitted: {yp['mean_rel_dev_pct']:.1f} %), so not even "
+                 "a linear description fitted to the four factors reaches it from these 12 schemes; the physics model's gap "
+                 "to the yardstick is the part that better flow physics could still close." if yp else ""),
               _breakage_gap(cal, r["rows"]) + " Sizes above 9 mm are outside the "
               "fitted CFD-DEM range (5-9 mm: larger particles cannot meet the unresolved-coupling cell rule in the "
               "R/D 1 bend of a 50 mm pipe) and are extrapolated.", ""]
