@@ -454,6 +454,75 @@ def _unseen_tables(cfg: dict, mass_flow_kgps: float, edges, fractions, duration:
     return layout, case
 
 
+STRAIGHT_LENGTH_M = 4.0
+STRAIGHT_BAND_M = 0.4
+
+
+def bench_straight_development(quick: bool = False) -> dict:
+    """A 4 m straight without bends (two 2 m segments), gangue of the sweep at 20 and 35 m/s: wall
+    contacts, impacts above 0.1 m/s and their mean normal velocity per 0.4 m band from the feed,
+    per particle passage, against the uniform wall rate of the fitted machine functions (measured
+    on the sweep's 1 m feed straights). Shows whether the CFD-DEM straight rate is a developed one."""
+    import pandas as pd
+    import tomli_w
+    import yaml
+
+    from predictor.machine_functions import load_machine_functions
+
+    cfg = yaml.safe_load(SWEEP_CONFIG.read_text())
+    velocities = [20.0] if quick else [20.0, 35.0]
+    duration = 0.8 if quick else 1.2
+    edges = np.arange(0.0, STRAIGHT_LENGTH_M + 1e-9, STRAIGHT_BAND_M)
+    work = Path(tempfile.mkdtemp(prefix="bench_straight_"))
+    out = {"layout": f"{STRAIGHT_LENGTH_M:g} m horizontal straight (2 x {STRAIGHT_LENGTH_M / 2:g} m), D = "
+                     f"{cfg['diameter_m']:g} m, {cfg['pressure_Pa']:g} Pa, sizes {cfg['edges_m']} m",
+           "quick": quick, "band_m": STRAIGHT_BAND_M, "band_start_m": edges[:-1].tolist(), "velocities": []}
+    try:
+        mf_path, mf_source = _machine_functions_file(work)
+        mf = load_machine_functions(mf_path)
+        for u in velocities:
+            layout = {"format_version": 1, "name": f"straight development, u = {u:g} m/s", "material": str(MATERIAL),
+                      "pipe": {"diameter_m": cfg["diameter_m"], "roughness_m": 1.0e-6},
+                      "gas": {"superficial_velocity_mps": u, "pressure_Pa": cfg["pressure_Pa"], "pressure_at": "outlet",
+                              "temperature_K": 293.15},
+                      "solids": {"mass_flow_kgps": cfg["solids_mass_flow_kgps"],
+                                 "psd": {"edges_m": cfg["edges_m"], "mass_fractions": cfg["mass_fractions"]}},
+                      "segments": [{"kind": "straight", "length_m": STRAIGHT_LENGTH_M / 2, "inclination_deg": 0.0},
+                                   {"kind": "straight", "length_m": STRAIGHT_LENGTH_M / 2}]}
+            case = {"format_version": 1, "name": f"straight_u{u:g}", "layout": "layout.toml", "material": str(MATERIAL),
+                    "feed_fraction": cfg["feed_fraction"], "mesh": dict(cfg.get("mesh", {})),
+                    "dem": {**dict(cfg.get("dem", {})), "duration_s": duration}, **({"gas": dict(cfg["gas"])} if "gas" in cfg else {})}
+            cdir = work / f"case_u{u:g}"
+            cdir.mkdir()
+            (cdir / "layout.toml").write_text(tomli_w.dumps(layout))
+            (cdir / "case.toml").write_text(tomli_w.dumps(case))
+            t = time.perf_counter()
+            _cli(["run", str(cdir / "case.toml"), "--out", str(work / f"run_u{u:g}"), "--np", "1", "--no-progress"])
+            t_run = time.perf_counter() - t
+            ev = pd.read_parquet(work / f"run_u{u:g}" / "collisions.parquet")
+            res = pd.read_parquet(work / f"run_u{u:g}" / "residence.parquet")
+            wall = ev[ev["kind"] == "wall"]
+            n_pass = int(((res["segment_index"] == 0) & np.isfinite(res["t_exit_s"])).sum())
+            band = np.digitize(wall["s_m"].to_numpy(), edges) - 1
+            vn = wall["vn_mps"].to_numpy()
+            per = lambda m: (np.bincount(band[m], minlength=edges.size - 1)[:edges.size - 1] / max(n_pass, 1)).tolist()
+            mean_vn = [float(vn[band == b].mean()) if np.any(band == b) else None for b in range(edges.size - 1)]
+            # the predictor's uniform straight rate x residence in a band (mass-median class, CFD-DEM particle speed)
+            d_mid = float(np.sqrt(cfg["edges_m"][0] * cfg["edges_m"][-1]))
+            v_p = float(np.nanmean(STRAIGHT_LENGTH_M / 2 / (res["t_exit_s"] - res["t_enter_s"])))
+            rate = float(mf.collision_rate_per_s("straight", "wall", d_mid, u))
+            out["velocities"].append({
+                "u_gas_mps": u, "cfd_dem_runtime_s": t_run, "passages": n_pass,
+                "wall_contacts_per_passage": per(np.ones(vn.size, bool)),
+                "wall_impacts_above_0.1mps_per_passage": per(vn > 0.1), "mean_vn_mps": mean_vn,
+                "predictor_wall_impacts_per_passage": rate * STRAIGHT_BAND_M / v_p,
+                "mean_particle_speed_mps": v_p})
+        out["machine_functions"] = mf_source
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
 def _machine_functions_file(tmp: Path) -> tuple[Path, str]:
     """The fitted gangue elbow machine functions; if the working copy lacks the file (being
     refitted), the committed version (git HEAD)."""

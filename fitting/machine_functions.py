@@ -92,6 +92,7 @@ class Group:
     passages_counts: np.ndarray | None = field(default=None, repr=False)
     partner_counts: list | None = None
     partner_d_mean_m: float | None = None
+    lengths_m: tuple = ()       # lengths of the segments whose passages made the group (straights)
     imp: dict = field(default_factory=dict)
     wait: dict = field(default_factory=dict)
     boot_cache: dict = field(default_factory=dict, repr=False)
@@ -300,6 +301,9 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
                 g.n_impacts = int(idx_k.size)
         pidx = np.flatnonzero(pmask)
         g.exposure_s = float((end[pidx] - start[pidx]).sum())
+        if seg_kind == "straight" and log.segment_s_edges_m is not None:
+            segs = np.unique(np.asarray(r["segment_index"])[pidx]).astype(int)
+            g.lengths_m = tuple(float(log.segment_s_edges_m[j + 1] - log.segment_s_edges_m[j]) for j in segs)
         if g.exposure_s <= 0:
             skipped.append({**base, "n_samples": g.n, "n_contacts": int(idx.size),
                             "reason": "no residence time for this class and segment kind in residence.parquet"})
@@ -667,6 +671,9 @@ def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) ->
                                                    [_boot(g, "cpp", "", opts) for g in cg], deflected)
     thr = [g.threshold_mps for g in groups]
     out["censor_threshold_mps"] = [min(thr), max(thr)]
+    lengths = [x for g in groups for x in g.lengths_m]
+    if lengths:
+        out["fitted_length_m"] = [min(lengths), max(lengths)]
     return out
 
 

@@ -50,7 +50,8 @@ def machine_function_range_messages(layout: Layout, mf: MachineFunctions, flow=N
 def _extrapolation_notes(layout: Layout, mf: MachineFunctions) -> list[str]:
     segs = layout.segments
     after = [s.length_m for prev, s in zip(segs[:-1], segs[1:]) if isinstance(prev, Bend) and not isinstance(s, Bend)]
-    return mf.extrapolation_notes(after) if hasattr(mf, "extrapolation_notes") else []
+    other = [s.length_m for i, s in enumerate(segs) if not isinstance(s, Bend) and not (i and isinstance(segs[i - 1], Bend))]
+    return mf.extrapolation_notes(after, other) if hasattr(mf, "extrapolation_notes") else []
 
 
 def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_particles: int = 10000,

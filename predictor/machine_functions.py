@@ -78,6 +78,7 @@ class MachineFunctions:
     source: str = "<machine functions>"
     post_bend_laws: tuple | None = None  # (impacts_per_passage, decay_length_m) power laws, format 2
     post_bend_fitted_length_m: tuple | None = None  # straight lengths the post-bend law was measured on
+    straight_fitted_length_m: tuple | None = None   # lengths of the straights that gave the straight wall rate
 
     def post_bend(self, d_m, u_gas_mps, deflection_deg) -> tuple[np.ndarray, np.ndarray] | None:
         """Wall impacts in a straight after a bend of this deflection: (N_inf, lambda_m) of the
@@ -162,17 +163,26 @@ class MachineFunctions:
             return None
         return np.clip(self.velocity_ratio_law(u_gas_mps, d_m, deflection_deg), 0.01, 1.0)
 
-    def extrapolation_notes(self, straights_after_bends_m) -> list[str]:
-        """Informational notes (not range violations): straights after a bend longer than those the
-        post-bend law was measured on, whose tail and developed wall rate are extrapolated."""
-        if self.post_bend_laws is None or self.post_bend_fitted_length_m is None or not len(straights_after_bends_m):
-            return []
-        longest, fitted = float(max(straights_after_bends_m)), float(self.post_bend_fitted_length_m[1])
-        if longest <= fitted * (1.0 + 1e-9):
-            return []
-        return [f"straights after bends up to {longest:.4g} m long; the post-bend law of {self.source} was measured "
-                f"on straights up to {fitted:.4g} m: its decay is extrapolated beyond that, and the straight wall rate "
-                f"there comes from the short feed straights of the fitting cases"]
+    def extrapolation_notes(self, straights_after_bends_m, other_straights_m=()) -> list[str]:
+        """Informational notes (not range violations): straights longer than those the straight wall
+        rate or the post-bend law was measured on, whose wall rates are extrapolated."""
+        notes = []
+        after = [float(x) for x in straights_after_bends_m]
+        if self.post_bend_laws is not None and self.post_bend_fitted_length_m is not None and after:
+            longest, fitted = max(after), float(self.post_bend_fitted_length_m[1])
+            if longest > fitted * (1.0 + 1e-9):
+                notes.append(f"straights after bends up to {longest:.4g} m long; the post-bend law of {self.source} was "
+                             f"measured on straights up to {fitted:.4g} m: its decay is extrapolated beyond that")
+        straights = after + [float(x) for x in other_straights_m]
+        if self.straight_fitted_length_m is not None and straights:
+            longest, fitted = max(straights), float(self.straight_fitted_length_m[1])
+            if longest > fitted * (1.0 + 1e-9):
+                notes.append(f"straights up to {longest:.4g} m long; the straight wall rate of {self.source} was measured "
+                             f"on straights up to {fitted:.4g} m (particles settling from the feed) and is applied "
+                             "unchanged along the whole length: in longer smooth-walled CFD-DEM straights the bounces "
+                             "die out into sliding contacts, so the developed rate rests on wall roughness and particle "
+                             "shape, which the fitting cases do not model (docs/formats.md section 3)")
+        return notes
 
     def out_of_range(self, u_gas_mps=None, d_m=None, deflection_deg=None) -> list[str]:
         """Messages for each requested condition outside the fitted range (empty if covered)."""
@@ -245,6 +255,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     vr = None
     post_bend = None
     pb_len = None
+    st_len = None
     for sk in SEGMENT_KINDS:
         s = corr.sub(sk, required=False)
         if s is None:
@@ -255,6 +266,8 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
                 continue
             laws[(sk, ck)] = CollisionLaws(_distribution(c.sub("impact_velocity"), IMPACT_FAMILIES),
                                            _distribution(c.sub("waiting_time"), WAITING_FAMILIES))
+            if sk == "straight" and ck == "wall" and c.has("fitted_length_m"):
+                st_len = tuple(c.numbers("fitted_length_m", lo=0.0, hi=1e6, min_len=2, unit="m")[:2])
             if sk == "bend" and ck == "wall" and c.has("collisions_per_passage"):
                 cpp = _power_law(c.sub("collisions_per_passage"))
             for k in list(c.table):
@@ -275,7 +288,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     groups = f.raw("groups", default=[])
     for k in list(f.table):
         f.used.add(k)  # other top-level diagnostics (skipped_groups, notes)
-    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len)
+    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len, st_len)
 
 
 def load_machine_functions(path: str | Path) -> MachineFunctions:

@@ -74,3 +74,11 @@ def test_decay_length_mle_with_a_known_uniform_share():
     x = np.concatenate([x_exp, rng.uniform(0, L, n // 3)])     # uniform share 0.25
     assert truncated_exponential_decay_length_m(x, L) > 1.3 * lam   # ignoring it biases lambda up
     assert truncated_exponential_decay_length_m(x, L, 0.25) == pytest.approx(lam, rel=0.04)
+
+
+def test_straight_laws_carry_the_lengths_they_were_measured_on(post_bend_fit):
+    """fitted_length_m of the straight wall law: the upstream straights only (2 m in the synthetic cases);
+    the predictor notes straights longer than that."""
+    doc, _ = post_bend_fit
+    assert doc["correlations"]["straight"]["wall"]["fitted_length_m"] == [2.0, 2.0]
+    assert doc["correlations"]["straight"]["post_bend"]["fitted_length_m"] == [2.0, 2.0]

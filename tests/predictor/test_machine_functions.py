@@ -87,6 +87,17 @@ def test_post_bend_extrapolation_is_noted_not_warned(repo, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         fc = forecast(lay, mat, mf, n_particles=200, seeds=[0, 1])
-    assert len(fc.summary["machine_functions"]["extrapolated"]) == 1
+    notes = fc.summary["machine_functions"]["extrapolated"]
+    assert len(notes) == 2 and "post-bend law" in notes[0] and "straight wall rate" in notes[1]
     old = load_machine_functions(repo / "data/machine_functions/demo_synthetic.json")
     assert old.extrapolation_notes([50.0]) == []
+
+
+def test_straights_longer_than_the_fitted_ones_are_noted(repo):
+    """The straight wall rate was measured on the 1 m feed straights of the sweep (fitted_length_m); a
+    longer straight anywhere in the line gets a note naming both lengths, a shorter one none."""
+    mf = load_machine_functions(repo / "data/machine_functions/gangue_elbow.json")
+    assert mf.straight_fitted_length_m == (1.0, 1.0)
+    assert mf.extrapolation_notes([], [0.5, 1.0]) == []
+    (note,) = mf.extrapolation_notes([], [0.5, 40.0])
+    assert "40 m" in note and "up to 1 m" in note and "sliding contacts" in note
