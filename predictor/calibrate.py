@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import csv
 import math
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .flow1d import FlowError
+from .forecast import map_threads
 from .machine_functions import MachineFunctions
 from .material import Material
 from .rigs import Scheme, read_schemes, scheme_layout
@@ -48,14 +48,13 @@ def predict_scheme(rig: str, s: Scheme, material: Material, mf: MachineFunctions
                    seeds: list[int], solids_friction_factor: float = 1.0, breakage: bool = True,
                    rig_params=None) -> dict:
     """Predicted breakage rate (%) and pressure drop (kPa) of one scheme."""
-    from .forecast import NoisyForecastWarning, OutOfRangeWarning, forecast
+    from .forecast import forecast
 
     layout = scheme_layout(rig, s, rig_params)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", OutOfRangeWarning)
-        warnings.simplefilter("ignore", NoisyForecastWarning)  # single-seed calibration runs have no band
-        fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=breakage,
-                      override_regime=True, solids_friction_factor=solids_friction_factor)
+    # quiet: out-of-range sizes are the rig's known extrapolation, and single-seed calibration runs have
+    # no band; no warnings also because schemes run in threads (map_threads)
+    fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=breakage,
+                  override_regime=True, solids_friction_factor=solids_friction_factor, quiet=True)
     r = fc.summary["result"]
     return {"pred_pbr_pct": 100.0 * r["breakage_rate"]["mean"], "pred_dp_kpa": r["pressure_drop_Pa"] / 1e3,
             "regime_failures": [c["name"] for c in fc.summary["regime"] if not c["ok"]]}
@@ -126,9 +125,9 @@ def fit_breakage(rig: str, schemes: list[Scheme], material: Material, mf: Machin
     def residual(x):
         comm, rp = split(x)
         mat = material.with_comminution(**comm) if comm else material
-        return np.array([(predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed],
-                                         solids_friction_factor=sff, rig_params=rp)["pred_pbr_pct"] - s.pbr_pct)
-                          / s.pbr_pct for s in meas])
+        pred = map_threads(lambda s: predict_scheme(rig, s, mat, mf, n_particles=n_particles, seeds=[seed],
+                                                    solids_friction_factor=sff, rig_params=rp)["pred_pbr_pct"], meas)
+        return np.array([(p - s.pbr_pct) / s.pbr_pct for p, s in zip(pred, meas)])
 
     # Search in z = log p - log p_start + 1, so that least_squares' relative step test (xtol) is not
     # met at once by the size of log p itself. Two starts (the Monte Carlo objective with common
@@ -232,7 +231,7 @@ def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFu
                               solids_friction_factor=sff, rig_params=rp)
 
     params, sff, rp, values = one(schemes)
-    rows = [_row(s, predict(s, params, sff, rp)) for s in schemes]
+    rows = map_threads(lambda s: _row(s, predict(s, params, sff, rp)), schemes)
     cal = Calibration(params, sff, rp, values, rows, _mrd(rows, "pbr"), _mrd(rows, "dp"),
                       eval_particles=n_eval, eval_seeds=eval_seeds)
     if loo:
@@ -388,11 +387,9 @@ def validate_cli(args) -> int:
     material = load_material(mat_path)
     mf = load_machine_functions(mf_path)
     sff = material.solids_friction_factor
-    rows = []
-    for s in schemes:
-        p = predict_scheme(args.rig, s, material, mf, n_particles=args.particles, seeds=[args.seed, args.seed + 1],
-                           solids_friction_factor=sff)
-        rows.append(_row(s, p))
+    rows = map_threads(lambda s: _row(s, predict_scheme(args.rig, s, material, mf, n_particles=args.particles,
+                                                        seeds=[args.seed, args.seed + 1], solids_friction_factor=sff)),
+                       schemes)
     with atomic_output_dir(Path(args.out)) as tmp:
         write_predictions_csv(tmp / "predictions.csv", rows)
     mrd_b, mrd_p = _mrd(rows, "pbr"), _mrd(rows, "dp")

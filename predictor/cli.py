@@ -44,7 +44,8 @@ def cmd_run(args) -> int:
         warnings.simplefilter("always", NoisyForecastWarning)
         fc = forecast(layout, material, mf, n_particles=args.particles, seeds=seeds,
                       breakage=not args.no_breakage, strict=args.strict, override_regime=args.override_regime,
-                      progress=not args.quiet, station_spacing_m=args.station_spacing, engine=args.engine)
+                      progress=not args.quiet, station_spacing_m=args.station_spacing, engine=args.engine,
+                      threads=args.threads)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     write_forecast(fc, Path(args.out), {"layout": Path(args.layout), "material": mat_path, "machine_functions": mf_path})
@@ -111,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--engine", choices=("auto", "numpy", "numba"), default="auto",
                    help="Monte Carlo engine: numba (compiled, default when installed) or numpy; each is "
                         "deterministic, they agree statistically")
+    r.add_argument("--threads", type=int, default=None,
+                   help="seeds run side by side in this many threads (default: one per core); the result does not "
+                        "depend on it")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 
@@ -151,9 +155,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# numeric options and their allowed ranges (checked once, before any work starts)
+_ARG_RANGES = {"particles": (1, "an integer >= 1"), "seeds": (1, "an integer >= 1"), "seed": (0, "an integer >= 0"),
+               "threads": (1, "an integer >= 1"), "station_spacing": (1e-6, "a length > 0 m")}
+
+
+def _check_args(args) -> None:
+    for name, (lo, allowed) in _ARG_RANGES.items():
+        v = getattr(args, name, None)
+        if v is not None and not v >= lo:
+            raise InputError("<command line>", "--" + name.replace("_", "-"), v, f"must be {allowed}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        _check_args(args)
         return args.func(args)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)

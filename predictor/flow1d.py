@@ -53,6 +53,7 @@ given, ~90 ms when the outlet pressure is shot (3 coarse + 1 fine march).
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -72,6 +73,7 @@ __all__ = ["FlowSolution", "solve_flow", "gas_friction_factor_darcy", "bend_loss
            "solids_friction_fanning", "centreline_of", "FlowError"]
 
 U_STALL_MPS = 1e-3
+_WARNINGS_LOCK = threading.Lock()  # flows solved in threads (calibration) share the warning filters
 
 
 class FlowError(RegimeError):
@@ -524,7 +526,7 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
     sl = np.union1d(np.linspace(0.0, L, n), near)
     if o["method"] == "odeint":
         hmax = 0.0 if not np.isfinite(o["max_step"]) else float(o["max_step"])
-        with warnings.catch_warnings():
+        with _WARNINGS_LOCK, warnings.catch_warnings():  # catch_warnings is not thread-safe
             warnings.simplefilter("ignore", ODEintWarning)
             Y, info = odeint(rhs, y0, sl, rtol=o["rtol"], atol=atol, hmax=hmax, tfirst=True,
                              full_output=True, mxstep=20000)

@@ -6,6 +6,7 @@ comminution; the CLI (``predictor run``) is a thin wrapper around :func:`forecas
 from __future__ import annotations
 
 import json
+import os
 import time
 import warnings
 from dataclasses import dataclass
@@ -37,6 +38,29 @@ class Forecast:
     runs: list
 
 
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask; os.cpu_count where that is unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def map_threads(fn, items: list, threads: int | None = None) -> list:
+    """[fn(x) for x in items], side by side in ``threads`` threads (default: one per usable core).
+    For independent Monte Carlo runs: the compiled ODBA engine releases the GIL, and every run has
+    its own random stream, so the results do not depend on the thread count."""
+    if threads is not None and threads < 1:
+        raise ValueError("threads must be >= 1")
+    n = min(len(items), threads or usable_cores())
+    if n <= 1:
+        return [fn(x) for x in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(n) as pool:
+        return list(pool.map(fn, items))
+
+
 def machine_function_range_messages(layout: Layout, mf: MachineFunctions, flow=None) -> list[str]:
     """Conditions of this layout outside the fitted range of the machine functions."""
     u = [layout.inlet_gas_velocity_mps()]
@@ -57,8 +81,15 @@ def _extrapolation_notes(layout: Layout, mf: MachineFunctions) -> list[str]:
 def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_particles: int = 10000,
              seeds: list[int] | None = None, breakage: bool = True, strict: bool = False,
              override_regime: bool = False, progress: bool = False, solids_friction_factor: float | None = None,
-             station_spacing_m: float | None = None, engine: str = "auto") -> Forecast:
-    """Run the predictor on one layout; returns the summary dict, the stations table and the flow."""
+             station_spacing_m: float | None = None, engine: str = "auto", threads: int | None = None,
+             quiet: bool = False) -> Forecast:
+    """Run the predictor on one layout; returns the summary dict, the stations table and the flow.
+
+    ``threads``: seeds run side by side in this many threads (default: one per usable core, at
+    most one per seed). Each seed has its own random stream and the compiled engine releases the
+    GIL, so the result does not depend on the thread count. ``quiet``: no OutOfRangeWarning or
+    NoisyForecastWarning (the summary records both anyway); for callers that run forecasts in
+    threads, where ``warnings.catch_warnings`` is not safe."""
     from . import flow1d, odba, regime
 
     t0 = time.perf_counter()
@@ -71,7 +102,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     if msgs and strict:
         raise InputError(mf.source, "fitted_range", "; ".join(msgs),
                          "--strict refuses conditions outside the fitted range of the machine functions")
-    for m in msgs:
+    for m in msgs if not quiet else ():
         warnings.warn(m, OutOfRangeWarning, stacklevel=2)
 
     vr = mf.velocity_ratio if mf.velocity_ratio_law is not None else None
@@ -85,9 +116,13 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     if station_spacing_m is not None:
         cl = layout.centreline()
         kw["stations_m"] = np.union1d(np.arange(0.0, cl.length_m, station_spacing_m), cl.s_edges_m)
-    for i, seed in enumerate(seeds):
-        runs.append(odba.run_odba(layout, flow, mf, material, n_particles=n_particles, seed=seed,
-                                  breakage=breakage, progress=progress and i == 0, engine=engine, **kw))
+    def one(i_seed):
+        i, seed = i_seed
+        return odba.run_odba(layout, flow, mf, material, n_particles=n_particles, seed=seed,
+                             breakage=breakage, progress=progress and i == 0, engine=engine, **kw)
+
+    n_threads = min(len(seeds), threads or usable_cores())
+    runs = map_threads(one, list(enumerate(seeds)), n_threads)
     t_mc = time.perf_counter() - t_mc
 
     def band(values):
@@ -126,7 +161,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     br = result["breakage_rate"]
     # one seed gives no band: nothing to judge (resolved = None)
     result["resolved"] = None if len(seeds) < 2 else bool(br["ci95"] < 0.5 * max(br["mean"], 1e-300))
-    if result["resolved"] is False:
+    if result["resolved"] is False and not quiet:
         warnings.warn(f"the 95 % confidence band of the breakage rate (+/- {100 * br['ci95']:.3g} %) is not "
                       f"below half its value ({100 * br['mean']:.3g} %): the forecast is Monte Carlo noise; "
                       f"raise --particles (now {n_particles}) or --seeds (now {len(seeds)})",
@@ -145,7 +180,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
                      "solids_friction_factor": solids_friction_factor},
         "result": result,
         "cost": {"runtime_s": runtime, "flow_s": t_flow, "monte_carlo_s": t_mc, "collision_events": events,
-                 "events_per_s": events / t_mc if t_mc > 0 else None},
+                 "events_per_s": events / t_mc if t_mc > 0 else None, "threads": n_threads},
     }
     return Forecast(summary, stations, flow, runs)
 

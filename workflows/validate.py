@@ -62,15 +62,16 @@ def gangue_l16(material, mf, n_particles: int, seed: int) -> list[dict]:
     from predictor.calibrate import predict_scheme
     from predictor.rigs import Scheme
 
-    rows = []
-    for i, (a, d, v, p) in enumerate(L16):
-        s = Scheme(f"L{i + 1}", GANGUE_LEVELS["alpha_deg"][a], *GANGUE_LEVELS["d_mm"][d],
-                   GANGUE_LEVELS["va_mps"][v], GANGUE_LEVELS["pa_mpa"][p], None, None)
+    from predictor.forecast import map_threads
+
+    def one(s):
         pred = predict_scheme("gangue_elbow", s, material, mf, n_particles=n_particles, seeds=[seed, seed + 1],
                               solids_friction_factor=material.solids_friction_factor)
-        rows.append({"scheme": s.scheme, "alpha_deg": s.alpha_deg, "d_lo_mm": s.d_lo_mm, "va_mps": s.va_mps,
-                     "pa_mpa": s.pa_mpa, **{k: pred[k] for k in ("pred_pbr_pct", "pred_dp_kpa")}})
-    return rows
+        return {"scheme": s.scheme, "alpha_deg": s.alpha_deg, "d_lo_mm": s.d_lo_mm, "va_mps": s.va_mps,
+                "pa_mpa": s.pa_mpa, **{k: pred[k] for k in ("pred_pbr_pct", "pred_dp_kpa")}}
+    return map_threads(one, [Scheme(f"L{i + 1}", GANGUE_LEVELS["alpha_deg"][a], *GANGUE_LEVELS["d_mm"][d],
+                                    GANGUE_LEVELS["va_mps"][v], GANGUE_LEVELS["pa_mpa"][p], None, None)
+                             for i, (a, d, v, p) in enumerate(L16)])
 
 
 def parity_plot(path: Path, rows: list[dict], loo: list[dict] | None) -> None:
@@ -112,6 +113,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     from predictor.calibrate import _mrd, _row, predict_scheme
+    from predictor.forecast import map_threads
     from predictor.machine_functions import load_machine_functions
     from predictor.material import load_material
     from predictor.provenance import provenance, write_json_atomic
@@ -125,8 +127,10 @@ def main(argv=None) -> int:
         mf_path = REPO / "data/machine_functions/demo_synthetic.json"
     material, mf = load_material(mat_path), load_machine_functions(mf_path)
     schemes = read_schemes(val / "schemes.csv")
-    rows = [_row(s, predict_scheme("gangue_elbow", s, material, mf, n_particles=a.particles, seeds=[a.seed, a.seed + 1],
-                                   solids_friction_factor=material.solids_friction_factor)) for s in schemes]
+    rows = map_threads(lambda s: _row(s, predict_scheme("gangue_elbow", s, material, mf, n_particles=a.particles,
+                                                        seeds=[a.seed, a.seed + 1],
+                                                        solids_friction_factor=material.solids_friction_factor)),
+                       schemes)
     cal_file = val / "calibration" / "calibration.json"
     cal = json.loads(cal_file.read_text()) if cal_file.exists() else None
     loo = cal.get("loo") if cal else None

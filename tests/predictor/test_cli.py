@@ -45,10 +45,12 @@ def test_synthetic_machine_functions_carry_a_banner(repo, tmp_path, capsys):
 
 
 def test_same_seed_same_bytes(repo, tmp_path, capsys):
+    """Two runs, one seed after the other in one thread and side by side in three: same bytes."""
     outs = []
-    for k in range(2):
+    for k, threads in enumerate(("1", "3")):
         out = tmp_path / f"r{k}"
-        assert run(["run", str(repo / "examples/demo_elbow.toml"), "--out", str(out), *ARGS], capsys)[0] == 0
+        assert run(["run", str(repo / "examples/demo_elbow.toml"), "--out", str(out), *ARGS, "--threads", threads],
+                   capsys)[0] == 0
         outs.append(out)
     assert (outs[0] / "stations.parquet").read_bytes() == (outs[1] / "stations.parquet").read_bytes()
     a, b = (json.loads((o / "summary.json").read_text()) for o in outs)
@@ -56,6 +58,17 @@ def test_same_seed_same_bytes(repo, tmp_path, capsys):
         s.pop("cost")
         s["provenance"].pop("created_utc")
     assert a == b
+
+
+@pytest.mark.parametrize("option,value,allowed", [("--particles", "0", "integer >= 1"), ("--seeds", "0", "integer >= 1"),
+                                                  ("--seed", "-1", "integer >= 0"), ("--threads", "0", "integer >= 1"),
+                                                  ("--station-spacing", "-0.5", "length > 0 m")])
+def test_bad_numeric_option_exit_2_and_nothing_written(repo, tmp_path, capsys, option, value, allowed):
+    out = tmp_path / "out"
+    code, so, se = run(["run", str(repo / "examples/demo_elbow.toml"), "--out", str(out), *ARGS, option, value], capsys)
+    assert code == 2
+    assert option in se and allowed in se and "Traceback" not in se
+    assert not out.exists()
 
 
 def test_bad_layout_exit_2_and_nothing_written(repo, tmp_path, capsys):
