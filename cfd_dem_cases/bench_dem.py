@@ -47,6 +47,12 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    particles whose whole transit (feed to outlet) lies in the log window, divided by their
    number (particle-particle contacts count for both partners, as in ``fitting``).
 
+4. :func:`bench_closure` - the predictor re-run on the layouts of the fitting cases themselves
+   (``work/<rig>/cases/*/layout.toml`` at the inserted mass flow), against the statistics of
+   their own logs (``work/<rig>/runs``, from ``make machine-functions``): what the fit and the
+   1D predictor lose before any generalization to a new layout.
+5. :func:`bench_straight_development` - a 4 m straight without bends (formats.md section 3).
+
 Results: ``make bench`` writes the measurements of one run to ``bench/results/cfd_dem.json``,
 ``cfd_dem_resolution.json`` and ``predictor_vs_cfd_dem.json`` (with the machine they ran on);
 README.md and docs/speed_accuracy.png quote them. No figures are kept here, so none go stale.
@@ -452,6 +458,49 @@ def _unseen_tables(cfg: dict, mass_flow_kgps: float, edges, fractions, duration:
     if "gas" in cfg:
         case["gas"] = dict(cfg["gas"])
     return layout, case
+
+
+def bench_closure(quick: bool = False) -> dict:
+    """Collisions per particle and mean wall impact velocity per class: the fitting cases' logs against
+    the predictor on the same layouts (item 4 of the module docstring)."""
+    import tomllib
+
+    import yaml
+
+    from workflows.cases import case_names
+
+    cfg = yaml.safe_load(SWEEP_CONFIG.read_text())
+    work = REPO / "work" / cfg["rig"]
+    names = case_names(cfg)
+    missing = [n for n in names if not (work / "runs" / n / "collisions.parquet").is_file()]
+    if missing:
+        raise FileNotFoundError(f"no fitting-case logs for {', '.join(missing)} in {work / 'runs'}: "
+                                "run `make machine-functions` first")
+    edges = cfg["edges_m"]
+    n_particles, seeds = (1000, [0]) if quick else (4000, [0, 1])
+    rows = []
+    for name in names:
+        st = log_statistics(work / "runs" / name, edges)
+        lay = tomllib.loads((work / "cases" / name / "layout.toml").read_text())
+        lay["solids"]["mass_flow_kgps"] *= cfg["feed_fraction"]
+        lay["solids"].setdefault("feed_velocity_ratio", 0.5)
+        for c, lo, hi in zip(st["classes"], edges[:-1], edges[1:]):
+            p = _predictor_class_stats(lay, MACHINE_FUNCTIONS, lo, hi, n_particles, seeds)
+            row = {"case": name, "label": c["label"]}
+            for q in ("wall_collisions_per_particle", "particle_collisions_per_particle"):
+                row[f"cfd_dem_{q}"], row[f"predictor_{q}"] = c[q], p[q]
+                row[f"{q}_rel_dev"] = p[q] / c[q] - 1.0 if c[q] else None
+            for key in ("straight", "bend"):
+                row[f"cfd_dem_mean_vn_wall_{key}_mps"] = c[f"mean_vn_wall_{key}_mps"]
+                row[f"predictor_mean_vn_wall_{key}_mps"] = p[f"mean_vn_wall_{key}_mps"]
+            rows.append(row)
+
+    def span(q):
+        v = [r[f"{q}_rel_dev"] for r in rows if r[f"{q}_rel_dev"] is not None]
+        return [min(v), max(v)] if v else None
+    return {"cases": names, "rows": rows, "predictor_particles": n_particles, "quick": quick,
+            "wall_collisions_rel_dev_range": span("wall_collisions_per_particle"),
+            "particle_collisions_rel_dev_range": span("particle_collisions_per_particle")}
 
 
 STRAIGHT_LENGTH_M = 4.0

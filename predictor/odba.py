@@ -76,9 +76,9 @@ particle at a time through the chunk until it leaves it or breaks (fragments are
 ("auto") when numba is importable. The two draw random numbers in a different order, so they
 agree statistically, not bitwise; the tests run both. Speed: ``make bench`` measures the
 1 km example, the scaling in particles and line length, and the Monte Carlo error, into
-``bench/results/predictor.json`` (the compiled kernel costs about 70 ns per collision event
-without breakage and 95 ns with it on the 2-core development machine). Cost is linear in
-particles and line length.
+``bench/results/predictor.json``, with lognormal/exponential (synthetic) and gamma/Weibull
+(fitted) laws; the latter cost about twice as much per event. Cost is linear in particles and
+line length. Seeds are independent runs: ``forecast`` runs them side by side in threads.
 
 Deterministic: one ``numpy.random.default_rng(seed)`` drives everything in a fixed order.
 """

@@ -35,15 +35,14 @@ def machine() -> dict:
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
 
 
-def _timed_forecast(layout, material, mf, n, seeds, breakage=True):
-    from predictor.forecast import NoisyForecastWarning, OutOfRangeWarning, forecast
+def _timed_forecast(layout, material, mf, n, seeds, breakage=True, threads=1):
+    """Wall time of one forecast; one thread by default (the cost of the seeds one after the other)."""
+    from predictor.forecast import forecast
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", OutOfRangeWarning)
-        warnings.simplefilter("ignore", NoisyForecastWarning)
-        t = time.perf_counter()
-        fc = forecast(layout, material, mf, n_particles=n, seeds=seeds, breakage=breakage, override_regime=True)
-        return fc, time.perf_counter() - t
+    t = time.perf_counter()
+    fc = forecast(layout, material, mf, n_particles=n, seeds=seeds, breakage=breakage, override_regime=True,
+                  threads=threads, quiet=True)
+    return fc, time.perf_counter() - t
 
 
 def bench_predictor(quick: bool = False) -> dict:
@@ -65,6 +64,25 @@ def bench_predictor(quick: bool = False) -> dict:
                              "events_per_s": fc.summary["cost"]["events_per_s"],
                              "breakage_rate": fc.summary["result"]["breakage_rate"]["mean"]},
            "targets": {"long_line_1km_runtime_s": 1.0, "events_per_s": 5e7}}
+
+    # the same line with the fitted gangue machine functions (gamma impact velocities, Weibull waiting
+    # times, post-bend law): the cost per event of fitted laws. 3-6 mm in a 100 mm pipe lies outside
+    # their fitted range, so the numbers are a cost, not a forecast.
+    mf_fit = load_machine_functions(REPO / "data/machine_functions/gangue_elbow.json")
+    _timed_forecast(layout, material, mf_fit, 1000, [0])
+    fc, t_fit = _timed_forecast(layout, material, mf_fit, 10000, [0])
+    res["long_line_1km_fitted_machine_functions"] = {
+        "particles": 10000, "runtime_s": t_fit, "collision_events": fc.summary["cost"]["collision_events"],
+        "events_per_s": fc.summary["cost"]["events_per_s"], "machine_functions": "gangue_elbow.json (outside its range)"}
+
+    # seeds side by side: the default 5-seed forecast in one thread and in one thread per core
+    from predictor.forecast import usable_cores
+
+    n_thr = 2000 if quick else 10000
+    _, t_one = _timed_forecast(layout, material, mf, n_thr, [0, 1, 2, 3, 4], threads=1)
+    _, t_all = _timed_forecast(layout, material, mf, n_thr, [0, 1, 2, 3, 4], threads=None)
+    res["seed_threads"] = {"particles": n_thr, "seeds": 5, "threads": min(5, usable_cores()),
+                           "runtime_1_thread_s": t_one, "runtime_threads_s": t_all, "speedup": t_one / t_all}
 
     # line length: the Monte Carlo cost on the 1 km layout with its straights scaled. One pipe of
     # 10 km is not conveyable at these conditions (the gas would reach sonic speed), so every
@@ -225,7 +243,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(REPO / "bench/results"))
     ap.add_argument("--docs", default=str(REPO / "docs"))
     ap.add_argument("--quick", action="store_true", help="smaller sweeps (a few minutes)")
-    ap.add_argument("--only", default=None, help="comma-separated parts: predictor,fitting,gas,cfd_dem,cfd_dem_resolution,predictor_vs_cfd_dem,straight_development,charts")
+    ap.add_argument("--only", default=None, help="comma-separated parts: predictor,fitting,gas,cfd_dem,cfd_dem_resolution,predictor_vs_cfd_dem,straight_development,closure,charts")
     a = ap.parse_args(argv)
     out, docs = Path(a.out), Path(a.docs)
     out.mkdir(parents=True, exist_ok=True)
@@ -247,14 +265,16 @@ def main(argv=None) -> int:
     except ImportError as exc:
         results["gas"] = {"skipped": str(exc)}
     try:
-        from cfd_dem_cases.bench_dem import bench_cfd_dem, bench_resolution, bench_straight_development, bench_unseen_layout
+        from cfd_dem_cases.bench_dem import (bench_cfd_dem, bench_closure, bench_resolution, bench_straight_development,
+                                             bench_unseen_layout)
 
         parts["cfd_dem"] = lambda: bench_cfd_dem(quick=a.quick)
         parts["cfd_dem_resolution"] = lambda: bench_resolution(quick=a.quick)
         parts["predictor_vs_cfd_dem"] = lambda: bench_unseen_layout(quick=a.quick)
         parts["straight_development"] = lambda: bench_straight_development(quick=a.quick)
+        parts["closure"] = lambda: bench_closure(quick=a.quick)
     except ImportError as exc:
-        for k in ("cfd_dem", "cfd_dem_resolution", "predictor_vs_cfd_dem", "straight_development"):
+        for k in ("cfd_dem", "cfd_dem_resolution", "predictor_vs_cfd_dem", "straight_development", "closure"):
             results[k] = {"skipped": str(exc)}
     for name, fn in parts.items():
         if only is None or name in only:
