@@ -24,6 +24,12 @@ particle) and size class ("group"):
   residence.parquet carries ``v_enter_mps``/``v_exit_mps``; for older logs, mean particle speed
   in the first 10 D of the straight after the bend / in the last 10 D before it (speeds from
   the events' vx, vy, vz; the whole straight if fewer than 10 events fall in the window);
+* straights after a bend, particle-particle (segment kind ``post_bend``, with the deflection of
+  the bend upstream; format 3): the pp rate there is several times the upstream one, so those
+  contacts form their own groups and the straight pp law comes from the other straights. Their
+  waiting time is Poisson at the count rate (the rate falls along the straight, so renewal fits
+  on its passages miss the count), and ``axial_speed_mps`` = length / residence per complete
+  passage lets the predictor keep the impacts per passage where its 1D particles are faster;
 * particle-particle: partner size distribution over the size classes.
 
 Particle-particle rows are deduplicated by (pair, time) and counted for *both* particles,
@@ -52,7 +58,11 @@ from fitting.logs import COLLISION_KINDS, SEGMENT_KINDS, CaseLog, read_log
 from predictor.provenance import PROJECT_VERSION, provenance
 from predictor.validation import InputError
 
-MF_FORMAT_VERSION = 2  # 2: correlations.straight.post_bend
+MF_FORMAT_VERSION = 3  # 2: correlations.straight.post_bend; 3: correlations.post_bend.particle
+# segment kinds of the fitted laws: the log's two, plus the straights right after a bend for
+# particle-particle contacts (their rate there is several times the upstream one)
+FIT_SEGMENT_KINDS = SEGMENT_KINDS + ("post_bend",)
+POST_BEND = 2
 VELOCITY_WINDOW_DIAMETERS = 10.0
 QUANTILE_P = tuple((i - 0.5) / 100.0 for i in range(1, 101))
 
@@ -93,6 +103,7 @@ class Group:
     partner_counts: list | None = None
     partner_d_mean_m: float | None = None
     lengths_m: tuple = ()       # lengths of the segments whose passages made the group (straights)
+    axial_speeds: np.ndarray | None = field(default=None, repr=False)  # post_bend: L / residence per passage
     imp: dict = field(default_factory=dict)
     wait: dict = field(default_factory=dict)
     boot_cache: dict = field(default_factory=dict, repr=False)
@@ -243,13 +254,26 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
     # straights directly downstream of a bend (post-bend law), when the layout's arc lengths are known
     pb_segs = [] if log.segment_s_edges_m is None else \
         sorted(j + 1 for j in log.deflection_by_segment if j + 1 < log.segment_s_edges_m.size - 1)
+    # particle-particle contacts there form their own segment kind (post_bend, with the deflection of
+    # the bend upstream); wall contacts stay straight ones (their post-bend excess is placed, below)
+    r_sk = {0: np.asarray(r["segment_kind"]), 1: np.asarray(r["segment_kind"]).copy()}  # by collision kind
+    r_defl_k = {0: r_defl, 1: r_defl.copy()}
+    if pb_segs:
+        th_up = {j: float(log.deflection_by_segment[j - 1]) for j in pb_segs}
+        seg_r = np.asarray(r["segment_index"])
+        pp_pb = (c["kind"] == 1) & np.isin(c["segment_index"], pb_segs)
+        c["segment_kind"][pp_pb] = POST_BEND
+        defl[pp_pb] = [th_up[int(j)] for j in c["segment_index"][pp_pb]]
+        r_pb_rows = np.isin(seg_r, pb_segs)
+        r_sk[1] = np.where(r_pb_rows, POST_BEND, r_sk[1])
+        r_defl_k[1][r_pb_rows] = [th_up[int(j)] for j in seg_r[r_pb_rows]]
     pb_rows = []   # (class, impacts in post-bend straights, their passage mask)
     key_df = pd.DataFrame({"sk": c["segment_kind"], "defl": defl, "kind": c["kind"], "cls": cls})
     valid = cls >= 0
     for (sk, th, kind, k), idx in sorted(key_df[valid].groupby(["sk", "defl", "kind", "cls"]).indices.items()):
         idx = np.flatnonzero(valid)[idx]
-        seg_kind, coll = SEGMENT_KINDS[sk], COLLISION_KINDS[kind]
-        th = float(th) if sk == 1 else None
+        seg_kind, coll = FIT_SEGMENT_KINDS[sk], COLLISION_KINDS[kind]
+        th = float(th) if sk != 0 else None
         if opts.censor_threshold_mps is not None:
             thr, src = float(opts.censor_threshold_mps), "command line --censor-threshold-mps"
         else:
@@ -288,9 +312,9 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
                   n_contacts=int(idx.size))
         g.rng = _rng(opts.seed, g.key)
         # passages of this class and segment kind (and deflection)
-        pmask = (r["segment_kind"] == sk) & (r_cls == k) & (end > start)
-        if sk == 1:
-            pmask &= r_defl == th
+        pmask = (r_sk[kind] == sk) & (r_cls == k) & (end > start)
+        if sk != 0:
+            pmask &= r_defl_k[kind] == th
         if seg_kind == "straight" and coll == "wall" and pb_segs:
             r_pb = np.isin(np.asarray(r["segment_index"]), pb_segs)
             if np.any(pmask & ~r_pb):   # upstream straights exist: they alone give the rate
@@ -301,9 +325,13 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
                 g.n_impacts = int(idx_k.size)
         pidx = np.flatnonzero(pmask)
         g.exposure_s = float((end[pidx] - start[pidx]).sum())
-        if seg_kind == "straight" and log.segment_s_edges_m is not None:
-            segs = np.unique(np.asarray(r["segment_index"])[pidx]).astype(int)
-            g.lengths_m = tuple(float(log.segment_s_edges_m[j + 1] - log.segment_s_edges_m[j]) for j in segs)
+        if seg_kind != "bend" and log.segment_s_edges_m is not None:
+            seg_of = np.asarray(r["segment_index"])[pidx].astype(int)
+            seg_len = np.diff(log.segment_s_edges_m)
+            g.lengths_m = tuple(float(seg_len[j]) for j in np.unique(seg_of))
+            if seg_kind == "post_bend":  # the mean axial speed there: 1D models get it wrong after a bend
+                comp = complete[pidx]
+                g.axial_speeds = seg_len[seg_of[comp]] / (t_exit[pidx][comp] - t_enter[pidx][comp])
         if g.exposure_s <= 0:
             skipped.append({**base, "n_samples": g.n, "n_contacts": int(idx.size),
                             "reason": "no residence time for this class and segment kind in residence.parquet"})
@@ -348,14 +376,14 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
     # classes that passed through a segment kind but had no contact at all: report them too
     seen = {(s_["segment_kind"], s_["deflection_deg"], s_["collision_kind"], s_["d_lo_m"]) for s_ in skipped}
     seen |= {(g.segment_kind, g.deflection_deg, g.collision_kind, g.d_lo_m) for g in groups}
-    rk = pd.DataFrame({"sk": r["segment_kind"], "defl": r_defl, "cls": r_cls})[(r_cls >= 0) & (end > start)]
-    for sk, th, k in sorted(set(map(tuple, rk.drop_duplicates().to_numpy().tolist()))):
-        sk, k = int(sk), int(k)
-        th = float(th) if sk == 1 else None
-        for coll in COLLISION_KINDS:
-            key = (SEGMENT_KINDS[sk], th, coll, float(edges[k]))
+    for kind, coll in enumerate(COLLISION_KINDS):
+        rk = pd.DataFrame({"sk": r_sk[kind], "defl": r_defl_k[kind], "cls": r_cls})[(r_cls >= 0) & (end > start)]
+        for sk, th, k in sorted(set(map(tuple, rk.drop_duplicates().to_numpy().tolist()))):
+            sk, k = int(sk), int(k)
+            th = float(th) if sk != 0 else None
+            key = (FIT_SEGMENT_KINDS[sk], th, coll, float(edges[k]))
             if key not in seen:
-                skipped.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "segment_kind": SEGMENT_KINDS[sk],
+                skipped.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "segment_kind": FIT_SEGMENT_KINDS[sk],
                                 "deflection_deg": th, "collision_kind": coll, "d_lo_m": float(edges[k]),
                                 "d_hi_m": float(edges[k + 1]), "n_samples": 0, "n_contacts": 0,
                                 "reason": f"no {coll} contact of this class in this segment kind"})
@@ -556,6 +584,8 @@ def _boot_raw(g: Group, what: str, family: str, opts: FitOptions) -> np.ndarray:
         return dist.bootstrap_ratio(g.rng, g.observed.astype(float), g.spells, opts.n_boot) * (g.rate_per_s / spell_rate)
     if what == "cpp":
         return dist.bootstrap_mean(g.rng, g.passages_counts.astype(float), opts.n_boot)
+    if what == "speed":
+        return dist.bootstrap_mean(g.rng, g.axial_speeds, opts.n_boot)
     raise ValueError(what)
 
 
@@ -607,6 +637,8 @@ def _group_json(g: Group, opts: FitOptions, ratio: dict | None) -> dict:
         out["waiting_time"] = _family_block(g.wait, wbest, _boot(g, "wait", wbest, opts), dist.WAIT_PARAMS[wbest])
         out["waiting_time"]["n_observed"] = int(g.observed.sum())
         out["waiting_time"]["n_censored"] = int((~g.observed).sum())
+    if g.axial_speeds is not None and g.axial_speeds.size:
+        out["axial_speed_mps"] = float(g.axial_speeds.mean())
     if g.passages_counts is not None and g.passages_counts.size:
         out["collisions_per_passage"] = float(g.passages_counts.mean())
         out["collisions_per_passage_ci95"] = dist.ci95(_boot(g, "cpp", "", opts))
@@ -636,7 +668,7 @@ def _correlate(groups: list[Group], getter, boots, deflected: bool) -> dict | No
 
 
 def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) -> dict:
-    deflected = groups[0].segment_kind == "bend"
+    deflected = groups[0].segment_kind != "straight"   # bends; post_bend: the deflection upstream
     fam = min(dist.IMPACT_FAMILIES, key=lambda f: sum(g.imp[f].aic for g in groups))
     params = {}
     for i, name in enumerate(dist.IMPACT_PARAMS[fam]):
@@ -648,7 +680,10 @@ def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) ->
     out["n_samples"] = int(sum(g.n for g in groups))
     out["rate_per_s"] = _correlate(groups, lambda g: g.rate_per_s * _phi_scale(g, phi_ref),
                                    [_boot(g, "rate", "", opts) * _phi_scale(g, phi_ref) for g in groups], deflected)
-    wg = [g for g in groups if g.wait]
+    # post_bend: the rate falls with the distance from the bend exit, so renewal waiting times fitted
+    # on its passages look over-dispersed (Weibull shape < 1) and miss its count; its count rate is
+    # used as a Poisson rate instead (uniform over the fitted length)
+    wg = [g for g in groups if g.wait] if groups[0].segment_kind != "post_bend" else []
     full = [g for g in wg if len(g.wait) == len(dist.WAIT_FAMILIES)]
     wfam = "exponential"
     if full and len(full) == len(wg):
@@ -664,11 +699,17 @@ def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) ->
         out["waiting_time"] = {"family": wfam, "params": wparams}
     else:
         out["waiting_time"] = {"family": "exponential", "params": {"rate_per_s": out["rate_per_s"]},
-                               "note": "no passage-resolved waiting times: rate = impacts / residence time"}
+                               "note": ("post-bend: Poisson at the count rate (impacts / residence time), the "
+                                        "rate is not stationary along the straight" if groups[0].segment_kind == "post_bend"
+                                        else "no passage-resolved waiting times: rate = impacts / residence time")}
     cg = [g for g in groups if g.passages_counts is not None and g.passages_counts.size]
     if cg:
         out["collisions_per_passage"] = _correlate(cg, lambda g: g.passages_counts.mean(),
                                                    [_boot(g, "cpp", "", opts) for g in cg], deflected)
+    ag = [g for g in groups if g.axial_speeds is not None and g.axial_speeds.size]
+    if ag:
+        out["axial_speed_mps"] = _correlate(ag, lambda g: g.axial_speeds.mean(), [_boot(g, "speed", "", opts) for g in ag],
+                                            deflected)
     thr = [g.threshold_mps for g in groups]
     out["censor_threshold_mps"] = [min(thr), max(thr)]
     lengths = [x for g in groups for x in g.lengths_m]
@@ -765,7 +806,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         _fit_group(g, opts)
 
     corr: dict = {}
-    for sk in SEGMENT_KINDS:
+    for sk in FIT_SEGMENT_KINDS:
         for ck in COLLISION_KINDS:
             gs = [g for g in groups if g.segment_kind == sk and g.collision_kind == ck]
             if gs:
@@ -821,6 +862,9 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
                          "upstream-straight rate x residence; decay length lambda of exp(-x/lambda) on [0, L] by "
                          "maximum likelihood; impacts_per_passage = N_L / (1 - exp(-L/lambda)) (unbounded straight); "
                          "the straight wall rate and waiting times from the other straights",
+            "post_bend_particle": "pp contacts in the straights right after a bend: segment kind post_bend "
+                                  "(deflection of the bend upstream), Poisson at the count rate; axial_speed_mps = "
+                                  "length / residence per complete passage",
             "particle_particle": "pp contacts counted for both particles; rates scaled to "
                                  "reference_solids_fraction linearly",
             "bootstrap": f"{opts.n_boot} resamples of the events within each group; power laws refitted "

@@ -31,8 +31,8 @@ def load_mf(path: str | Path) -> dict:
     if not isinstance(doc, dict) or doc.get("kind") != "machine_functions":
         raise InputError(str(path), "kind", doc.get("kind") if isinstance(doc, dict) else None,
                          "must be 'machine_functions'")
-    if doc.get("format_version") not in (1, 2):
-        raise InputError(str(path), "format_version", doc.get("format_version"), "supported versions: 1, 2")
+    if doc.get("format_version") not in (1, 2, 3):
+        raise InputError(str(path), "format_version", doc.get("format_version"), "supported versions: 1, 2, 3")
     if not isinstance(doc.get("groups"), list):
         raise InputError(str(path), "groups", None, "missing list of groups")
     return doc
@@ -70,7 +70,7 @@ def sheet(doc: dict, out: str | Path) -> None:
         raise InputError("machine functions", "groups", 0, "no fitted group to draw")
     n = len(groups)
     ncol = 2 * min(3, n)
-    kinds = [(sk, ck) for sk in ("straight", "bend") for ck in ("wall", "particle")
+    kinds = [(sk, ck) for sk in ("straight", "bend", "post_bend") for ck in ("wall", "particle")
              if isinstance(doc.get("correlations", {}).get(sk, {}).get(ck), dict)]
     # correlation panels: (title, parameter, law, records, value getter, by deflection)
     panels = []
@@ -80,8 +80,8 @@ def sheet(doc: dict, out: str | Path) -> None:
         pname = sorted(corr["impact_velocity"]["params"])[0] if fam != "lognormal" else "median_mps"
         gs = [g for g in groups if g["segment_kind"] == sk and g["collision_kind"] == ck]
         panels += [(f"{sk} {ck}", pname, corr["impact_velocity"]["params"][pname], gs,
-                    lambda g, fam=fam, pname=pname: g["impact_velocity"]["candidate_params"][fam][pname], sk == "bend"),
-                   (f"{sk} {ck}", "rate_per_s", corr.get("rate_per_s"), gs, lambda g: g["rate_per_s"], sk == "bend")]
+                    lambda g, fam=fam, pname=pname: g["impact_velocity"]["candidate_params"][fam][pname], sk != "straight"),
+                   (f"{sk} {ck}", "rate_per_s", corr.get("rate_per_s"), gs, lambda g: g["rate_per_s"], sk != "straight")]
     pb = doc.get("correlations", {}).get("straight", {}).get("post_bend")
     if isinstance(pb, dict):   # format 2: post-bend wall impacts, by the deflection of the bend upstream
         recs = doc.get("post_bend", [])

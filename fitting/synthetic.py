@@ -12,6 +12,8 @@ Truth parameters are power laws (coef, exp_u, exp_d, exp_theta) as in docs/forma
 An optional ``truth["post_bend"]`` ({"impacts_per_passage", "decay_length_m"} laws; the decay
 length is taken at the smallest class) adds post-bend wall impacts to the second straight:
 Poisson(N_inf (1 - exp(-L/lambda))) per passage at distances from a truncated exponential.
+An optional ``truth["post_bend_particle"]`` (laws like ``truth["straight"]["particle"]``, the
+deflection term taken at the case's deflection) replaces the particle-particle laws there.
 The files carry ``provenance.synthetic = true``.
 """
 from __future__ import annotations
@@ -172,6 +174,8 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
         sk = "bend" if seg == 1 else "straight"
         for ck in ("wall", "particle"):
             tr = case.truth[sk][ck]
+            if seg == 2 and ck == "particle" and "post_bend_particle" in case.truth:
+                tr = case.truth["post_bend_particle"]   # pp laws of the straight after the bend
             lam = law(tr["rate_per_s"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
             pars = {k: law(p_, case.u_gas_mps, d_cls, case.deflection_deg) for k, p_ in tr["params"].items()}
 

@@ -18,7 +18,9 @@ from scipy import special, stats
 
 from .validation import Fields, InputError, check_format_version
 
-SEGMENT_KINDS = ("straight", "bend")
+# post_bend (format 3): particle-particle laws of the straights right after a bend, with the
+# deflection of that bend; the predictor uses them over their fitted length after the bend exit
+SEGMENT_KINDS = ("straight", "bend", "post_bend")
 COLLISION_KINDS = ("wall", "particle")
 IMPACT_FAMILIES = {"lognormal": ("median_mps", "sigma_ln"), "weibull": ("scale_mps", "shape"),
                    "gamma": ("shape", "scale_mps")}
@@ -79,6 +81,21 @@ class MachineFunctions:
     post_bend_laws: tuple | None = None  # (impacts_per_passage, decay_length_m) power laws, format 2
     post_bend_fitted_length_m: tuple | None = None  # straight lengths the post-bend law was measured on
     straight_fitted_length_m: tuple | None = None   # lengths of the straights that gave the straight wall rate
+    post_bend_particle_fitted_length_m: tuple | None = None  # lengths the post-bend pp laws were measured on
+    post_bend_axial_speed_law: PowerLaw | None = None  # mean axial particle speed there (CFD-DEM), format 3
+
+    def post_bend_axial_speed_mps(self, d_m, u_gas_mps, deflection_deg) -> np.ndarray | None:
+        """Mean axial particle speed over the post_bend length after a bend of this deflection, m/s (CFD-DEM)."""
+        if self.post_bend_axial_speed_law is None:
+            return None
+        return np.asarray(self.post_bend_axial_speed_law(u_gas_mps, d_m, deflection_deg), float)
+
+    def post_bend_particle_length_m(self) -> float | None:
+        """Distance from a bend exit over which the post_bend particle-particle laws apply (the longest
+        straight they were measured on); None without such laws (format 1-2 files)."""
+        if not self.has("post_bend", "particle"):
+            return None
+        return float(self.post_bend_particle_fitted_length_m[1]) if self.post_bend_particle_fitted_length_m else np.inf
 
     def post_bend(self, d_m, u_gas_mps, deflection_deg) -> tuple[np.ndarray, np.ndarray] | None:
         """Wall impacts in a straight after a bend of this deflection: (N_inf, lambda_m) of the
@@ -231,7 +248,7 @@ def _distribution(f: Fields, families: dict) -> DistributionLaw:
 
 def parse_machine_functions(data: dict, source: str = "<machine functions>") -> MachineFunctions:
     f = Fields(data, source)
-    check_format_version(f, (1, 2))
+    check_format_version(f, (1, 2, 3))
     kind = f.string("kind", default="machine_functions")
     if kind != "machine_functions":
         raise f.error("kind", kind, "must be 'machine_functions'")
@@ -255,7 +272,8 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     vr = None
     post_bend = None
     pb_len = None
-    st_len = None
+    lengths = {}
+    pb_speed = None
     for sk in SEGMENT_KINDS:
         s = corr.sub(sk, required=False)
         if s is None:
@@ -266,8 +284,10 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
                 continue
             laws[(sk, ck)] = CollisionLaws(_distribution(c.sub("impact_velocity"), IMPACT_FAMILIES),
                                            _distribution(c.sub("waiting_time"), WAITING_FAMILIES))
-            if sk == "straight" and ck == "wall" and c.has("fitted_length_m"):
-                st_len = tuple(c.numbers("fitted_length_m", lo=0.0, hi=1e6, min_len=2, unit="m")[:2])
+            if sk == "post_bend" and ck == "particle" and c.has("axial_speed_mps"):
+                pb_speed = _power_law(c.sub("axial_speed_mps"))
+            if sk != "bend" and c.has("fitted_length_m"):
+                lengths[(sk, ck)] = tuple(c.numbers("fitted_length_m", lo=0.0, hi=1e6, min_len=2, unit="m")[:2])
             if sk == "bend" and ck == "wall" and c.has("collisions_per_passage"):
                 cpp = _power_law(c.sub("collisions_per_passage"))
             for k in list(c.table):
@@ -288,7 +308,8 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     groups = f.raw("groups", default=[])
     for k in list(f.table):
         f.used.add(k)  # other top-level diagnostics (skipped_groups, notes)
-    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len, st_len)
+    return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len,
+                            lengths.get(("straight", "wall")), lengths.get(("post_bend", "particle")), pb_speed)
 
 
 def load_machine_functions(path: str | Path) -> MachineFunctions:

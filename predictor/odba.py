@@ -55,7 +55,11 @@ After a bend. With a post-bend law (machine functions format 2), a particle ente
 straight that follows a bend draws Poisson(N_inf (exp(-x0/lam) - exp(-L/lam))) extra wall
 impacts, x0 its distance from the bend exit (0 on entry, larger for a fragment born there),
 placed as successive order statistics of the density exp(-x/lam) on what is left of the
-straight; they compete with the straight's own wall clock, which keeps running.
+straight; they compete with the straight's own wall clock, which keeps running. With
+particle-particle laws for that place (``post_bend``, format 3) the first
+``MachineFunctions.post_bend_particle_length_m()`` of such a straight uses them (rate and impact
+velocity at the deflection of the bend upstream), the rest the straight's own; the pp clock
+starts afresh under the new laws at that point (a chunk end, not a station).
 
 Impacts. Normal impact velocities from the machine functions. For a particle-particle impact
 a partner diameter is drawn from the particles in the chunk at its start (number-weighted by
@@ -355,13 +359,17 @@ class SegmentLaws:
                 "gamma": ("shape", "scale_mps")}
     _W_ORDER = {"exponential": ("rate_per_s",), "weibull": ("scale_s", "shape"), "gamma": ("shape", "scale_s")}
 
-    def __init__(self, mf, sk: str, th: float):
+    def __init__(self, mf, sk: str, th: float, particle: tuple | None = None):
+        """``particle``: (segment kind, deflection) of the particle-particle laws when they are not the
+        segment's own (post_bend: the straight right after a bend)."""
         self.mf, self.sk, self.th = mf, sk, th
+        self.of = {"wall": (sk, th), "particle": particle or (sk, th)}
         self.fast = hasattr(mf, "laws") and isinstance(getattr(mf, "laws"), dict)
         self.kinds = {}
         if not self.fast:
             return
         for j, ck in enumerate(("wall", "particle")):
+            sk, th = self.of[ck]
             if not mf.has(sk, ck):
                 continue
             cl = mf.laws[(sk, ck)]
@@ -389,7 +397,7 @@ class SegmentLaws:
 
     def velocity(self, rng, ck, d_m, base, u):
         if not self.fast:
-            return self.mf.sample_impact_velocity(rng, self.sk, ck, d_m, u, self.th)
+            return self.mf.sample_impact_velocity(rng, self.of[ck][0], ck, d_m, u, self.of[ck][1])
         j, vf, vt, _wf, _wt = self.kinds[ck]
         p0 = self._param(base[:, 4 * j], vt[0][2], u)
         p1 = self._param(base[:, 4 * j + 1], vt[1][2], u)
@@ -401,7 +409,7 @@ class SegmentLaws:
 
     def wait(self, rng, ck, d_m, base, u):
         if not self.fast:
-            return self.mf.sample_waiting_time(rng, self.sk, ck, d_m, u, self.th)
+            return self.mf.sample_waiting_time(rng, self.of[ck][0], ck, d_m, u, self.of[ck][1])
         j, _vf, _vt, wf, wt = self.kinds[ck]
         p0 = self._param(base[:, 4 * j + 2], wt[0][2], u)
         if wf == "exponential":
@@ -875,7 +883,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         th = defl[k]
         s0, s1 = float(seg_edges[k]), float(seg_edges[k + 1])
         Lk = s1 - s0
-        has_w, has_p = mf.has(sk, "wall"), mf.has(sk, "particle")
+        has_w = mf.has(sk, "wall")
         cpp_law = sk == "bend" and has_w and mf.collisions_per_passage(np.array([1e-3]), 20.0, th) is not None
         # straight after a bend: its post-bend wall impacts, placed like the bend's, on top of the rate clock
         th_up = defl[k - 1] if k > 0 and kinds[k - 1] == "bend" else None
@@ -883,13 +891,27 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                   and mf.post_bend(np.array([1e-3]), 20.0, th_up) is not None)
         cpp_pos = cpp_law or pb_law
         u_pb = float(flow.gas_velocity(np.array([s0]))[0]) if pb_law else None
+        # ... and its particle-particle laws (format 3) over their fitted length, the straight's beyond
+        pp_len = (mf.post_bend_particle_length_m() if sk == "straight" and th_up is not None
+                  and hasattr(mf, "post_bend_particle_length_m") else None)
+        s_switch = s0 + pp_len if pp_len is not None and s0 + pp_len < s1 - tol else None
+        sk_p, th_p = ("post_bend", th_up) if pp_len is not None else (sk, th)
+        # their rates are per second of CFD-DEM residence; the 1D particles cross that stretch faster
+        # (no axial loss from the post-bend wall impacts), so the rates are scaled by the ratio of the
+        # residence times (CFD-DEM axial speed / 1D), which keeps the impacts per passage
+        s_pp_end = min(s_switch if s_switch is not None else s1, s1)
+        pb_speed = pp_len is not None and getattr(mf, "post_bend_axial_speed_law", None) is not None
+        u_p0 = float(flow.gas_velocity(np.array([s0]))[0])
+        has_p = mf.has(sk_p, "particle")
         fam_w = mf.waiting_family(sk, "wall") if has_w else None
-        fam_p = mf.waiting_family(sk, "particle") if has_p else None
+        fam_p = mf.waiting_family(sk_p, "particle") if has_p else None
         ub = bend_u.get(k, None) if sk == "bend" else None
         if sk == "bend" and ub is None:
             ub = float(flow.gas_velocity(np.array([s0]))[0])
         inner = stations[(stations > s0 + tol) & (stations < s1 - tol)]
         bounds = np.concatenate([inner, [s1]])
+        if s_switch is not None:  # a chunk end, not a station
+            bounds = np.union1d(bounds, [s_switch])
 
         def u_gas(s):
             if ub is not None:
@@ -899,7 +921,25 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         def speedup(s):
             return np.asarray(flow.solids_fraction(s), float) / alpha_ref
 
-        laws = SegmentLaws(mf, sk, th)
+        laws = SegmentLaws(mf, sk, th, particle=(sk_p, th_p))
+
+        def law_base(ix, d):
+            """Cached law parameters of entities ix (sizes d), with the post-bend residence correction."""
+            b_ = laws.base(d)
+            if pb_speed and sk_p == "post_bend" and "particle" in laws.kinds and ix.size:
+                rows = pop.row[ix]
+                tau_1d = table.tau(rows, k, np.full(ix.size, s_pp_end)) - table.tau(rows, k, np.full(ix.size, s0))
+                v_cfd = np.maximum(mf.post_bend_axial_speed_mps(d, u_p0, th_up), 1e-3)
+                c = ((s_pp_end - s0) / v_cfd) / np.maximum(tau_1d, 1e-12)
+                fam = laws.kinds["particle"][3]
+                if fam == "exponential":
+                    b_[:, 6] *= c     # rate
+                elif fam == "weibull":
+                    b_[:, 6] /= c     # scale
+                else:
+                    b_[:, 7] /= c     # gamma scale
+            return b_
+
         if use_kernel:
             k_lfam, k_leu = _law_codes(laws)
             k_T0 = np.ascontiguousarray(table.T0[:, k])
@@ -919,7 +959,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             if elapsed is None:
                 w = _scale_wait(laws.wait(rng, "particle", d, pop.cache[ix], u), g)
             else:
-                w = _residual_wait(rng, mf, sk, "particle", d, u, th, elapsed, g)
+                w = _residual_wait(rng, mf, sk_p, "particle", d, u, th_p, elapsed, g)
             return pop.tc[ix] + w
 
         def init_placed_walls(ix, s_at):
@@ -964,7 +1004,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             pop.alive[par] = False
             pop.st[live] = model.initial_state(rng, fd)
             if live.size:
-                pop.cache[live] = laws.base(fd)
+                pop.cache[live] = law_base(live, fd)
                 pop.tb[live] = table.tau(pop.row[live], k, np.full(live.size, b))
                 init_placed_walls(live, s_f)
                 pop.tw[live] = draw_wall(live, s_f) if (has_w and not cpp_law) else np.inf
@@ -979,16 +1019,28 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             n = pop.n
             act = np.flatnonzero(pop.alive[:n])
             first = ci == 0
+            # past the post-bend particle-particle length: the straight's own pp laws from here on
+            switch = s_switch is not None and abs(a_chunk - s_switch) <= tol
+            if switch:
+                sk_p, th_p = sk, th
+                has_p = mf.has(sk, "particle")
+                fam_p = mf.waiting_family(sk, "particle") if has_p else None
+                laws = SegmentLaws(mf, sk, th)
+                if use_kernel:
+                    k_lfam, k_leu = _law_codes(laws)
+            first_p = first or switch  # a pp clock starts under new laws
             exp_w = has_w and not cpp_law and fam_w == "exponential"
             exp_p = has_p and fam_p == "exponential"
             # the compiled engine sets tc, tb and the exponential clocks itself, unless a
             # non-exponential clock needs its conditional residual at a segment entry
-            k_init = use_kernel and not (first and ((has_w and not cpp_law and not exp_w) or (has_p and not exp_p)))
+            k_init = use_kernel and not ((first and has_w and not cpp_law and not exp_w)
+                                         or (first_p and has_p and not exp_p))
             if act.size:
                 s_here = np.full(act.size, a_chunk)
                 pop.s[act] = a_chunk
+                if first_p:
+                    pop.cache[act] = law_base(act, pop.d[act])
                 if first:
-                    pop.cache[act] = laws.base(pop.d[act])
                     init_placed_walls(act, s_here)
                 if not (has_w and not cpp_law):
                     pop.tw[act] = np.inf
@@ -1008,7 +1060,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 if has_p:
                     if fam_p == "exponential":
                         pop.tp[act] = draw_pp(act, s_here)
-                    elif first:
+                    elif first_p:
                         pop.tp[act] = draw_pp(act, s_here, pop.tc[act] - pop.lp[act])
                 else:
                     pop.tp[act] = np.inf

@@ -82,3 +82,33 @@ def test_straight_laws_carry_the_lengths_they_were_measured_on(post_bend_fit):
     doc, _ = post_bend_fit
     assert doc["correlations"]["straight"]["wall"]["fitted_length_m"] == [2.0, 2.0]
     assert doc["correlations"]["straight"]["post_bend"]["fitted_length_m"] == [2.0, 2.0]
+
+
+def test_post_bend_particle_laws_are_fitted_apart(tmp_path):
+    """Synthetic logs whose straight after the bend has its own pp laws (rate 4 x u^1 (theta/90)^-0.5,
+    impact median 3x the upstream one): the fit gives them back as segment kind post_bend, with the
+    deflection of the bend upstream, and the straight pp law from the upstream straight alone."""
+    truth = default_truth()
+    up = truth["straight"]["particle"]
+    truth["post_bend_particle"] = {"family": "lognormal",
+                                   "params": {"median_mps": (0.15, 1.0, 0.0, 0.0), "sigma_ln": (0.8, 0.0, 0.0, 0.0)},
+                                   "rate_per_s": (2.0, 1.0, 0.0, -0.5)}
+    logs = [write_case(tmp_path / f"c{i}", SyntheticCase(name=f"c{i}", u_gas_mps=u, deflection_deg=th,
+                                                         particles_per_class=600, truth=truth), seed=40 + i)
+            for i, (u, th) in enumerate([(15.0, 45.0), (30.0, 45.0), (15.0, 135.0), (30.0, 135.0)])]
+    doc = fit_logs(logs, options=FitOptions(n_boot=100, seed=2, deterministic=True), warn=lambda m: None)
+    pb = doc["correlations"]["post_bend"]["particle"]["rate_per_s"]
+    assert pb["coef"] == pytest.approx(2.0, rel=0.15)
+    assert abs(pb["exp_u"] - 1.0) < 0.1 and abs(pb["exp_theta"] + 0.5) < 0.1
+    med = doc["correlations"]["post_bend"]["particle"]["impact_velocity"]["params"]["median_mps"]
+    assert med["coef"] == pytest.approx(0.15, rel=0.1)
+    st = doc["correlations"]["straight"]["particle"]["rate_per_s"]
+    assert st["coef"] == pytest.approx(up["rate_per_s"][0], rel=0.15)   # not mixed with the post-bend rate
+    assert doc["correlations"]["post_bend"]["particle"]["fitted_length_m"] == [2.0, 2.0]
+    assert doc["format_version"] == 3
+    # the axial speed there (the predictor's residence correction): slip u x the bend velocity ratio
+    for g in (g for g in doc["groups"] if g["segment_kind"] == "post_bend"):
+        eta = truth["velocity_ratio"][0] * (g["deflection_deg"] / 90.0) ** truth["velocity_ratio"][3]
+        assert g["axial_speed_mps"] == pytest.approx(SyntheticCase("x", 1.0).slip * g["u_gas_mps"] * eta, rel=1e-6)
+    sp = doc["correlations"]["post_bend"]["particle"]["axial_speed_mps"]
+    assert abs(sp["exp_u"] - 1.0) < 1e-3 and abs(sp["exp_theta"] + 0.3) < 1e-3

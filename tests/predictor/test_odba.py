@@ -421,6 +421,49 @@ def test_outlet_target_impact_breaks_more_and_conserves_mass(repo):
     assert rates[1.0] > rates[0.0] + 0.03
 
 
+def _weibull_1(law: dict) -> dict:
+    """The same collision law with Weibull waiting times of shape 1 (= exponential, same rate)."""
+    rate = law["waiting_time"]["params"]["rate_per_s"]["coef"]
+    return {**law, "waiting_time": {"family": "weibull", "params": {"scale_s": _law(1.0 / rate), "shape": _law(1.0)}}}
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("wait,speed", [("exponential", None), ("weibull", None), ("exponential", 5.0)])
+def test_post_bend_particle_laws_over_their_fitted_length(line, engine, wait, speed):
+    """Format-3 post_bend pp laws (rate 8/s, median 4 m/s) hold over the first 1 m after the bend exit
+    (their fitted_length_m), the straight's own (1/s, 1.5 m/s) beyond: pp collisions per particle
+    8 x 0.1 s in [0, 1] m and 1 x 0.4 s in [1, 5] m at u_p = 10 m/s; mean impact velocities
+    median exp(sigma^2 / 2) of each law. Weibull waits of shape 1 take the residual-clock path at the
+    switch and must give the same counts. With the CFD-DEM axial speed there (5 m/s against the 1D
+    10 m/s) the rate is per second of a residence twice as long: twice the impacts in [0, 1] m."""
+    n = 4000
+    tab = mf_table(cpp=1.5)
+    tab["format_version"] = 3
+    tab["correlations"]["post_bend"] = {"particle": {**_collision(4.0, 0.6, 8.0), "fitted_length_m": [1.0, 1.0]}}
+    if speed is not None:
+        tab["correlations"]["post_bend"]["particle"]["axial_speed_mps"] = _law(speed)
+    if wait == "weibull":
+        for sk in ("straight", "post_bend"):
+            tab["correlations"][sk]["particle"] = _weibull_1(tab["correlations"][sk]["particle"])
+    mf3 = parse_machine_functions(tab, "mf.json")
+    assert mf3.post_bend_particle_length_m() == 1.0
+    s_exit = line.centreline().s_edges_m[2]
+    x = np.array([0.0, 0.5, 1.0, 3.0, 5.0])   # distances from the bend exit (straight of 5 m)
+    r = odba.run_odba(line, StubFlow(line), mf3, material(), n_particles=n, seed=8, breakage=False,
+                      engine=engine, stations_m=s_exit + x)
+    j = [int(np.flatnonzero(np.isclose(r.stations_m, s))[0]) for s in s_exit + x]
+    got = np.diff(r.collisions_particle_mean[j])
+    f = 1.0 if speed is None else 10.0 / speed
+    expect = np.array([8.0 * 0.05 * f, 8.0 * 0.05 * f, 1.0 * 0.2, 1.0 * 0.2])
+    np.testing.assert_allclose(got, expect, atol=4 * np.sqrt(expect.max() / n))
+    v = r.mean_impact_velocity_particle_mps[j[1:]]
+    np.testing.assert_allclose(v[:2], 4.0 * np.exp(0.18), rtol=0.05)
+    np.testing.assert_allclose(v[2:], 1.5 * np.exp(0.18), rtol=0.08)
+    # upstream of the bend: the straight's own pp rate only
+    j_in = int(np.flatnonzero(np.isclose(r.stations_m, line.centreline().s_edges_m[1]))[0])
+    assert r.collisions_particle_mean[j_in] == pytest.approx(1.0 * 1.0, abs=4 * np.sqrt(1.0 / n))
+
+
 @pytest.mark.parametrize("engine", ENGINES)
 def test_post_bend_wall_impacts_decay_from_the_bend_exit(line, engine):
     """Format-2 post-bend law: a straight of length L after a bend holds N_inf (1 - exp(-L/lam))
