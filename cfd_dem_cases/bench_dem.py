@@ -50,7 +50,8 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
 4. :func:`bench_closure` - the predictor re-run on the layouts of the fitting cases themselves
    (``work/<rig>/cases/*/layout.toml`` at the inserted mass flow), against the statistics of
    their own logs (``work/<rig>/runs``, from ``make machine-functions``): what the fit and the
-   1D predictor lose before any generalization to a new layout.
+   1D predictor lose before any generalization to a new layout; with the shipped machine
+   functions and with the same logs fitted with ``--post-bend-particle`` (format 3).
 5. :func:`bench_straight_development` - a 4 m straight without bends (formats.md section 3).
 
 Results: ``make bench`` writes the measurements of one run to ``bench/results/cfd_dem.json``,
@@ -476,31 +477,48 @@ def bench_closure(quick: bool = False) -> dict:
     if missing:
         raise FileNotFoundError(f"no fitting-case logs for {', '.join(missing)} in {work / 'runs'}: "
                                 "run `make machine-functions` first")
+    from fitting.machine_functions import FitOptions, fit_logs
+    from predictor.provenance import write_json_atomic
+
     edges = cfg["edges_m"]
     n_particles, seeds = (1000, [0]) if quick else (4000, [0, 1])
-    rows = []
-    for name in names:
-        st = log_statistics(work / "runs" / name, edges)
-        lay = tomllib.loads((work / "cases" / name / "layout.toml").read_text())
-        lay["solids"]["mass_flow_kgps"] *= cfg["feed_fraction"]
-        lay["solids"].setdefault("feed_velocity_ratio", 0.5)
-        for c, lo, hi in zip(st["classes"], edges[:-1], edges[1:]):
-            p = _predictor_class_stats(lay, MACHINE_FUNCTIONS, lo, hi, n_particles, seeds)
-            row = {"case": name, "label": c["label"]}
-            for q in ("wall_collisions_per_particle", "particle_collisions_per_particle"):
-                row[f"cfd_dem_{q}"], row[f"predictor_{q}"] = c[q], p[q]
-                row[f"{q}_rel_dev"] = p[q] / c[q] - 1.0 if c[q] else None
-            for key in ("straight", "bend"):
-                row[f"cfd_dem_mean_vn_wall_{key}_mps"] = c[f"mean_vn_wall_{key}_mps"]
-                row[f"predictor_mean_vn_wall_{key}_mps"] = p[f"mean_vn_wall_{key}_mps"]
-            rows.append(row)
+    stats = {name: log_statistics(work / "runs" / name, edges) for name in names}
 
-    def span(q):
-        v = [r[f"{q}_rel_dev"] for r in rows if r[f"{q}_rel_dev"] is not None]
-        return [min(v), max(v)] if v else None
-    return {"cases": names, "rows": rows, "predictor_particles": n_particles, "quick": quick,
-            "wall_collisions_rel_dev_range": span("wall_collisions_per_particle"),
-            "particle_collisions_rel_dev_range": span("particle_collisions_per_particle")}
+    def closure(mf_path: Path) -> dict:
+        rows = []
+        for name in names:
+            lay = tomllib.loads((work / "cases" / name / "layout.toml").read_text())
+            lay["solids"]["mass_flow_kgps"] *= cfg["feed_fraction"]
+            lay["solids"].setdefault("feed_velocity_ratio", 0.5)
+            for c, lo, hi in zip(stats[name]["classes"], edges[:-1], edges[1:]):
+                p = _predictor_class_stats(lay, mf_path, lo, hi, n_particles, seeds)
+                row = {"case": name, "label": c["label"]}
+                for q in ("wall_collisions_per_particle", "particle_collisions_per_particle"):
+                    row[f"cfd_dem_{q}"], row[f"predictor_{q}"] = c[q], p[q]
+                    row[f"{q}_rel_dev"] = p[q] / c[q] - 1.0 if c[q] else None
+                for key in ("straight", "bend"):
+                    row[f"cfd_dem_mean_vn_wall_{key}_mps"] = c[f"mean_vn_wall_{key}_mps"]
+                    row[f"predictor_mean_vn_wall_{key}_mps"] = p[f"mean_vn_wall_{key}_mps"]
+                rows.append(row)
+
+        def span(q):
+            v = [r[f"{q}_rel_dev"] for r in rows if r[f"{q}_rel_dev"] is not None]
+            return [min(v), max(v)] if v else None
+        return {"rows": rows, "wall_collisions_rel_dev_range": span("wall_collisions_per_particle"),
+                "particle_collisions_rel_dev_range": span("particle_collisions_per_particle")}
+
+    out = {"cases": names, "predictor_particles": n_particles, "quick": quick, "machine_functions": "shipped",
+           **closure(MACHINE_FUNCTIONS)}
+    # the same logs fitted with the post-bend particle-particle laws (fitting fit --post-bend-particle)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_closure_"))
+    try:
+        doc = fit_logs([work / "runs" / n / "collisions.parquet" for n in names],
+                       options=FitOptions(post_bend_particle=True), warn=lambda m: None)
+        write_json_atomic(tmp / "mf_post_bend_particle.json", doc)
+        out["post_bend_particle"] = closure(tmp / "mf_post_bend_particle.json")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return out
 
 
 STRAIGHT_LENGTH_M = 4.0

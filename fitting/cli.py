@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="groups with fewer impacts are skipped and reported (default 30)")
     f.add_argument("--censor-threshold-mps", type=float, default=None, metavar="V",
                    help="override the physical censor threshold (m/s): slower contacts are not impacts")
+    f.add_argument("--post-bend-particle", action="store_true",
+                   help="fit the particle-particle laws of the straights right after a bend apart (segment kind "
+                        "post_bend, machine functions format 3); default: one straight pp law over all straights")
     f.add_argument("--deterministic", action="store_true",
                    help="leave the timestamp and command out of the provenance (same inputs + seed -> same bytes)")
     y = sub.add_parser("synth", help="write a synthetic collision log drawn from known machine functions "
@@ -78,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
                                  "must be >= 0 m/s")
             classes = _classes(args.classes) if args.classes else None
             opts = FitOptions(n_boot=args.bootstrap, seed=args.seed, min_samples=args.min_samples,
-                              censor_threshold_mps=args.censor_threshold_mps, deterministic=args.deterministic)
+                              censor_threshold_mps=args.censor_threshold_mps, deterministic=args.deterministic,
+                              post_bend_particle=args.post_bend_particle)
             doc = fit_logs(args.logs, classes, opts)
             write_json_atomic(args.out, doc)
             from fitting.report import table

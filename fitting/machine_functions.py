@@ -24,8 +24,9 @@ particle) and size class ("group"):
   residence.parquet carries ``v_enter_mps``/``v_exit_mps``; for older logs, mean particle speed
   in the first 10 D of the straight after the bend / in the last 10 D before it (speeds from
   the events' vx, vy, vz; the whole straight if fewer than 10 events fall in the window);
-* straights after a bend, particle-particle (segment kind ``post_bend``, with the deflection of
-  the bend upstream; format 3): the pp rate there is several times the upstream one, so those
+* straights after a bend, particle-particle, with ``FitOptions.post_bend_particle`` (``fitting fit
+  --post-bend-particle``; segment kind ``post_bend``, with the deflection of the bend upstream;
+  format 3): the pp rate there is several times the upstream one, so those
   contacts form their own groups and the straight pp law comes from the other straights. Their
   waiting time is Poisson at the count rate (the rate falls along the straight, so renewal fits
   on its passages miss the count), and ``axial_speed_mps`` = length / residence per complete
@@ -74,6 +75,7 @@ class FitOptions:
     min_samples: int = 30
     censor_threshold_mps: float | None = None   # override of the physical threshold
     deterministic: bool = False
+    post_bend_particle: bool = False  # pp laws of the straights after a bend apart (format 3)
 
 
 @dataclass
@@ -258,7 +260,7 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
     # the bend upstream); wall contacts stay straight ones (their post-bend excess is placed, below)
     r_sk = {0: np.asarray(r["segment_kind"]), 1: np.asarray(r["segment_kind"]).copy()}  # by collision kind
     r_defl_k = {0: r_defl, 1: r_defl.copy()}
-    if pb_segs:
+    if pb_segs and opts.post_bend_particle:
         th_up = {j: float(log.deflection_by_segment[j - 1]) for j in pb_segs}
         seg_r = np.asarray(r["segment_index"])
         pp_pb = (c["kind"] == 1) & np.isin(c["segment_index"], pb_segs)
@@ -832,7 +834,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         inputs[f"{log.name}/collisions.parquet"] = log.path
         inputs[f"{log.name}/residence.parquet"] = log.residence_path
     doc = {
-        "format_version": MF_FORMAT_VERSION,
+        "format_version": MF_FORMAT_VERSION if "post_bend" in corr else 2,
         "kind": "machine_functions",
         "provenance": provenance("fitting", inputs, seed=opts.seed, deterministic=opts.deterministic,
                                  synthetic=any(log.synthetic for log in logs), cases=[log.name for log in logs],
@@ -862,11 +864,11 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
                          "upstream-straight rate x residence; decay length lambda of exp(-x/lambda) on [0, L] by "
                          "maximum likelihood; impacts_per_passage = N_L / (1 - exp(-L/lambda)) (unbounded straight); "
                          "the straight wall rate and waiting times from the other straights",
-            "post_bend_particle": "pp contacts in the straights right after a bend: segment kind post_bend "
-                                  "(deflection of the bend upstream), Poisson at the count rate; axial_speed_mps = "
-                                  "length / residence per complete passage",
             "particle_particle": "pp contacts counted for both particles; rates scaled to "
                                  "reference_solids_fraction linearly",
+            **({"post_bend_particle": "pp contacts in the straights right after a bend: segment kind post_bend "
+                                      "(deflection of the bend upstream), Poisson at the count rate; axial_speed_mps = "
+                                      "length / residence per complete passage"} if "post_bend" in corr else {}),
             "bootstrap": f"{opts.n_boot} resamples of the events within each group; power laws refitted "
                          "per resample; 2.5/97.5 percentiles",
         },

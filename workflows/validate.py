@@ -171,7 +171,9 @@ def _breakage_gap(cal: dict | None, rows: list) -> str:
         text += ("; its body impact is left out (`outlet_impact_velocity_ratio` = 0, see the rig's README): ratios up "
                  "to 0.25 change no breakage rate.")
     text += (" Wall impacts in the straight after the elbow follow the fitted post-bend law (machine functions "
-             "format 2: impacts decaying with the distance from the bend exit).")
+             "format 2: impacts decaying with the distance from the bend exit); its particle-particle impacts follow "
+             "the straight's own pp law (separate post-bend pp laws, format 3, made the calibration worse: see the "
+             "rig's README).")
     gentle = [x["dev_pbr_pct"] for x in rows if x.get("alpha_deg") == 150.0 and x.get("dev_pbr_pct") is not None]
     if gentle:
         text += (f" The 150 deg schemes deviate by {min(gentle):+.0f} % to {max(gentle):+.0f} %. The elbow angle's "

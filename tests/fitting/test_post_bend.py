@@ -96,7 +96,8 @@ def test_post_bend_particle_laws_are_fitted_apart(tmp_path):
     logs = [write_case(tmp_path / f"c{i}", SyntheticCase(name=f"c{i}", u_gas_mps=u, deflection_deg=th,
                                                          particles_per_class=600, truth=truth), seed=40 + i)
             for i, (u, th) in enumerate([(15.0, 45.0), (30.0, 45.0), (15.0, 135.0), (30.0, 135.0)])]
-    doc = fit_logs(logs, options=FitOptions(n_boot=100, seed=2, deterministic=True), warn=lambda m: None)
+    doc = fit_logs(logs, options=FitOptions(n_boot=100, seed=2, deterministic=True, post_bend_particle=True),
+                   warn=lambda m: None)
     pb = doc["correlations"]["post_bend"]["particle"]["rate_per_s"]
     assert pb["coef"] == pytest.approx(2.0, rel=0.15)
     assert abs(pb["exp_u"] - 1.0) < 0.1 and abs(pb["exp_theta"] + 0.5) < 0.1
@@ -112,3 +113,7 @@ def test_post_bend_particle_laws_are_fitted_apart(tmp_path):
         assert g["axial_speed_mps"] == pytest.approx(SyntheticCase("x", 1.0).slip * g["u_gas_mps"] * eta, rel=1e-6)
     sp = doc["correlations"]["post_bend"]["particle"]["axial_speed_mps"]
     assert abs(sp["exp_u"] - 1.0) < 1e-3 and abs(sp["exp_theta"] + 0.3) < 1e-3
+    # by default (the shipped rig) one straight pp law over both straights, format 2
+    plain = fit_logs(logs, options=FitOptions(n_boot=50, seed=2, deterministic=True), warn=lambda m: None)
+    assert "post_bend" not in plain["correlations"] and plain["format_version"] == 2
+    assert plain["correlations"]["straight"]["particle"]["rate_per_s"]["coef"] > 1.5 * st["coef"]
