@@ -11,6 +11,12 @@ below 1e-3 (checked from the solver output every 5 iterations after ``min_iterat
 the run is then ended with ``stopAt writeNow`` in an atomically rewritten controlDict),
 (c) ``max_iterations`` (= not converged, an error). The stop reason is recorded.
 
+Deterministic: the solver runs ahead of the reading of its output, so the iteration at which
+it sees ``writeNow`` depends on timing. The run therefore writes every ``CHECK_EVERY``
+iterations (keeping the last ``KEEP_WRITES``), decides on iteration ``it`` only from the
+output of iterations <= ``it`` (read when "Time = it+1" appears), and exports exactly
+iteration ``it``; later time folders are removed. Same case, same gas field, bit for bit.
+
 Exports ``gas_field.npz`` (docs/formats.md section 5) and offers a fast cell locator and the
 two-way coupling hook: momentum sources per coupling slice (cellZone ``slice_NNN``) via
 ``vectorSemiImplicitSource`` fvOptions, re-solved from the previous solution by
@@ -39,6 +45,8 @@ from .mesh import MeshResult, build_mesh, foam_env, read_cell_data, run_foam
 
 GAS_FIELD_FORMAT_VERSION = 1
 C_MU = 0.09
+CHECK_EVERY = 5     # iterations between stationarity checks (and field writes)
+KEEP_WRITES = 40    # written time folders kept while running: tolerates 200 iterations of output lag
 
 
 class GasError(RuntimeError):
@@ -223,8 +231,8 @@ def write_control_dict(case: Case, case_dir: Path, end_iteration: int) -> None:
         f["endTime"] = int(end_iteration)
         f["deltaT"] = 1
         f["writeControl"] = "timeStep"
-        f["writeInterval"] = int(end_iteration)
-        f["purgeWrite"] = 0
+        f["writeInterval"] = CHECK_EVERY  # the stop iteration is exported exactly (module docstring)
+        f["purgeWrite"] = KEEP_WRITES
         f["writeFormat"] = "binary"
         f["writePrecision"] = 12
         f["writeCompression"] = False
@@ -325,14 +333,15 @@ def _run_solver(case: Case, case_dir: Path, start_iter: int, end_iter: int, prog
             lines.append(line)
             m = _TIME_RE.match(line)
             if m:
-                it = int(m.group(1))
+                it_new = int(m.group(1))
                 if bar is not None:
-                    bar.update(it - last)
+                    bar.update(it_new - last)
                     if res:
                         bar.set_postfix({k: f"{v:.1e}" for k, v in res.items() if k in ("Ux", "p", "k")}, refresh=False)
-                last = it
-                if not stop and it - start_iter >= g.min_iterations and it % 5 == 0:
-                    info = _dp_stationarity(case_dir, start_iter, g.dp_window_iterations)
+                last = it_new
+                it = it_new - 1  # complete: its residuals, inlet pressure and (every CHECK_EVERY) fields are out
+                if not stop and it - start_iter >= g.min_iterations and (it - start_iter) % CHECK_EVERY == 0:
+                    info = _dp_stationarity(case_dir, start_iter, g.dp_window_iterations, upto=it)
                     u_res = max([v for k, v in res.items() if k in ("Ux", "Uy", "Uz", "p")] or [1.0])
                     if info is not None and info["rel_change"] < g.dp_rel_tolerance and u_res < loose:
                         stop = {**info, "iteration": it, "max_p_U_residual": u_res}
@@ -359,20 +368,43 @@ def _run_solver(case: Case, case_dir: Path, start_iter: int, end_iter: int, prog
         tail = "".join(lines[-12:])
         raise GasError(f"simpleFoam diverged or failed (exit {rc}) after {last} iterations, "
                        f"see {case_dir / ('log.' + log_name)}:\n{tail}")
+    if stop:  # export exactly the decided iteration (module docstring)
+        last = _keep_time(case_dir, n, stop)
     if n > 1:
-        run_foam(["reconstructPar", "-latestTime"], case_dir, "reconstructPar")
+        run_foam(["reconstructPar", "-time", str(last)] if stop else ["reconstructPar", "-latestTime"],
+                 case_dir, "reconstructPar")
         for d in case_dir.glob("processor*"):
+            shutil.rmtree(d)
+    for d in case_dir.iterdir():  # the intermediate writes (every CHECK_EVERY iterations) are not results
+        if d.is_dir() and d.name.isdigit() and start_iter < int(d.name) < last:
             shutil.rmtree(d)
     return log, last, res, stop
 
 
-def _dp_stationarity(case_dir: Path, start_iter: int, window: int) -> dict | None:
+def _keep_time(case_dir: Path, n_procs: int, stop: dict) -> int:
+    """Remove the time folders written after the decided stop iteration; returns the iteration kept
+    (the latest one, marked in ``stop``, if the solver ran so far ahead that it was purged)."""
+    it = int(stop["iteration"])
+    roots = sorted(case_dir.glob("processor*")) if n_procs > 1 else [case_dir]
+    if not all((r / str(it)).is_dir() for r in roots):
+        stop["deterministic"] = False
+        stop["exported_iteration"] = latest_time(roots[0])
+        return stop["exported_iteration"]
+    for r in roots:
+        for d in r.iterdir():
+            if d.is_dir() and d.name.isdigit() and int(d.name) > it:
+                shutil.rmtree(d)
+    stop["deterministic"] = True
+    return it
+
+
+def _dp_stationarity(case_dir: Path, start_iter: int, window: int, upto: int | None = None) -> dict | None:
     """Relative change of the mean area-averaged inlet pressure between the last two
-    windows of this run (None while fewer than two windows exist)."""
+    windows of this run up to iteration ``upto`` (None while fewer than two windows exist)."""
     h = inlet_pressure_history(case_dir)
     if len(h) == 0:
         return None
-    h = h[h[:, 0] > start_iter]
+    h = h[(h[:, 0] > start_iter) & (h[:, 0] <= (np.inf if upto is None else upto))]
     if len(h) < 2 * window:
         return None
     m1 = float(np.mean(h[-window:, 1]))
@@ -423,11 +455,20 @@ def _set_residual_control(case_dir: Path, case: Case | None) -> None:
 
 
 def _stop_reason(log: str, stop: dict) -> str:
+    if stop:  # decided first: the solver may have met the residual targets later, while running ahead
+        return "pressure_drop_stationary"
     if "SIMPLE solution converged" in log:
         return "residuals"
-    if stop:
-        return "pressure_drop_stationary"
     return "max_iterations"
+
+
+def _iteration_block(log: str, it: int) -> str:
+    """The solver output of iteration ``it`` (from its "Time = it" line to the next one, or the end)."""
+    m = re.search(rf"^Time = {it}\s*$", log, flags=re.M)
+    if m is None:
+        return log
+    nxt = re.compile(r"^Time = \d+", re.M).search(log, m.end())
+    return log[m.start(): nxt.start() if nxt else len(log)]
 
 
 def latest_time(case_dir: Path) -> int:
@@ -470,9 +511,10 @@ def solve_gas(case: Case, case_dir: str | Path, progress: bool = False, start_it
     log, last, res, stop = _run_solver(case, case_dir, start_iter, end_iter, progress, log_name)
     reason = _stop_reason(log, stop)
     hist = inlet_pressure_history(case_dir)
+    hist = hist[hist[:, 0] <= last] if len(hist) else hist
     dp = float(hist[-1, 1] * case.rho_gas_kgpm3) if len(hist) else float("nan")
-    ylog = log
-    if "y+ : min" not in log:  # yPlus runs at write time; if it did not, run it once
+    ylog = _iteration_block(log, last)  # y+ of the exported iteration (yPlus runs at every write)
+    if "y+ : min" not in ylog:  # yPlus runs at write time; if it did not, run it once
         ylog = run_foam(["simpleFoam", "-postProcess", "-func", "yPlus", "-latestTime"], case_dir, "yPlus", check=False)
     ymin, ymax = parse_y_plus(ylog)
     result = GasResult(case_dir, reason != "max_iterations", reason, last - start_iter, dp,

@@ -90,6 +90,15 @@ def test_cli_gas_smoke_outputs(tmp_path):
     x = field.centres_m[idx] + 0.9 * (fc[idx, j] - field.centres_m[idx])
     assert np.array_equal(field.locate(x, exact=True), idx)
     assert field.locate([[0.0, 0.0, 1.0]], exact=True)[0] == -1
+    # deterministic: a second solve of the same case gives the same field, bit for bit, whatever
+    # iteration the solver had reached when it saw the stop (the decided iteration is exported)
+    assert main(["gas", str(CASES / "smoke.toml"), "--out", str(tmp_path / "gas2"), "--no-progress"]) == 0
+    a, b = gas.load_gas_arrays(out / "gas_field.npz"), gas.load_gas_arrays(tmp_path / "gas2" / "gas_field.npz")
+    assert [k for k in a if k != "meta_json" and not np.array_equal(a[k], b[k])] == []
+    if s["stop_reason"] == "pressure_drop_stationary":
+        assert s["stop_info"]["deterministic"] and s["iterations"] == s["stop_info"]["iteration"]
+    times = sorted(int(d.name) for d in (out / "openfoam").iterdir() if d.name.isdigit())
+    assert times == [0, s["iterations"]]   # the intermediate writes are gone
 
 
 @pytest.mark.slow
