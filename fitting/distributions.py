@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from scipy import optimize, special, stats
 
@@ -194,6 +196,16 @@ class FamilyFit:
     aic: float
     ks: float
     loglik: float
+
+
+def renewal_rate_per_s(family: str, params: dict) -> float:
+    """Long-run collision rate of a renewal process with these waiting times: 1 / mean wait
+    (exponential: rate; Weibull: 1 / (scale Gamma(1 + 1/shape)); gamma: 1 / (shape scale))."""
+    if family == "exponential":
+        return float(params["rate_per_s"])
+    if family == "weibull":
+        return 1.0 / (params["scale_s"] * math.gamma(1.0 + 1.0 / params["shape"]))
+    return 1.0 / (params["shape"] * params["scale_s"])
 
 
 def fit_family(family: str, x: np.ndarray, event: np.ndarray | None = None) -> FamilyFit:

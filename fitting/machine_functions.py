@@ -64,6 +64,7 @@ MF_FORMAT_VERSION = 3  # 2: correlations.straight.post_bend; 3: correlations.pos
 # particle-particle contacts (their rate there is several times the upstream one)
 FIT_SEGMENT_KINDS = SEGMENT_KINDS + ("post_bend",)
 POST_BEND = 2
+RENEWAL_RATE_TOLERANCE = 0.1  # |1 / mean fitted wait / count rate - 1| allowed in every group
 VELOCITY_WINDOW_DIAMETERS = 10.0
 QUANTILE_P = tuple((i - 0.5) / 100.0 for i in range(1, 101))
 
@@ -690,6 +691,17 @@ def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) ->
     wfam = "exponential"
     if full and len(full) == len(wg):
         wfam = min(dist.WAIT_FAMILIES, key=lambda f: sum(g.wait[f].aic for g in wg))
+    # a renewal law describes the collisions only if its long-run rate is their count rate: in
+    # short, non-stationary passages (particles settling from the feed, bouncing after a bend)
+    # the spells do not, and the count rate is used as a Poisson rate instead
+    mismatch = [dist.renewal_rate_per_s(wfam, g.wait[wfam].params) / g.rate_per_s for g in wg
+                if wfam in g.wait and g.rate_per_s > 0]
+    bad = [m for m in mismatch if not (1.0 - RENEWAL_RATE_TOLERANCE <= m <= 1.0 + RENEWAL_RATE_TOLERANCE)]
+    if bad:
+        wg = []
+        renewal_note = (f"{wfam} waiting times fitted on the passages imply {min(mismatch):.2f}-{max(mismatch):.2f} x "
+                        "the count rate (the passages are not stationary): Poisson at the count rate "
+                        "(impacts / residence time)")
     if wg:
         wparams = {}
         for i, name in enumerate(dist.WAIT_PARAMS[wfam]):
@@ -703,6 +715,7 @@ def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) ->
         out["waiting_time"] = {"family": "exponential", "params": {"rate_per_s": out["rate_per_s"]},
                                "note": ("post-bend: Poisson at the count rate (impacts / residence time), the "
                                         "rate is not stationary along the straight" if groups[0].segment_kind == "post_bend"
+                                        else renewal_note if bad
                                         else "no passage-resolved waiting times: rate = impacts / residence time")}
     cg = [g for g in groups if g.passages_counts is not None and g.passages_counts.size]
     if cg:

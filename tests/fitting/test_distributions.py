@@ -104,3 +104,15 @@ def test_m_out_of_n_bootstrap_matches_analytic_standard_error():
     assert se == pytest.approx(0.5 / np.sqrt(n), rel=0.15)
     se_sigma = reps[:, 1].std()
     assert se_sigma == pytest.approx(0.5 / np.sqrt(2 * n), rel=0.15)
+
+
+def test_renewal_rate_is_one_over_the_mean_wait():
+    """Long-run rate of a renewal process = 1 / E[wait]: Weibull E = scale Gamma(1 + 1/shape), gamma E = shape scale."""
+    import math
+
+    from fitting.distributions import renewal_rate_per_s
+
+    assert renewal_rate_per_s("exponential", {"rate_per_s": 7.0}) == 7.0
+    assert renewal_rate_per_s("weibull", {"scale_s": 0.1, "shape": 1.0}) == pytest.approx(10.0)
+    assert renewal_rate_per_s("weibull", {"scale_s": 0.1, "shape": 2.0}) == pytest.approx(1 / (0.1 * math.sqrt(math.pi) / 2))
+    assert renewal_rate_per_s("gamma", {"shape": 4.0, "scale_s": 0.05}) == pytest.approx(5.0)

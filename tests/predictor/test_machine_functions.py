@@ -101,3 +101,27 @@ def test_straights_longer_than_the_fitted_ones_are_noted(repo):
     assert mf.extrapolation_notes([], [0.5, 1.0]) == []
     (note,) = mf.extrapolation_notes([], [0.5, 40.0])
     assert "40 m" in note and "up to 1 m" in note and "sliding contacts" in note
+
+
+def test_shipped_waiting_laws_reproduce_the_count_rates(repo):
+    """The long-run rate of every waiting-time law of the fitted gangue file (1 / mean wait) must be
+    the CFD-DEM count rate (impacts / residence) of the groups it was fitted on, within the scatter
+    of the power-law fit: renewal laws fitted on short, non-stationary passages gave 0.4-6 x that
+    count and are replaced by Poisson at the count rate."""
+    import json
+
+    path = repo / "data/machine_functions/gangue_elbow.json"
+    mf = load_machine_functions(path)
+    phi = {c["case"]: c["solids_fraction_mean"] for c in json.loads(path.read_text())["cases"]}
+    ratios = []
+    for g in mf.groups:
+        sk, ck = g["segment_kind"], g["collision_kind"]
+        if not mf.has(sk, ck):
+            continue
+        th = g.get("deflection_deg") or 90.0
+        rate = float(mf.collision_rate_per_s(sk, ck, g["d_rep_m"], g["u_gas_mps"], th))
+        # pp laws are at the reference solids fraction: the count at the case's own scales linearly
+        count = g["rate_per_s"] * (mf.reference_solids_fraction / phi[g["case"]] if ck == "particle" else 1.0)
+        ratios.append(rate / count)
+    assert len(ratios) >= 20
+    assert 0.6 < min(ratios) and max(ratios) < 1.5, (min(ratios), max(ratios))
