@@ -27,10 +27,12 @@ particle) and size class ("group"):
 * straights after a bend, particle-particle, with ``FitOptions.post_bend_particle`` (``fitting fit
   --post-bend-particle``; segment kind ``post_bend``, with the deflection of the bend upstream;
   format 3): the pp rate there is several times the upstream one, so those
-  contacts form their own groups and the straight pp law comes from the other straights. Their
-  waiting time is Poisson at the count rate (the rate falls along the straight, so renewal fits
-  on its passages miss the count), and ``axial_speed_mps`` = length / residence per complete
-  passage lets the predictor keep the impacts per passage where its 1D particles are faster;
+  contacts form their own groups and the straight pp law comes from the other straights;
+  ``axial_speed_mps`` = length / residence per complete passage lets the predictor keep the
+  impacts per passage where its 1D particles are faster;
+* waiting-time laws: a renewal family is kept only if its long-run rate (1 / mean wait) is the
+  count rate of every group within ``RENEWAL_RATE_TOLERANCE``; else Poisson at the count rate
+  (short, non-stationary passages: settling from the feed, bouncing after a bend);
 * particle-particle: partner size distribution over the size classes.
 
 Particle-particle rows are deduplicated by (pair, time) and counted for *both* particles,
@@ -683,17 +685,14 @@ def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) ->
     out["n_samples"] = int(sum(g.n for g in groups))
     out["rate_per_s"] = _correlate(groups, lambda g: g.rate_per_s * _phi_scale(g, phi_ref),
                                    [_boot(g, "rate", "", opts) * _phi_scale(g, phi_ref) for g in groups], deflected)
-    # post_bend: the rate falls with the distance from the bend exit, so renewal waiting times fitted
-    # on its passages look over-dispersed (Weibull shape < 1) and miss its count; its count rate is
-    # used as a Poisson rate instead (uniform over the fitted length)
-    wg = [g for g in groups if g.wait] if groups[0].segment_kind != "post_bend" else []
+    wg = [g for g in groups if g.wait]
     full = [g for g in wg if len(g.wait) == len(dist.WAIT_FAMILIES)]
     wfam = "exponential"
     if full and len(full) == len(wg):
         wfam = min(dist.WAIT_FAMILIES, key=lambda f: sum(g.wait[f].aic for g in wg))
     # a renewal law describes the collisions only if its long-run rate is their count rate: in
-    # short, non-stationary passages (particles settling from the feed, bouncing after a bend)
-    # the spells do not, and the count rate is used as a Poisson rate instead
+    # short, non-stationary passages (particles settling from the feed, bouncing after a bend with
+    # a rate that falls along the straight) it is not, and the count rate is used as a Poisson rate
     mismatch = [dist.renewal_rate_per_s(wfam, g.wait[wfam].params) / g.rate_per_s for g in wg
                 if wfam in g.wait and g.rate_per_s > 0]
     bad = [m for m in mismatch if not (1.0 - RENEWAL_RATE_TOLERANCE <= m <= 1.0 + RENEWAL_RATE_TOLERANCE)]
@@ -713,10 +712,8 @@ def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) ->
         out["waiting_time"] = {"family": wfam, "params": wparams}
     else:
         out["waiting_time"] = {"family": "exponential", "params": {"rate_per_s": out["rate_per_s"]},
-                               "note": ("post-bend: Poisson at the count rate (impacts / residence time), the "
-                                        "rate is not stationary along the straight" if groups[0].segment_kind == "post_bend"
-                                        else renewal_note if bad
-                                        else "no passage-resolved waiting times: rate = impacts / residence time")}
+                               "note": renewal_note if bad
+                               else "no passage-resolved waiting times: rate = impacts / residence time"}
     cg = [g for g in groups if g.passages_counts is not None and g.passages_counts.size]
     if cg:
         out["collisions_per_passage"] = _correlate(cg, lambda g: g.passages_counts.mean(),
@@ -880,7 +877,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
             "particle_particle": "pp contacts counted for both particles; rates scaled to "
                                  "reference_solids_fraction linearly",
             **({"post_bend_particle": "pp contacts in the straights right after a bend: segment kind post_bend "
-                                      "(deflection of the bend upstream), Poisson at the count rate; axial_speed_mps = "
+                                      "(deflection of the bend upstream); axial_speed_mps = "
                                       "length / residence per complete passage"} if "post_bend" in corr else {}),
             "bootstrap": f"{opts.n_boot} resamples of the events within each group; power laws refitted "
                          "per resample; 2.5/97.5 percentiles",

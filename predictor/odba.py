@@ -80,9 +80,10 @@ particle at a time through the chunk until it leaves it or breaks (fragments are
 ("auto") when numba is importable. The two draw random numbers in a different order, so they
 agree statistically, not bitwise; the tests run both. Speed: ``make bench`` measures the
 1 km example, the scaling in particles and line length, and the Monte Carlo error, into
-``bench/results/predictor.json``, with lognormal/exponential (synthetic) and gamma/Weibull
-(fitted) laws; the latter cost about twice as much per event. Cost is linear in particles and
-line length. Seeds are independent runs: ``forecast`` runs them side by side in threads.
+``bench/results/predictor.json``, with the synthetic laws (lognormal, exponential) and with the
+fitted gangue ones (gamma impact velocities, post-bend law), which cost more per event. Cost is
+linear in particles and line length. Seeds are independent runs: ``forecast`` runs them side by
+side in threads.
 
 Deterministic: one ``numpy.random.default_rng(seed)`` drives everything in a fixed order.
 """
@@ -890,7 +891,8 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         pb_law = (sk == "straight" and has_w and th_up is not None and hasattr(mf, "post_bend")
                   and mf.post_bend(np.array([1e-3]), 20.0, th_up) is not None)
         cpp_pos = cpp_law or pb_law
-        u_pb = float(flow.gas_velocity(np.array([s0]))[0]) if pb_law else None
+        u_g0 = float(flow.gas_velocity(np.array([s0]))[0])  # gas velocity at the segment start
+        u_pb = u_g0 if pb_law else None
         # ... and its particle-particle laws (format 3) over their fitted length, the straight's beyond
         pp_len = (mf.post_bend_particle_length_m() if sk == "straight" and th_up is not None
                   and hasattr(mf, "post_bend_particle_length_m") else None)
@@ -901,13 +903,12 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         # residence times (CFD-DEM axial speed / 1D), which keeps the impacts per passage
         s_pp_end = min(s_switch if s_switch is not None else s1, s1)
         pb_speed = pp_len is not None and getattr(mf, "post_bend_axial_speed_law", None) is not None
-        u_p0 = float(flow.gas_velocity(np.array([s0]))[0])
         has_p = mf.has(sk_p, "particle")
         fam_w = mf.waiting_family(sk, "wall") if has_w else None
         fam_p = mf.waiting_family(sk_p, "particle") if has_p else None
         ub = bend_u.get(k, None) if sk == "bend" else None
         if sk == "bend" and ub is None:
-            ub = float(flow.gas_velocity(np.array([s0]))[0])
+            ub = u_g0
         inner = stations[(stations > s0 + tol) & (stations < s1 - tol)]
         bounds = np.concatenate([inner, [s1]])
         if s_switch is not None:  # a chunk end, not a station
@@ -929,7 +930,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             if pb_speed and sk_p == "post_bend" and "particle" in laws.kinds and ix.size:
                 rows = pop.row[ix]
                 tau_1d = table.tau(rows, k, np.full(ix.size, s_pp_end)) - table.tau(rows, k, np.full(ix.size, s0))
-                v_cfd = np.maximum(mf.post_bend_axial_speed_mps(d, u_p0, th_up), 1e-3)
+                v_cfd = np.maximum(mf.post_bend_axial_speed_mps(d, u_g0, th_up), 1e-3)
                 c = ((s_pp_end - s0) / v_cfd) / np.maximum(tau_1d, 1e-12)
                 fam = laws.kinds["particle"][3]
                 if fam == "exponential":

@@ -65,15 +65,33 @@ def bench_predictor(quick: bool = False) -> dict:
                              "breakage_rate": fc.summary["result"]["breakage_rate"]["mean"]},
            "targets": {"long_line_1km_runtime_s": 1.0, "events_per_s": 5e7}}
 
-    # the same line with the fitted gangue machine functions (gamma impact velocities, Weibull waiting
-    # times, post-bend law): the cost per event of fitted laws. 3-6 mm in a 100 mm pipe lies outside
-    # their fitted range, so the numbers are a cost, not a forecast.
+    # a 1 km line inside the fitted range of the gangue machine functions (gamma impact velocities,
+    # post-bend law): the demo elbow section (50 mm, 7-9 mm, 25 m/s) repeated 20 times with 50 m
+    # straights, in a uniform stand-in flow with the demo's mean velocities: the cost per event of
+    # fitted laws (a 1 km line at these conditions is not conveyable: the gas would choke)
+    from predictor import odba
+    from predictor.flow1d import solve_flow
+
     mf_fit = load_machine_functions(REPO / "data/machine_functions/gangue_elbow.json")
-    _timed_forecast(layout, material, mf_fit, 1000, [0])
-    fc, t_fit = _timed_forecast(layout, material, mf_fit, 10000, [0])
+    demo_path = REPO / "examples/demo_elbow.toml"
+    demo = load_layout(demo_path)
+    t_demo = tomllib.loads(demo_path.read_text())
+    t_demo.pop("material"), t_demo.pop("machine_functions")
+    bend = next(s_ for s_ in t_demo["segments"] if s_["kind"] == "bend")
+    t_demo["segments"] = [{"kind": "straight", "length_m": 25.0, "inclination_deg": 0.0}]
+    for i in range(20):
+        t_demo["segments"] += [{**bend, "turn": "left" if i % 2 else "right"}, {"kind": "straight", "length_m": 50.0 if i < 19 else 25.0}]
+    lay_fit = parse_layout(t_demo, "demo elbow section x 20 (1 km)")
+    flow_fit = uniform_flow(lay_fit, solve_flow(demo, material, bend_velocity_ratio=mf_fit.velocity_ratio))
+    odba.run_odba(lay_fit, flow_fit, mf_fit, material, n_particles=200, seed=0)
+    t0 = time.perf_counter()
+    r = odba.run_odba(lay_fit, flow_fit, mf_fit, material, n_particles=10000, seed=0)
+    t_fit = time.perf_counter() - t0
+    ev = int(np.sum(r.collisions_total))
     res["long_line_1km_fitted_machine_functions"] = {
-        "particles": 10000, "runtime_s": t_fit, "collision_events": fc.summary["cost"]["collision_events"],
-        "events_per_s": fc.summary["cost"]["events_per_s"], "machine_functions": "gangue_elbow.json (outside its range)"}
+        "particles": 10000, "runtime_s": t_fit, "collision_events": ev, "events_per_s": ev / t_fit,
+        "breakage_rate": r.breakage_rate, "machine_functions": "gangue_elbow.json",
+        "layout": "demo elbow section (50 mm, 7-9 mm, 25 m/s, R/D 1, 120 deg) x 20 with 50 m straights, uniform stand-in flow"}
 
     # seeds side by side: the default 5-seed forecast in one thread and in one thread per core
     from predictor.forecast import usable_cores
