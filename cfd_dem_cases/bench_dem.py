@@ -433,32 +433,39 @@ def bench_resolution(quick: bool = False) -> dict:
 UNSEEN_U_MPS = 25.0
 
 
-def _unseen_tables(cfg: dict, mass_flow_kgps: float, edges, fractions, duration: float) -> tuple[dict, dict]:
+def _sweep_case_tables(cfg: dict, name: str, title: str, u_mps: float, segments: list, mass_flow_kgps: float,
+                       duration: float, feed_velocity_ratio: float | None = None) -> tuple[dict, dict]:
+    """Layout and case tables of a bench case with the material, pipe, pressure, size classes, mesh and
+    gas numerics of the sweep config ``cfg`` (workflows/config/gangue_elbow.yaml)."""
+    solids = {"mass_flow_kgps": mass_flow_kgps,
+              **({"feed_velocity_ratio": feed_velocity_ratio} if feed_velocity_ratio is not None else {}),
+              "psd": {"edges_m": list(cfg["edges_m"]), "mass_fractions": list(cfg["mass_fractions"])}}
     layout = {
-        "format_version": 1,
-        "name": "unseen S-line: 0.8 m + 60 deg + 0.6 m + 60 deg + 0.6 m, horizontal",
-        "material": str(MATERIAL),
+        "format_version": 1, "name": title, "material": str(MATERIAL),
         "pipe": {"diameter_m": cfg["diameter_m"], "roughness_m": 1.0e-6},
-        "gas": {"superficial_velocity_mps": UNSEEN_U_MPS, "pressure_Pa": cfg["pressure_Pa"],
+        "gas": {"superficial_velocity_mps": u_mps, "pressure_Pa": cfg["pressure_Pa"],
                 "pressure_at": "outlet", "temperature_K": 293.15},
-        "solids": {"mass_flow_kgps": mass_flow_kgps, "feed_velocity_ratio": 0.5,
-                   "psd": {"edges_m": list(edges), "mass_fractions": list(fractions)}},
-        "segments": [
-            {"kind": "straight", "length_m": 0.8, "inclination_deg": 0.0},
-            {"kind": "bend", "deflection_deg": 60.0, "radius_over_D": cfg["bend_radius_over_D"],
-             "plane": "horizontal", "turn": "left"},
-            {"kind": "straight", "length_m": 0.6},
-            {"kind": "bend", "deflection_deg": 60.0, "radius_over_D": cfg["bend_radius_over_D"],
-             "plane": "horizontal", "turn": "right"},
-            {"kind": "straight", "length_m": 0.6},
-        ],
+        "solids": solids, "segments": segments,
     }
-    case = {"format_version": 1, "name": "unseen_s_line", "layout": "layout.toml", "material": str(MATERIAL),
+    case = {"format_version": 1, "name": name, "layout": "layout.toml", "material": str(MATERIAL),
             "feed_fraction": cfg["feed_fraction"], "mesh": dict(cfg.get("mesh", {})),
             "dem": {**dict(cfg.get("dem", {})), "duration_s": duration}}
     if "gas" in cfg:
         case["gas"] = dict(cfg["gas"])
     return layout, case
+
+
+def _unseen_tables(cfg: dict, mass_flow_kgps: float, duration: float) -> tuple[dict, dict]:
+    rd = cfg["bend_radius_over_D"]
+    segments = [
+        {"kind": "straight", "length_m": 0.8, "inclination_deg": 0.0},
+        {"kind": "bend", "deflection_deg": 60.0, "radius_over_D": rd, "plane": "horizontal", "turn": "left"},
+        {"kind": "straight", "length_m": 0.6},
+        {"kind": "bend", "deflection_deg": 60.0, "radius_over_D": rd, "plane": "horizontal", "turn": "right"},
+        {"kind": "straight", "length_m": 0.6},
+    ]
+    return _sweep_case_tables(cfg, "unseen_s_line", "unseen S-line: 0.8 m + 60 deg + 0.6 m + 60 deg + 0.6 m, horizontal",
+                              UNSEEN_U_MPS, segments, mass_flow_kgps, duration, feed_velocity_ratio=0.5)
 
 
 def bench_closure(quick: bool = False) -> dict:
@@ -548,17 +555,10 @@ def bench_straight_development(quick: bool = False) -> dict:
         mf_path, mf_source = _machine_functions_file(work)
         mf = load_machine_functions(mf_path)
         for u in velocities:
-            layout = {"format_version": 1, "name": f"straight development, u = {u:g} m/s", "material": str(MATERIAL),
-                      "pipe": {"diameter_m": cfg["diameter_m"], "roughness_m": 1.0e-6},
-                      "gas": {"superficial_velocity_mps": u, "pressure_Pa": cfg["pressure_Pa"], "pressure_at": "outlet",
-                              "temperature_K": 293.15},
-                      "solids": {"mass_flow_kgps": cfg["solids_mass_flow_kgps"],
-                                 "psd": {"edges_m": cfg["edges_m"], "mass_fractions": cfg["mass_fractions"]}},
-                      "segments": [{"kind": "straight", "length_m": STRAIGHT_LENGTH_M / 2, "inclination_deg": 0.0},
-                                   {"kind": "straight", "length_m": STRAIGHT_LENGTH_M / 2}]}
-            case = {"format_version": 1, "name": f"straight_u{u:g}", "layout": "layout.toml", "material": str(MATERIAL),
-                    "feed_fraction": cfg["feed_fraction"], "mesh": dict(cfg.get("mesh", {})),
-                    "dem": {**dict(cfg.get("dem", {})), "duration_s": duration}, **({"gas": dict(cfg["gas"])} if "gas" in cfg else {})}
+            layout, case = _sweep_case_tables(
+                cfg, f"straight_u{u:g}", f"straight development, u = {u:g} m/s", u,
+                [{"kind": "straight", "length_m": STRAIGHT_LENGTH_M / 2, "inclination_deg": 0.0},
+                 {"kind": "straight", "length_m": STRAIGHT_LENGTH_M / 2}], cfg["solids_mass_flow_kgps"], duration)
             cdir = work / f"case_u{u:g}"
             cdir.mkdir()
             (cdir / "layout.toml").write_text(tomli_w.dumps(layout))
@@ -646,10 +646,10 @@ def bench_unseen_layout(quick: bool = False) -> dict:
 
     cfg = yaml.safe_load(SWEEP_CONFIG.read_text())
     duration = 0.8 if quick else 1.6
-    edges, fractions = cfg["edges_m"], cfg["mass_fractions"]
+    edges = cfg["edges_m"]
     work = Path(tempfile.mkdtemp(prefix="bench_unseen_"))
     try:
-        layout, case = _unseen_tables(cfg, cfg["solids_mass_flow_kgps"], edges, fractions, duration)
+        layout, case = _unseen_tables(cfg, cfg["solids_mass_flow_kgps"], duration)
         (work / "case").mkdir()
         (work / "case" / "layout.toml").write_text(tomli_w.dumps(layout))
         (work / "case" / "case.toml").write_text(tomli_w.dumps(case))
@@ -662,7 +662,7 @@ def bench_unseen_layout(quick: bool = False) -> dict:
 
         mf_path, mf_source = _machine_functions_file(work)
         inserted_kgps = cfg["feed_fraction"] * cfg["solids_mass_flow_kgps"]
-        pred_layout, _ = _unseen_tables(cfg, inserted_kgps, edges, fractions, duration)
+        pred_layout, _ = _unseen_tables(cfg, inserted_kgps, duration)
         n_particles, seeds = (2000, [0, 1]) if quick else (10000, [0, 1, 2, 3, 4])
         t = time.perf_counter()
         _predictor_class_stats(pred_layout, mf_path, edges[0], edges[1], 100, [0])  # warm-up (imports, JIT)
