@@ -33,7 +33,10 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    ``error`` = RMS of these relative errors (particle-particle rates are reported, not in the
    RMS: a few dozen impacts per run); ``sampling_error`` = RMS of the same statistics' own
    relative standard errors (s / sqrt(n) / mean; 1 / sqrt(impacts)), the noise floor.
-   ``runtime_s`` = gas solve + DEM run.
+   ``runtime_s`` = gas solve + DEM run. ``timestep_series``: the same statistics at the second
+   duration for the default DEM step (15 % of the Rayleigh time), a half and a quarter of it
+   (the reference); different steps give different trajectories, so these errors include the
+   sampling noise of both runs.
 3. :func:`bench_unseen_layout` - 0.8 m + 60 deg bend (left) + 0.6 m + 60 deg bend (right) +
    0.6 m, horizontal, D = 50 mm, R/D of the sweep config, 25 m/s, 0.7 MPa, gangue in the sweep's size classes, mesh and
    gas numerics of gangue_elbow.yaml, feed fraction 0.2 of 1 kg/s; ``cfd-dem run`` (through
@@ -45,7 +48,10 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    speed of the class's bend contacts), the same threshold below which the fitted machine
    functions, hence the predictor, see no impact. Collisions per particle: impacts of the
    particles whose whole transit (feed to outlet) lies in the log window, divided by their
-   number (particle-particle contacts count for both partners, as in ``fitting``).
+   number (particle-particle contacts count for both partners, as in ``fitting``). The
+   predictor runs twice: with the shipped file (format 2) and with the sweep's logs refitted
+   with ``--post-bend-particle`` (format 3, keys ``predictor_post_bend_particle_*``; skipped
+   without ``work/<rig>/runs``).
 
 4. :func:`bench_closure` - the predictor re-run on the layouts of the fitting cases themselves
    (``work/<rig>/cases/*/layout.toml`` at the inserted mass flow), against the statistics of
@@ -398,8 +404,40 @@ def bench_resolution(quick: bool = False) -> dict:
                         "runtime_s": t_gas + r["wall_time_s"], "dem_wall_time_s": r["wall_time_s"],
                         "gas_wall_time_s": t_gas, "particle_steps": r["particle_steps"], "stats": st})
             shutil.rmtree(work / f"d{dur:g}", ignore_errors=True)
+        # DEM time step: the default (75 % of the safe limit, 15 % of the Rayleigh time) against a half
+        # and a quarter of it (the reference), at one duration; unlike the nested windows above, every
+        # step size gives other trajectories, so these errors carry the full sampling noise of both runs
+        from .dem import case_time_step
+
+        dt_dur = durations[1]
+        case = _with_dem(base, duration_s=dt_dur, log_start_s=log_start)
+        dt0, limits, _ = case_time_step(case)
+        dt_pts = []
+        for k in (1, 2, 4):
+            if k == 1:
+                same = next(p for p in pts if p["duration_s"] == dt_dur)
+                st, r = same["stats"], {"wall_time_s": same["dem_wall_time_s"], "particle_steps": same["particle_steps"]}
+            else:
+                r = _dem_run(case, work / "gas", work / f"dt{k}", dt_s=dt0 / k)
+                st = log_statistics(work / f"dt{k}", edges)
+                shutil.rmtree(work / f"dt{k}", ignore_errors=True)
+            dt_pts.append({"label": "default dt" if k == 1 else f"dt / {k}", "dt_s": dt0 / k,
+                           "dt_over_rayleigh": dt0 / k / limits["rayleigh_dt_s"], "duration_s": dt_dur,
+                           "runtime_s": t_gas + r["wall_time_s"], "dem_wall_time_s": r["wall_time_s"],
+                           "particle_steps": r["particle_steps"], "stats": st})
     finally:
         shutil.rmtree(work, ignore_errors=True)
+    ref_dt = dt_pts[-1]["stats"]
+    se_ref = sampling_errors(ref_dt)
+    for p in dt_pts:
+        errs = _rel_errors(p["stats"], ref_dt, ACCURACY_KEYS)
+        p["relative_errors"] = errs
+        p["error"] = _rms(errs.values())
+        se = sampling_errors(p["stats"])
+        p["sampling_error"] = _rms(se[k] for k in errs if k in se)
+        # what the error would be from sampling noise alone: two independent runs, so the noise of
+        # each relative difference is sqrt(se_run^2 + se_ref^2)
+        p["noise_of_difference"] = _rms(math.hypot(se[k], se_ref[k]) for k in errs if k in se and k in se_ref)
     ref = pts[-1]["stats"]
     for p in pts:
         errs = _rel_errors(p["stats"], ref, ACCURACY_KEYS)
@@ -421,6 +459,11 @@ def bench_resolution(quick: bool = False) -> dict:
     return {"case": case_label, "quick": quick,
             "resolution_parameter": "simulated duration (log window = duration - 0.3 s)",
             "reference": reference, "points": pts,
+            "timestep_series": {"reference": dt_pts.pop(), "points": dt_pts,
+                                "resolution_parameter": f"DEM time step at {dt_dur:g} s simulated (smallest = reference)",
+                                "note": "independent realizations: each error includes the sampling noise of the run "
+                                        "and of the reference (sampling_error: the run's own; noise_of_difference: "
+                                        "the error expected from sampling noise alone)"},
             "error_label": "RMS rel. error vs longest run",
             "error_definition": "RMS over size classes of the relative errors of: mean wall v_n (straight, "
                                 "bend), wall impacts per s of residence (straight, bend), bend wall impacts per "
@@ -484,9 +527,6 @@ def bench_closure(quick: bool = False) -> dict:
     if missing:
         raise FileNotFoundError(f"no fitting-case logs for {', '.join(missing)} in {work / 'runs'}: "
                                 "run `make machine-functions` first")
-    from fitting.machine_functions import FitOptions, fit_logs
-    from predictor.provenance import write_json_atomic
-
     edges = cfg["edges_m"]
     n_particles, seeds = (1000, [0]) if quick else (4000, [0, 1])
     stats = {name: log_statistics(work / "runs" / name, edges) for name in names}
@@ -519,13 +559,31 @@ def bench_closure(quick: bool = False) -> dict:
     # the same logs fitted with the post-bend particle-particle laws (fitting fit --post-bend-particle)
     tmp = Path(tempfile.mkdtemp(prefix="bench_closure_"))
     try:
-        doc = fit_logs([work / "runs" / n / "collisions.parquet" for n in names],
-                       options=FitOptions(post_bend_particle=True), warn=lambda m: None)
-        write_json_atomic(tmp / "mf_post_bend_particle.json", doc)
-        out["post_bend_particle"] = closure(tmp / "mf_post_bend_particle.json")
+        out["post_bend_particle"] = closure(_post_bend_particle_file(tmp))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def _post_bend_particle_file(tmp: Path) -> Path:
+    """The sweep's logs (work/<rig>/runs, from ``make machine-functions``) fitted with
+    ``--post-bend-particle`` (machine functions format 3) into ``tmp``."""
+    import yaml
+
+    from fitting.machine_functions import FitOptions, fit_logs
+    from predictor.provenance import write_json_atomic
+    from workflows.cases import case_names
+
+    cfg = yaml.safe_load(SWEEP_CONFIG.read_text())
+    runs = REPO / "work" / cfg["rig"] / "runs"
+    logs = [runs / n / "collisions.parquet" for n in case_names(cfg)]
+    missing = [p.parent.name for p in logs if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(f"no fitting-case logs for {', '.join(missing)} in {runs}: run `make machine-functions` first")
+    doc = fit_logs(logs, options=FitOptions(post_bend_particle=True), warn=lambda m: None)
+    path = tmp / "mf_post_bend_particle.json"
+    write_json_atomic(path, doc)
+    return path
 
 
 STRAIGHT_LENGTH_M = 4.0
@@ -671,11 +729,19 @@ def bench_unseen_layout(quick: bool = False) -> dict:
         pred = [_predictor_class_stats(pred_layout, mf_path, lo, hi, n_particles, seeds)
                 for lo, hi in zip(edges[:-1], edges[1:])]
         t_pred = time.perf_counter() - t
+        # the same sweep logs fitted with post-bend particle-particle laws (format 3, opt-in)
+        try:
+            mf3 = _post_bend_particle_file(work)
+            pred3 = [_predictor_class_stats(pred_layout, mf3, lo, hi, n_particles, seeds)
+                     for lo, hi in zip(edges[:-1], edges[1:])]
+            pred3_skipped = None
+        except FileNotFoundError as exc:
+            pred3, pred3_skipped = [None] * len(pred), str(exc)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
     classes = []
-    for c, p in zip(stats["classes"], pred):
+    for c, p, p3 in zip(stats["classes"], pred, pred3):
         row = {"label": c["label"]}
         # headline (plotted by workflows/bench.py): wall impacts over the whole line
         n_s, n_b = c["wall_impacts_straight"], c["wall_impacts_bend"]
@@ -693,6 +759,10 @@ def bench_unseen_layout(quick: bool = False) -> dict:
         row["predictor_particle_collisions_per_particle"] = p["particle_collisions_per_particle"]
         row["cfd_dem_transits"] = c["transits"]
         row["cfd_dem_bend_wall_impacts_per_passage"] = c["bend_wall_impacts_per_passage"]
+        if p3 is not None:
+            for q in ("wall_collisions_per_particle", "particle_collisions_per_particle", "mean_vn_wall_all_mps",
+                      "mean_vn_particle_straight_mps"):
+                row[f"predictor_post_bend_particle_{q}"] = p3[q]
         row["predictor_runtime_s"] = p["runtime_s"]
         row["predictor_out_of_range"] = p["out_of_range"]
         row["predictor_regime_ok"] = p["regime_ok"]
@@ -707,6 +777,8 @@ def bench_unseen_layout(quick: bool = False) -> dict:
             "censor_thresholds_mps": stats["censor_thresholds_mps"],
             "predictor_runtime_s": t_pred, "predictor_warm_up_s": t_warm, "predictor_particles": n_particles, "predictor_seeds": seeds,
             "machine_functions": {"file": str(MACHINE_FUNCTIONS.relative_to(REPO)), "source": mf_source},
+            "post_bend_particle": ("predictor_post_bend_particle_*: the sweep's logs fitted with --post-bend-particle "
+                                   "(machine functions format 3)") if pred3_skipped is None else {"skipped": pred3_skipped},
             "note": "CFD-DEM counts impacts at or above the fitting censor threshold (fitting.censoring), as the "
                     "machine functions do; collisions per particle over complete feed-to-outlet transits in the "
                     "log window; predictor: one forecast per size class at the inserted mass flow, no breakage"}

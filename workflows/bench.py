@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import sys
 import time
@@ -135,14 +136,21 @@ def bench_predictor(quick: bool = False) -> dict:
     res["length_scaling"] = rows
 
     # particle count: runtime and Monte Carlo error (spread over seeds) on the 1 km line
+    # more seeds where they are cheap: the spread of k seeds is itself uncertain by about 1/sqrt(2(k-1))
+    # (27 % with 8 seeds), so 32 seeds up to N = 1000; the 90 % interval of the standard deviation
+    # comes from the chi-square distribution with k - 1 degrees of freedom
+    from scipy.stats import chi2
+
     ns = [100, 1000, 10000] if quick else [100, 300, 1000, 3000, 10000, 30000, 100000]
-    n_seeds = 4 if quick else 8
     rows = []
     for n in ns:
+        n_seeds = 4 if quick else (32 if n <= 1000 else 16 if n <= 3000 else 8)
         fc, dt = _timed_forecast(layout, material, mf, n, list(range(n_seeds)))
         per = np.array(fc.summary["result"]["breakage_rate"]["per_seed"])
+        sd, dof = float(per.std(ddof=1)), n_seeds - 1
+        ci = [sd * math.sqrt(dof / chi2.ppf(0.95, dof)), sd * math.sqrt(dof / chi2.ppf(0.05, dof))]
         rows.append({"particles": n, "runtime_per_seed_s": dt / n_seeds, "breakage_rate_mean": float(per.mean()),
-                     "mc_error_abs": float(per.std(ddof=1)), "seeds": n_seeds})
+                     "mc_error_abs": sd, "mc_error_abs_ci90": ci, "seeds": n_seeds})
     res["particle_scaling"] = rows
     if len(rows) >= 3:
         x = np.log([r["particles"] for r in rows])
@@ -178,26 +186,44 @@ def draw_charts(results: dict, docs: Path) -> None:
     import matplotlib.pyplot as plt
 
     m = results["machine"]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
+    fig, axes = plt.subplots(2, 2, figsize=(12, 9), constrained_layout=True)
+    axes = axes.ravel()
     p = results.get("predictor", {})
     ax = axes[0]
     if "particle_scaling" in p:
         rs = p["particle_scaling"]
-        ax.loglog([r["runtime_per_seed_s"] for r in rs], [100 * r["mc_error_abs"] for r in rs], "o-")
+        err = [100 * r["mc_error_abs"] for r in rs]
+        lo_hi = np.array([[e - 100 * r["mc_error_abs_ci90"][0], 100 * r["mc_error_abs_ci90"][1] - e]
+                          if "mc_error_abs_ci90" in r else [0.0, 0.0] for e, r in zip(err, rs)]).T
+        ax.errorbar([r["runtime_per_seed_s"] for r in rs], err, yerr=lo_hi, fmt="o-", capsize=3)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
         for r in rs:
             ax.annotate(f"N={r['particles']:g}", (r["runtime_per_seed_s"], 100 * r["mc_error_abs"]), fontsize=7)
         ax.set_xlabel("runtime per seed (s)")
-        ax.set_ylabel("Monte Carlo error of breakage rate (% points, 1 sd)")
+        ax.set_ylabel("Monte Carlo error of breakage rate (% points, 1 sd, 90 % interval)")
         ax.set_title("predictor, 1 km line, 20 bends")
     ax = axes[1]
     c = results.get("cfd_dem_resolution", {})
     if c.get("points"):
         pts = c["points"]
-        ax.loglog([q["runtime_s"] for q in pts], [max(q["error"], 1e-6) for q in pts], "s-", color="C1")
+        ax.loglog([q["runtime_s"] for q in pts], [max(q["error"], 1e-6) for q in pts], "s-", color="C1",
+                  label="simulated duration (longest = reference)")
         for q in pts:
             ax.annotate(q["label"], (q["runtime_s"], max(q["error"], 1e-6)), fontsize=7)
+        ts = (c.get("timestep_series") or {}).get("points")
+        if ts:
+            ax.loglog([q["runtime_s"] for q in ts], [max(q["error"], 1e-6) for q in ts], "^-", color="C2",
+                      label="DEM time step (dt / 4 = reference)")
+            for q in ts:
+                ax.annotate(f"{q['label']} ({100 * q['dt_over_rayleigh']:.1f} % Rayleigh)",
+                            (q["runtime_s"], max(q["error"], 1e-6)), fontsize=7)
+            if all(q.get("noise_of_difference") for q in ts):
+                ax.loglog([q["runtime_s"] for q in ts], [q["noise_of_difference"] for q in ts], ":", color="C2",
+                          label="expected from sampling noise alone")
+        ax.legend(fontsize=7)
         ax.set_xlabel("CFD-DEM runtime (s)")
-        ax.set_ylabel(c.get("error_label", "relative error against finest"))
+        ax.set_ylabel("RMS relative error of the log statistics against the reference run")
         ax.set_title("CFD-DEM resolution (finest = reference)")
     else:
         ax.text(0.5, 0.5, "CFD-DEM resolution sweep: " + c.get("skipped", "not run"), ha="center", va="center",
@@ -218,9 +244,26 @@ def draw_charts(results: dict, docs: Path) -> None:
         ax.set_ylabel("mean normal impact velocity, all walls (m/s)")
         ax.legend(fontsize=7)
         ax.set_title("unseen layout: predictor against CFD-DEM")
+        ax = axes[3]
+        f3 = "predictor_post_bend_particle_wall_collisions_per_particle" in cl[0]
+        bars = [("CFD-DEM", "cfd_dem_"), ("predictor", "predictor_")]
+        if f3:
+            bars.append(("predictor, post-bend pp laws (format 3)", "predictor_post_bend_particle_"))
+        w = 0.8 / len(bars)
+        labels = [f"{q['label']}\n{kind}" for kind in ("wall", "particle") for q in cl]
+        xs = np.arange(len(labels))
+        for j, (name, pre) in enumerate(bars):
+            vals = [q[f"{pre}{kind}_collisions_per_particle"] for kind in ("wall", "particle") for q in cl]
+            ax.bar(xs + (j - (len(bars) - 1) / 2) * w, vals, w, label=name, color=f"C{j}")
+        ax.set_xticks(xs, labels, fontsize=7)
+        ax.set_yscale("log")
+        ax.set_ylabel("collisions per particle, feed to outlet")
+        ax.legend(fontsize=7)
+        ax.set_title("unseen layout: collisions per particle per size class")
     else:
-        ax.text(0.5, 0.5, "predictor vs CFD-DEM: " + v.get("skipped", "not run"), ha="center", va="center",
-                wrap=True, fontsize=8, transform=ax.transAxes)
+        for ax in axes[2:]:
+            ax.text(0.5, 0.5, "predictor vs CFD-DEM: " + v.get("skipped", "not run"), ha="center", va="center",
+                    wrap=True, fontsize=8, transform=ax.transAxes)
     fig.suptitle(f"Speed against accuracy - measured in one run on {m['cpu']} ({m['cores']} cores)", fontsize=10)
     fig.savefig(docs / "speed_accuracy.png", dpi=110)
     plt.close(fig)
