@@ -59,6 +59,8 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    1D predictor lose before any generalization to a new layout; with the shipped machine
    functions and with the same logs fitted with ``--post-bend-particle`` (format 3).
 5. :func:`bench_straight_development` - a 4 m straight without bends (formats.md section 3).
+6. :func:`bench_interpolation` - the sweep's layout at conditions between the fitted ones
+   (25 m/s with 90 deg; 25 m/s with 60 deg), CFD-DEM against the predictor.
 
 Results: ``make bench`` writes the measurements of one run to ``bench/results/cfd_dem.json``,
 ``cfd_dem_resolution.json`` and ``predictor_vs_cfd_dem.json`` (with the machine they ran on);
@@ -539,6 +541,7 @@ def bench_closure(quick: bool = False) -> dict:
             lay["solids"].setdefault("feed_velocity_ratio", 0.5)
             for c, lo, hi in zip(stats[name]["classes"], edges[:-1], edges[1:]):
                 p = _predictor_class_stats(lay, mf_path, lo, hi, n_particles, seeds)
+                pred_runtimes[name] = pred_runtimes.get(name, 0.0) + p["runtime_s"]
                 row = {"case": name, "label": c["label"]}
                 for q in ("wall_collisions_per_particle", "particle_collisions_per_particle"):
                     row[f"cfd_dem_{q}"], row[f"predictor_{q}"] = c[q], p[q]
@@ -584,6 +587,83 @@ def _post_bend_particle_file(tmp: Path) -> Path:
     path = tmp / "mf_post_bend_particle.json"
     write_json_atomic(path, doc)
     return path
+
+
+INTERPOLATION_CASES = ("u25_defl90", "u25_defl60")
+TAIL_VN_MPS = 4.0
+
+
+def bench_interpolation(quick: bool = False) -> dict:
+    """The predictor between the fitted conditions: CFD-DEM cases of the sweep's own layout
+    (1 m + bend + 1 m, its mesh, sizes and numerics) at a gas velocity between the fitted 20 and
+    35 m/s (25 m/s, 90 deg: velocity interpolation) and also at a deflection between the fitted
+    30 and 90 deg (25 m/s, 60 deg: both), not used for fitting, against the predictor with the
+    shipped machine functions on the same layouts (as in :func:`bench_closure`). Beside the
+    means, the CFD-DEM tail that breaks particles: bend wall impacts at or above
+    ``TAIL_VN_MPS`` per bend passage (that fraction of the counted bend impacts times the
+    impacts per complete passage), and straight wall impacts at or above 2 m/s per transit."""
+    import tomllib
+
+    import pandas as pd
+    import yaml
+
+    cfg = yaml.safe_load(SWEEP_CONFIG.read_text())
+    edges = cfg["edges_m"]
+    over = {"dem": {**cfg["dem"], "duration_s": 0.8}} if quick else {}
+    n_particles, seeds = (1000, [0]) if quick else (4000, [0, 1])
+    work = Path(tempfile.mkdtemp(prefix="bench_interpolation_"))
+    rows, runtimes, pred_runtimes = [], {}, {}
+    try:
+        for name in INTERPOLATION_CASES:
+            case_path = _sweep_case(name, work / "cases", **over)
+            t = time.perf_counter()
+            _cli(["run", str(case_path), "--out", str(work / "runs" / name), "--np", "1", "--no-progress"])
+            runtimes[name] = time.perf_counter() - t
+            st = log_statistics(work / "runs" / name, edges)
+            ev = pd.read_parquet(work / "runs" / name / "collisions.parquet",
+                                 columns=["t_s", "kind", "segment_kind", "d_i_m", "vn_mps"])
+            t0, t1 = st["t_log_s"]
+            ev = ev[(ev["t_s"] >= t0) & (ev["t_s"] <= t1) & (ev["kind"] == "wall")]
+            cls = _class_of(ev["d_i_m"].to_numpy(), np.asarray(edges, float))
+            lay = tomllib.loads(case_path.with_name("layout.toml").read_text())
+            lay["solids"]["mass_flow_kgps"] *= cfg["feed_fraction"]
+            lay["solids"].setdefault("feed_velocity_ratio", 0.5)
+            for k, (c, lo, hi) in enumerate(zip(st["classes"], edges[:-1], edges[1:])):
+                p = _predictor_class_stats(lay, MACHINE_FUNCTIONS, lo, hi, n_particles, seeds)
+                pred_runtimes[name] = pred_runtimes.get(name, 0.0) + p["runtime_s"]
+                row = {"case": name, "label": c["label"]}
+                for q in ("wall_collisions_per_particle", "particle_collisions_per_particle", "mean_vn_wall_straight_mps",
+                          "mean_vn_wall_bend_mps", "mean_vn_particle_straight_mps"):
+                    a, b = c[q], p[q]
+                    row[f"cfd_dem_{q}"], row[f"predictor_{q}"] = a, b
+                    row[f"{q}_rel_dev"] = b / a - 1.0 if a and b is not None else None
+                bend_vn = ev["vn_mps"].to_numpy()[(cls == k) & (ev["segment_kind"] == "bend").to_numpy()]
+                thr = st["censor_thresholds_mps"][f"wall_bend_{k}"]
+                counted = bend_vn[bend_vn >= thr]
+                frac = float(np.mean(counted >= TAIL_VN_MPS)) if counted.size else None
+                per = c["bend_wall_impacts_per_passage"]
+                row[f"cfd_dem_bend_wall_impacts_above_{TAIL_VN_MPS:g}mps_per_passage"] = (
+                    frac * per if frac is not None and per is not None else None)
+                strt = ev["vn_mps"].to_numpy()[(cls == k) & (ev["segment_kind"] == "straight").to_numpy()]
+                row["cfd_dem_straight_wall_impacts_above_2mps_per_transit"] = (
+                    float(np.sum(strt >= 2.0)) / c["transits"] if c["transits"] else None)
+                row["cfd_dem_transits"] = c["transits"]
+                rows.append(row)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+    def span(case, q):
+        v = [r[f"{q}_rel_dev"] for r in rows if r["case"] == case and r[f"{q}_rel_dev"] is not None]
+        return [min(v), max(v)] if v else None
+    summary = {case: {q: span(case, q) for q in ("wall_collisions_per_particle", "particle_collisions_per_particle",
+                                                  "mean_vn_wall_bend_mps", "mean_vn_particle_straight_mps")}
+               for case in INTERPOLATION_CASES}
+    return {"cases": list(INTERPOLATION_CASES), "quick": quick, "rows": rows, "rel_dev_ranges": summary,
+            "cfd_dem_runtime_s": runtimes, "predictor_runtime_s": pred_runtimes, "predictor_particles": n_particles,
+            "predictor_seeds": seeds,
+            "machine_functions": str(MACHINE_FUNCTIONS.relative_to(REPO)),
+            "note": "fitted sweep: 20 and 35 m/s, 30 and 90 deg; these cases lie between (not used for fitting); "
+                    "counts above the fitting censor thresholds, collisions per particle over complete transits"}
 
 
 STRAIGHT_LENGTH_M = 4.0
@@ -791,7 +871,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="cfd_dem,resolution,unseen")
     ap.add_argument("--out", default=None, help="write the results as JSON to this file")
     a = ap.parse_args(argv)
-    fns = {"cfd_dem": bench_cfd_dem, "resolution": bench_resolution, "unseen": bench_unseen_layout}
+    fns = {"cfd_dem": bench_cfd_dem, "resolution": bench_resolution, "unseen": bench_unseen_layout,
+           "interpolation": bench_interpolation}
     out = {}
     for name in a.only.split(","):
         t = time.perf_counter()

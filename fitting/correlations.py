@@ -1,8 +1,12 @@
 """Power-law correlations of machine-function parameters across cases and size classes.
 
-    p = coef * (u_gas / 1 m/s)^exp_u * (d / 1 mm)^exp_d * (deflection / 90 deg)^exp_theta
+    p = coef * (u_gas / 1 m/s)^exp_u * (d / 1 mm)^exp_d * (deflection / 90 deg)^(exp_theta + exp_theta2 ln(deflection / 90 deg))
 
-fitted by weighted least squares in log space (weights = sample counts of the groups).
+fitted by weighted least squares in log space (weights = sample counts of the groups). The
+curvature term exp_theta2 (a quadratic in ln deflection) is tried only when the data hold at
+least three deflections: two cannot tell a power law from any other dependence, and the
+CFD-DEM bends are not power laws in deflection (a 60 deg bend has fewer sliding contacts than
+a 90 deg one, but more energetic impacts after it; bench part ``interpolation``).
 An exponent whose variable takes a single value in the data (one gas velocity, one size
 class, one deflection), varies by less than 5 %, is collinear with the others or comes out
 beyond +-10 is not identifiable: it is fixed to 0 and listed under ``fixed`` with the reason. Bootstrap intervals come from refitting the law to the
@@ -14,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-TERMS = ("exp_u", "exp_d", "exp_theta")
+TERMS = ("exp_u", "exp_d", "exp_theta", "exp_theta2")
+MIN_DEFLECTIONS_FOR_CURVATURE = 3
 MIN_SPREAD = 1.05          # a variable must vary by at least 5 % (max/min) to identify its exponent
 MAX_ABS_EXPONENT = 10.0    # larger fitted exponents are artefacts of near-degenerate data
 
@@ -34,14 +39,18 @@ def fit_power_law(u_mps: np.ndarray, d_m: np.ndarray, deflection_deg: np.ndarray
     th = np.full(u.shape, 90.0) if deflection_deg is None else np.asarray(deflection_deg, float)
     u, d, th, y, w = u[ok], d[ok], th[ok], y[ok], w[ok]
     bt = None if boot is None else np.asarray(boot, float)[ok]
-    cols = {"exp_u": np.log(u), "exp_d": np.log(d / 1e-3), "exp_theta": np.log(th / 90.0)}
+    cols = {"exp_u": np.log(u), "exp_d": np.log(d / 1e-3), "exp_theta": np.log(th / 90.0),
+            "exp_theta2": np.log(th / 90.0) ** 2}
     X = [np.ones_like(u)]
     free, fixed = [], {}
     if deflection_deg is None:
         fixed["exp_theta"] = "straight (no deflection)"
+    # the curvature in deflection is a candidate only with >= 3 deflections (and then listed
+    # under ``fixed`` if not identifiable); with fewer it is not part of the law at all
+    curvature = deflection_deg is not None and np.unique(np.round(th, 9)).size >= MIN_DEFLECTIONS_FOR_CURVATURE
     sw_ = np.sqrt(w / w.sum())
     for term in TERMS:
-        if term in fixed:
+        if term in fixed or (term == "exp_theta2" and not curvature):
             continue
         c = cols[term]
         if np.ptp(c) < np.log(MIN_SPREAD):
@@ -81,6 +90,8 @@ def fit_power_law(u_mps: np.ndarray, d_m: np.ndarray, deflection_deg: np.ndarray
     ss_tot = float((wn * (ly - (wn * ly).sum()) ** 2).sum())
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 1e-300 else (1.0 if ss_res < 1e-24 else 0.0)
     entry = {"coef": float(np.exp(beta[0])), "exp_u": 0.0, "exp_d": 0.0, "exp_theta": 0.0}
+    if curvature:
+        entry["exp_theta2"] = 0.0
     for term, b in zip(free, beta[1:]):
         entry[term] = float(b)
     entry["r2"] = float(r2)
@@ -111,7 +122,13 @@ def fit_power_law(u_mps: np.ndarray, d_m: np.ndarray, deflection_deg: np.ndarray
     return entry
 
 
+def deflection_factor(entry: dict, deflection_deg):
+    """(deflection / 90 deg)^(exp_theta + exp_theta2 ln(deflection / 90 deg)) (formats.md section 3)."""
+    lt = np.log(np.asarray(deflection_deg, float) / 90.0)
+    return np.exp(lt * (entry.get("exp_theta", 0.0) + entry.get("exp_theta2", 0.0) * lt))
+
+
 def evaluate(entry: dict, u_mps: float, d_m: float, deflection_deg: float = 90.0) -> float:
     """Value of a correlation entry (formats.md section 3)."""
     return entry["coef"] * u_mps ** entry.get("exp_u", 0.0) * (d_m / 1e-3) ** entry.get("exp_d", 0.0) \
-        * (deflection_deg / 90.0) ** entry.get("exp_theta", 0.0)
+        * float(deflection_factor(entry, deflection_deg))

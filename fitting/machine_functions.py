@@ -61,7 +61,22 @@ from fitting.logs import COLLISION_KINDS, SEGMENT_KINDS, CaseLog, read_log
 from predictor.provenance import PROJECT_VERSION, provenance
 from predictor.validation import InputError
 
-MF_FORMAT_VERSION = 3  # 2: correlations.straight.post_bend; 3: correlations.post_bend.particle
+MF_FORMAT_VERSION = 4  # 2: correlations.straight.post_bend; 3: correlations.post_bend.particle; 4: exp_theta2
+
+
+def _has_curvature(node) -> bool:
+    """True if any correlation below ``node`` carries a deflection curvature exp_theta2 (format 4)."""
+    if isinstance(node, dict):
+        return "exp_theta2" in node or any(_has_curvature(v) for v in node.values())
+    if isinstance(node, list):
+        return any(_has_curvature(v) for v in node)
+    return False
+
+
+def format_version_of(corr: dict) -> int:
+    """Lowest format that holds these correlations: 4 with a deflection curvature, 3 with
+    post-bend particle-particle laws, else 2."""
+    return 4 if _has_curvature(corr) else 3 if "post_bend" in corr else 2
 # segment kinds of the fitted laws: the log's two, plus the straights right after a bend for
 # particle-particle contacts (their rate there is several times the upstream one)
 FIT_SEGMENT_KINDS = SEGMENT_KINDS + ("post_bend",)
@@ -844,7 +859,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         inputs[f"{log.name}/collisions.parquet"] = log.path
         inputs[f"{log.name}/residence.parquet"] = log.residence_path
     doc = {
-        "format_version": MF_FORMAT_VERSION if "post_bend" in corr else 2,
+        "format_version": format_version_of(corr),
         "kind": "machine_functions",
         "provenance": provenance("fitting", inputs, seed=opts.seed, deterministic=opts.deterministic,
                                  synthetic=any(log.synthetic for log in logs), cases=[log.name for log in logs],

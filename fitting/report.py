@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fitting.correlations import deflection_factor
 from fitting.distributions import frozen
 from predictor.validation import InputError
 
@@ -107,10 +108,11 @@ def sheet(doc: dict, out: str | Path) -> None:
                     label=f"d={d_lo * 1e3:.3g}mm" + (f" {th:g}deg" if deflected else ""))
             uu = np.linspace(u.min() * 0.9, u.max() * 1.1, 20)
             ax.plot(uu, law["coef"] * uu ** law["exp_u"] * (pts[0][2] / 1e-3) ** law["exp_d"]
-                    * (th / 90.0) ** law["exp_theta"], "-", color=col, lw=0.8)
+                    * deflection_factor(law, th), "-", color=col, lw=0.8)
         ax.set_title(f"{title}: {name}", fontsize=7)
         ax.text(0.02, 0.98, f"{law['coef']:.3g} u^{law['exp_u']:.2f} (d/mm)^{law['exp_d']:.2f} "
-                f"(th/90)^{law['exp_theta']:.2f}\nR2 = {law.get('r2', float('nan')):.3f}",
+                f"(th/90)^({law['exp_theta']:.2f}" + (f" {law['exp_theta2']:+.2f} ln(th/90)" if "exp_theta2" in law else "")
+                + f")\nR2 = {law.get('r2', float('nan')):.3f}",
                 transform=ax.transAxes, fontsize=5, va="top")
         ax.set_xlabel("u_gas (m/s)", fontsize=7)
         ax.set_ylabel(name, fontsize=7)

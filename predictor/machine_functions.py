@@ -31,25 +31,34 @@ THETA_REF_DEG = 90.0
 
 @dataclass(frozen=True)
 class PowerLaw:
-    """p = coef (u/1 m/s)^exp_u (d/1 mm)^exp_d (deflection/90 deg)^exp_theta."""
+    """p = coef (u/1 m/s)^exp_u (d/1 mm)^exp_d (deflection/90 deg)^(exp_theta + exp_theta2 ln(deflection/90 deg))
+    (formats.md section 3; exp_theta2 = 0, a plain power law, unless fitted on >= 3 deflections)."""
 
     coef: float
     exp_u: float = 0.0
     exp_d: float = 0.0
     exp_theta: float = 0.0
     ci95: dict = field(default_factory=dict)
+    exp_theta2: float = 0.0
+
+    def deflection_factor(self, deflection_deg) -> np.ndarray:
+        """(deflection/90 deg)^(exp_theta + exp_theta2 ln(deflection/90 deg))."""
+        th = np.asarray(deflection_deg, dtype=float) / THETA_REF_DEG
+        if self.exp_theta2 == 0.0:
+            return th ** self.exp_theta
+        lt = np.log(th)
+        return np.exp(lt * (self.exp_theta + self.exp_theta2 * lt))
 
     def __call__(self, u_gas_mps, d_m, deflection_deg=THETA_REF_DEG):
         u = np.asarray(u_gas_mps, dtype=float)
         d = np.asarray(d_m, dtype=float)
-        th = np.asarray(deflection_deg, dtype=float)
-        return self.coef * u ** self.exp_u * (d / D_REF_M) ** self.exp_d * (th / THETA_REF_DEG) ** self.exp_theta
+        return self.coef * u ** self.exp_u * (d / D_REF_M) ** self.exp_d * self.deflection_factor(deflection_deg)
 
     def bound(self, u_gas_mps, d_m, deflection_deg, which: int) -> np.ndarray:
         """Value with every term at the lower (which=0) or upper (which=1) end of its 95 % interval."""
         c = self.ci95.get("coef", [self.coef, self.coef])[which]
-        law = PowerLaw(c, *(self.ci95.get(k, [getattr(self, k)] * 2)[which] for k in ("exp_u", "exp_d", "exp_theta")))
-        return law(u_gas_mps, d_m, deflection_deg)
+        e = {k: self.ci95.get(k, [getattr(self, k)] * 2)[which] for k in ("exp_u", "exp_d", "exp_theta", "exp_theta2")}
+        return PowerLaw(c, **e)(u_gas_mps, d_m, deflection_deg)
 
 
 @dataclass(frozen=True)
@@ -222,6 +231,7 @@ class MachineFunctions:
 def _power_law(f: Fields) -> PowerLaw:
     coef = f.number("coef", lo=0.0, lo_open=True)
     exps = [f.number(k, lo=-20.0, hi=20.0, default=0.0) for k in ("exp_u", "exp_d", "exp_theta")]
+    theta2 = f.number("exp_theta2", lo=-20.0, hi=20.0, default=0.0)
     ci = f.raw("ci95", default={})
     if not isinstance(ci, dict):
         raise f.error("ci95", ci, "must be a table of [low, high] pairs")
@@ -229,9 +239,9 @@ def _power_law(f: Fields) -> PowerLaw:
         if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v) and v[0] <= v[1]):
             raise InputError(f.file, f"{f.name('ci95')}.{k}", v, "must be [low, high] with low <= high")
     for k in list(f.table):
-        if k not in ("coef", "exp_u", "exp_d", "exp_theta", "ci95"):
+        if k not in ("coef", "exp_u", "exp_d", "exp_theta", "exp_theta2", "ci95"):
             f.used.add(k)  # extra diagnostics (r2, n) are allowed inside a correlation
-    return PowerLaw(coef, *exps, ci95={k: [float(a), float(b)] for k, (a, b) in ci.items()})
+    return PowerLaw(coef, *exps, ci95={k: [float(a), float(b)] for k, (a, b) in ci.items()}, exp_theta2=theta2)
 
 
 def _distribution(f: Fields, families: dict) -> DistributionLaw:
@@ -248,7 +258,7 @@ def _distribution(f: Fields, families: dict) -> DistributionLaw:
 
 def parse_machine_functions(data: dict, source: str = "<machine functions>") -> MachineFunctions:
     f = Fields(data, source)
-    check_format_version(f, (1, 2, 3))
+    check_format_version(f, (1, 2, 3, 4))
     kind = f.string("kind", default="machine_functions")
     if kind != "machine_functions":
         raise f.error("kind", kind, "must be 'machine_functions'")

@@ -350,7 +350,7 @@ class OdbaResult:
 # --------------------------------------------------------------------------- cached laws
 class SegmentLaws:
     """The machine-function laws of one segment with their size and deflection parts cached per
-    particle: p = [coef (d/1 mm)^exp_d (theta/90)^exp_theta] (u/1 m/s)^exp_u, sampled exactly as
+    particle: p = [coef (d/1 mm)^exp_d f(theta)] (u/1 m/s)^exp_u, f = PowerLaw.deflection_factor, sampled exactly as
     :class:`~predictor.machine_functions.MachineFunctions` samples (same draws, same order).
     Columns of the cache: 4 j + (0, 1) impact-velocity parameters, 4 j + (2, 3) waiting-time
     parameters, j = 0 wall, 1 particle. Falls back to the MachineFunctions methods when the
@@ -377,7 +377,7 @@ class SegmentLaws:
             vf, wf = cl.impact_velocity.family, cl.waiting_time.family
             v = [cl.impact_velocity.params[n] for n in self._V_ORDER[vf]]
             w = [cl.waiting_time.params[n] for n in self._W_ORDER[wf]]
-            terms = lambda laws: [(p.coef * (th / 90.0) ** p.exp_theta, p.exp_d, p.exp_u) for p in laws]  # noqa: E731
+            terms = lambda laws: [(p.coef * float(p.deflection_factor(th)), p.exp_d, p.exp_u) for p in laws]  # noqa: E731
             self.kinds[ck] = (j, vf, terms(v), wf, terms(w))
 
     def base(self, d_m) -> np.ndarray:

@@ -304,7 +304,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(REPO / "bench/results"))
     ap.add_argument("--docs", default=str(REPO / "docs"))
     ap.add_argument("--quick", action="store_true", help="smaller sweeps (a few minutes)")
-    ap.add_argument("--only", default=None, help="comma-separated parts: predictor,fitting,gas,cfd_dem,cfd_dem_resolution,predictor_vs_cfd_dem,straight_development,closure,charts")
+    ap.add_argument("--only", default=None, help="comma-separated parts: predictor,fitting,gas,cfd_dem,cfd_dem_resolution,predictor_vs_cfd_dem,straight_development,closure,interpolation,charts")
     a = ap.parse_args(argv)
     out, docs = Path(a.out), Path(a.docs)
     out.mkdir(parents=True, exist_ok=True)
@@ -326,16 +326,18 @@ def main(argv=None) -> int:
     except ImportError as exc:
         results["gas"] = {"skipped": str(exc)}
     try:
-        from cfd_dem_cases.bench_dem import (bench_cfd_dem, bench_closure, bench_resolution, bench_straight_development,
-                                             bench_unseen_layout)
+        from cfd_dem_cases.bench_dem import (bench_cfd_dem, bench_closure, bench_interpolation, bench_resolution,
+                                             bench_straight_development, bench_unseen_layout)
 
         parts["cfd_dem"] = lambda: bench_cfd_dem(quick=a.quick)
         parts["cfd_dem_resolution"] = lambda: bench_resolution(quick=a.quick)
         parts["predictor_vs_cfd_dem"] = lambda: bench_unseen_layout(quick=a.quick)
         parts["straight_development"] = lambda: bench_straight_development(quick=a.quick)
         parts["closure"] = lambda: bench_closure(quick=a.quick)
+        parts["interpolation"] = lambda: bench_interpolation(quick=a.quick)
     except ImportError as exc:
-        for k in ("cfd_dem", "cfd_dem_resolution", "predictor_vs_cfd_dem", "straight_development", "closure"):
+        for k in ("cfd_dem", "cfd_dem_resolution", "predictor_vs_cfd_dem", "straight_development", "closure",
+                  "interpolation"):
             results[k] = {"skipped": str(exc)}
     for name, fn in parts.items():
         if only is None or name in only:

@@ -57,3 +57,26 @@ def test_tiny_spread_and_wild_exponents_are_fixed():
     e2 = fit_power_law(u2, d2, None, y2, np.ones(4))
     assert all(abs(e2[t]) <= 10 for t in ("exp_u", "exp_d"))
     assert "beyond" in e2["fixed"]["exp_u"] and e2["exp_u"] == 0.0
+
+
+def test_deflection_curvature_recovered_with_three_deflections():
+    """A dependence on deflection that is not a power law (a quadratic in ln deflection) is
+    recovered when the data hold three deflections."""
+    u, d, th = _grid()
+    lt = np.log(th / 90)
+    y = 0.3 * u ** 1.2 * (d / 1e-3) ** -0.4 * np.exp(lt * (0.7 - 0.5 * lt))
+    e = fit_power_law(u, d, th, y, np.ones_like(u))
+    assert np.allclose([e["coef"], e["exp_u"], e["exp_d"], e["exp_theta"], e["exp_theta2"]], [0.3, 1.2, -0.4, 0.7, -0.5])
+    l60 = np.log(60 / 90)
+    assert np.isclose(evaluate(e, 20.0, 3e-3, 60.0), 0.3 * 20 ** 1.2 * 3 ** -0.4 * np.exp(l60 * (0.7 - 0.5 * l60)))
+
+
+def test_two_deflections_keep_a_plain_power_law():
+    """Two deflections cannot identify a curvature: the law stays a power law in deflection and
+    does not mention exp_theta2 (files fitted on two deflections are unchanged)."""
+    u, d, th = _grid()
+    keep = th != 135.0
+    y = 0.3 * u ** 1.2 * (th / 90) ** 0.7
+    e = fit_power_law(u[keep], d[keep], th[keep], y[keep], np.ones(keep.sum()))
+    assert "exp_theta2" not in e and "exp_theta2" not in e.get("fixed", {})
+    assert np.isclose(e["exp_theta"], 0.7)

@@ -125,3 +125,23 @@ def test_shipped_waiting_laws_reproduce_the_count_rates(repo):
         ratios.append(rate / count)
     assert len(ratios) >= 20
     assert 0.6 < min(ratios) and max(ratios) < 1.5, (min(ratios), max(ratios))
+
+
+def test_deflection_curvature_in_power_laws():
+    """exp_theta2 bends the deflection dependence: (th/90)^(exp_theta + exp_theta2 ln(th/90));
+    0 is the plain power law. Files with it are format 4 (fitting.machine_functions.format_version_of)."""
+    import math
+
+    from fitting.machine_functions import format_version_of
+    from predictor.machine_functions import PowerLaw, _power_law
+    from predictor.validation import Fields
+
+    law = _power_law(Fields({"coef": 2.0, "exp_u": 1.0, "exp_theta": 0.5, "exp_theta2": -0.8}, "t.json"))
+    lt = math.log(60.0 / 90.0)
+    assert np.isclose(law(20.0, 1e-3, 60.0), 2.0 * 20.0 * math.exp(lt * (0.5 - 0.8 * lt)))
+    assert np.isclose(law(20.0, 1e-3, 90.0), 40.0)
+    plain = PowerLaw(2.0, exp_u=1.0, exp_theta=0.5)
+    assert plain(20.0, 1e-3, 60.0) == 2.0 * 20.0 * (60.0 / 90.0) ** 0.5
+    assert format_version_of({"bend": {"wall": {"x": {"coef": 1.0, "exp_theta2": 0.1}}}}) == 4
+    assert format_version_of({"bend": {"wall": {"x": {"coef": 1.0}}}}) == 2
+    assert format_version_of({"post_bend": {}, "bend": {}}) == 3
