@@ -590,6 +590,8 @@ def _post_bend_particle_file(tmp: Path) -> Path:
 
 
 INTERPOLATION_CASES = ("u25_defl90", "u25_defl60")
+# the sweep variant with a third deflection (workflows/config/gangue_elbow_3defl.yaml), if generated
+MF_THREE_DEFLECTIONS = REPO / "data" / "machine_functions" / "gangue_elbow_3defl.json"
 TAIL_VN_MPS = 4.0
 
 
@@ -601,7 +603,10 @@ def bench_interpolation(quick: bool = False) -> dict:
     shipped machine functions on the same layouts (as in :func:`bench_closure`). Beside the
     means, the CFD-DEM tail that breaks particles: bend wall impacts at or above
     ``TAIL_VN_MPS`` per bend passage (that fraction of the counted bend impacts times the
-    impacts per complete passage), and straight wall impacts at or above 2 m/s per transit."""
+    impacts per complete passage), and straight wall impacts at or above 2 m/s per transit.
+    With ``data/machine_functions/gangue_elbow_3defl.json`` (``make machine-functions
+    RIG=gangue_elbow_3defl``: the sweep with a third deflection, 60 deg) the predictor also
+    runs with it (keys ``predictor_3defl_*``; the 60 deg case is then inside its fitted set)."""
     import tomllib
 
     import pandas as pd
@@ -628,15 +633,22 @@ def bench_interpolation(quick: bool = False) -> dict:
             lay = tomllib.loads(case_path.with_name("layout.toml").read_text())
             lay["solids"]["mass_flow_kgps"] *= cfg["feed_fraction"]
             lay["solids"].setdefault("feed_velocity_ratio", 0.5)
+            if not pred_runtimes:  # warm-up (imports, JIT) outside the timings
+                _predictor_class_stats(lay, MACHINE_FUNCTIONS, edges[0], edges[1], 100, [0])
             for k, (c, lo, hi) in enumerate(zip(st["classes"], edges[:-1], edges[1:])):
                 p = _predictor_class_stats(lay, MACHINE_FUNCTIONS, lo, hi, n_particles, seeds)
                 pred_runtimes[name] = pred_runtimes.get(name, 0.0) + p["runtime_s"]
+                p3 = (_predictor_class_stats(lay, MF_THREE_DEFLECTIONS, lo, hi, n_particles, seeds)
+                      if MF_THREE_DEFLECTIONS.is_file() else None)
                 row = {"case": name, "label": c["label"]}
                 for q in ("wall_collisions_per_particle", "particle_collisions_per_particle", "mean_vn_wall_straight_mps",
                           "mean_vn_wall_bend_mps", "mean_vn_particle_straight_mps"):
                     a, b = c[q], p[q]
                     row[f"cfd_dem_{q}"], row[f"predictor_{q}"] = a, b
                     row[f"{q}_rel_dev"] = b / a - 1.0 if a and b is not None else None
+                    if p3 is not None:
+                        row[f"predictor_3defl_{q}"] = p3[q]
+                        row[f"{q}_rel_dev_3defl"] = p3[q] / a - 1.0 if a and p3[q] is not None else None
                 bend_vn = ev["vn_mps"].to_numpy()[(cls == k) & (ev["segment_kind"] == "bend").to_numpy()]
                 thr = st["censor_thresholds_mps"][f"wall_bend_{k}"]
                 counted = bend_vn[bend_vn >= thr]
@@ -652,13 +664,18 @@ def bench_interpolation(quick: bool = False) -> dict:
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
-    def span(case, q):
-        v = [r[f"{q}_rel_dev"] for r in rows if r["case"] == case and r[f"{q}_rel_dev"] is not None]
+    def span(case, q, suffix=""):
+        v = [r[f"{q}_rel_dev{suffix}"] for r in rows if r["case"] == case and r.get(f"{q}_rel_dev{suffix}") is not None]
         return [min(v), max(v)] if v else None
-    summary = {case: {q: span(case, q) for q in ("wall_collisions_per_particle", "particle_collisions_per_particle",
-                                                  "mean_vn_wall_bend_mps", "mean_vn_particle_straight_mps")}
-               for case in INTERPOLATION_CASES}
+    keys = ("wall_collisions_per_particle", "particle_collisions_per_particle", "mean_vn_wall_bend_mps",
+            "mean_vn_particle_straight_mps")
+    summary = {case: {q: span(case, q) for q in keys} for case in INTERPOLATION_CASES}
+    if any("wall_collisions_per_particle_rel_dev_3defl" in r for r in rows):
+        summary_3 = {case: {q: span(case, q, "_3defl") for q in keys} for case in INTERPOLATION_CASES}
+    else:
+        summary_3 = {"skipped": f"{MF_THREE_DEFLECTIONS.relative_to(REPO)} missing: make machine-functions RIG=gangue_elbow_3defl"}
     return {"cases": list(INTERPOLATION_CASES), "quick": quick, "rows": rows, "rel_dev_ranges": summary,
+            "rel_dev_ranges_3defl": summary_3,
             "cfd_dem_runtime_s": runtimes, "predictor_runtime_s": pred_runtimes, "predictor_particles": n_particles,
             "predictor_seeds": seeds,
             "machine_functions": str(MACHINE_FUNCTIONS.relative_to(REPO)),

@@ -1,0 +1,48 @@
+# Variant of gangue_elbow.yaml with a third deflection (60 deg, the rig's 120 deg elbow): 6 cases.
+# With three deflections `fitting fit` also fits the curvature exp_theta2 of every bend law in
+# ln deflection (machine functions format 4). `make machine-functions RIG=gangue_elbow_3defl`
+# writes data/machine_functions/gangue_elbow_3defl.json (not shipped). It reproduces the CFD-DEM
+# between the fitted deflections better, but calibrates worse on the 12 published schemes
+# (data/validation/gangue_elbow/README.md, "Three deflections"), so gangue_elbow.yaml stays the
+# default.
+# CFD-DEM sweep that pins down the gangue elbow rig's machine functions.
+# "Model no more than a scene needs": two gas velocities (the ends of the L16 range), two
+# deflections (90 and 30 deg, the ends of the elbow-angle range 90-150 deg) and two size classes
+# carried in every case (5-7 and 7-9 mm), i.e. 4 cases; the predictor interpolates through the
+# fitted power laws in u_gas, d and deflection. Short sections (1 m + elbow + 1 m) keep each
+# case small; the predictor extends them to the rig's 3 m.
+rig: gangue_elbow_3defl
+material: data/materials/gangue.toml
+diameter_m: 0.05
+# R/D 1: short-radius elbows (data/validation/gangue_elbow/README.md gives the reason). In the
+# tight bend the inner cells are small: 9 mm is the largest size whose particle volume fits 3
+# times into them (the unresolved-coupling rule), so the cases carry 5-9 mm.
+bend_radius_over_D: 1.0
+straight_before_m: 1.0
+straight_after_m: 1.0
+pressure_Pa: 801325.0          # 0.7 MPa gauge line pressure (mid-range of the L16 design), absolute
+solids_mass_flow_kgps: 1.0
+edges_m: [0.005, 0.007, 0.009]
+mass_fractions: [0.5, 0.5]
+feed_fraction: 0.2             # 20 % of the 1 kg/s feed is inserted: pp rates are scaled by solids fraction
+velocities_mps: [20.0, 35.0]
+deflections_deg: [90.0, 60.0, 30.0]
+mesh:
+  cells_across: 2
+  cells_radial: 1
+  core_fraction: 0.7
+  # 5-9 mm particles in a 50 mm pipe need cells of >= 3 particle volumes (unresolved coupling),
+  # so the first cell centre sits at y/R ~ 0.15, y+ ~ 2500-5000 at 0.7 MPa and 20-35 m/s. That is still inside the
+  # logarithmic layer (y/R < 0.2), where Spalding's wall function holds; the default limit of
+  # 300 would make every case of this rig impossible. Stated in the fitted file's provenance.
+  y_plus_max: 6000.0
+  axial_cell_m: 0.06
+  bend_cell_deg: 15.0
+dem:
+  duration_s: 1.2
+  log_start_s: 0.3
+  seed: 1
+gas:
+  # coarse unresolved meshes: the U residual stalls near 1e-2 (oscillating cross-flow); stop on a stationary pressure drop (p, U residuals < 0.1)
+  residual_p: 1.0e-2
+  max_iterations: 2000
