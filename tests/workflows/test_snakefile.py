@@ -1,0 +1,64 @@
+"""The Snakemake sweep (workflows/Snakefile): one job per CFD-DEM case and one fit, cases with a
+log are not run again, and the cluster profile names only rules that exist. Dry runs in a
+scratch working directory (``snakemake -d``), so nothing is computed."""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from workflows.cases import case_names
+
+REPO = Path(__file__).resolve().parents[2]
+SNAKEMAKE = REPO / ".venv" / "bin" / "snakemake"
+pytestmark = pytest.mark.skipif(not SNAKEMAKE.is_file(), reason="snakemake is installed by `make setup`")
+
+
+def dry_run_jobs(workdir: Path, rig: str) -> dict[str, int]:
+    """Job counts per rule of a dry run of the sweep of ``rig`` in ``workdir``."""
+    r = subprocess.run([str(SNAKEMAKE), "-s", str(REPO / "workflows" / "Snakefile"), "-d", str(workdir),
+                        "--config", f"rig={rig}", "-n", "--quiet", "rules"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = r.stdout + r.stderr
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\w+)\s+(\d+)\s*$", out, re.M) if m.group(1) != "total"}
+
+
+@pytest.mark.parametrize("rig, n_cases", [("gangue_elbow", 4), ("gangue_elbow_3defl", 6)])
+def test_one_job_per_case_and_one_fit(tmp_path, rig, n_cases):
+    cfg = yaml.safe_load((REPO / "workflows" / "config" / f"{rig}.yaml").read_text())
+    assert len(case_names(cfg)) == len(cfg["velocities_mps"]) * len(cfg["deflections_deg"]) == n_cases
+    jobs = dry_run_jobs(tmp_path, rig)
+    assert jobs["cfd_dem_case"] == n_cases and jobs["case_files"] == n_cases
+    assert jobs["fit"] == 1 and jobs["report"] == 1
+
+
+def test_a_case_with_its_log_is_not_run_again(tmp_path):
+    cfg = yaml.safe_load((REPO / "workflows" / "config" / "gangue_elbow.yaml").read_text())
+    done = case_names(cfg)[0]
+    case = tmp_path / "work" / "gangue_elbow" / "cases" / done / "case.toml"
+    case.parent.mkdir(parents=True)
+    case.write_text("# stand-in\n")
+    run = tmp_path / "work" / "gangue_elbow" / "runs" / done
+    run.mkdir(parents=True)
+    later = time.time() + 5
+    for name in ("collisions.parquet", "residence.parquet"):
+        (run / name).write_bytes(b"")
+        os.utime(run / name, (later, later))  # the log is newer than its case file
+    jobs = dry_run_jobs(tmp_path, "gangue_elbow")
+    assert jobs["cfd_dem_case"] == len(case_names(cfg)) - 1
+    assert jobs["case_files"] == len(case_names(cfg)) - 1
+
+
+def test_cluster_profile_names_existing_rules():
+    prof = yaml.safe_load((REPO / "workflows" / "profiles" / "slurm" / "config.yaml").read_text())
+    assert prof["executor"] == "slurm"
+    rules = set(re.findall(r"^rule (\w+):", (REPO / "workflows" / "Snakefile").read_text(), re.M))
+    assert set(prof.get("set-resources", {})) <= rules
+    make = (REPO / "Makefile").read_text()
+    assert "--keep-going" in make.split("machine-functions: setup", 1)[1].split("\n\n", 1)[0]  # failed cases leave others running
