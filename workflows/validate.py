@@ -39,6 +39,23 @@ def range_analysis(rows: list[dict], response: str) -> dict:
     return {"factors": out, "ranking": order}
 
 
+def measured_ranges(yardstick: dict | None) -> dict | None:
+    """Range of each factor's linear main effect over the design's levels, |b| (max level - min level),
+    from the regression on the measured schemes: what the range analysis of a full L16 design would give
+    if the data followed that regression (for a balanced design the range of the level means of a linear
+    effect is exactly this), to set beside the predictor's range analysis."""
+    if yardstick is None:
+        return None
+    span = {"alpha_deg": max(GANGUE_LEVELS["alpha_deg"]) - min(GANGUE_LEVELS["alpha_deg"]),
+            "d_lo_mm": np.mean(GANGUE_LEVELS["d_mm"][-1]) - np.mean(GANGUE_LEVELS["d_mm"][0]),
+            "va_mps": max(GANGUE_LEVELS["va_mps"]) - min(GANGUE_LEVELS["va_mps"]),
+            "pa_mpa": max(GANGUE_LEVELS["pa_mpa"]) - min(GANGUE_LEVELS["pa_mpa"])}
+    b = dict(zip(("alpha_deg", "d_lo_mm", "va_mps", "pa_mpa"), yardstick["coefficients"][1:]))
+    ranges = {f: float(abs(b[f]) * span[f]) for f in span}
+    return {"factors": {f: {"range": ranges[f], "sign": float(np.sign(b[f]))} for f in span},
+            "ranking": sorted(ranges, key=lambda k: -ranges[k])}
+
+
 def regression_yardstick(rows: list[dict], measured: str) -> dict | None:
     """Linear main-effects regression y = b0 + b1 alpha + b2 d + b3 va + b4 Pa on the measured rows (least squares),
     its mean relative deviation and its leave-one-out one: how well a linear description of the four factors
@@ -149,6 +166,8 @@ def main(argv=None) -> int:
               "regression_yardstick": {"breakage": regression_yardstick(rows, "pbr_pct"),
                                        "pressure_drop": regression_yardstick(rows, "dp_kpa")},
               "range_analysis": {"breakage": ra_b, "pressure_drop": ra_p}, "l16": l16,
+              "measured_ranges": {"breakage": measured_ranges(regression_yardstick(rows, "pbr_pct")),
+                                  "pressure_drop": measured_ranges(regression_yardstick(rows, "dp_kpa"))},
               "runtime_s": time.perf_counter() - t0,
               "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
                                        "material": mat_path, "machine_functions": mf_path}, seed=a.seed)}
@@ -238,14 +257,29 @@ def render_markdown(r: dict, cal: dict | None) -> str:
                          + f" | {y_['mean_rel_dev_pct']:.2f} % | {y_['loo_mean_rel_dev_pct']:.2f} % |")
         lines += [""]
     lines += ["![parity](validation_gangue.png)", "", "## Range analysis (predictor runs of a full L16 design)", "",
-              "| factor | range of mean P_br (%) | range of mean dP (kPa) |", "|---|---|---|"]
+              "Beside it, the same ranges from the measured schemes: the regression yardstick's main effects over "
+              "the design's levels (`measured_ranges` in validation.json; 12 of the 16 schemes are published, so "
+              "the data's own range analysis needs this regression).", "",
+              "| factor | range of mean P_br (%), predictor | measured (regression) | range of mean dP (kPa), predictor "
+              "| measured (regression) |", "|---|---|---|---|---|"]
+    mr = r.get("measured_ranges") or {}
+
+    def meas(k, f):
+        m = mr.get(k)
+        return f"{m['factors'][f]['range']:.2f}" if m else "-"
     for f in ("alpha_deg", "d_lo_mm", "va_mps", "pa_mpa"):
-        lines.append(f"| {names[f]} | {r['range_analysis']['breakage']['factors'][f]['range']:.2f} | "
-                     f"{r['range_analysis']['pressure_drop']['factors'][f]['range']:.2f} |")
+        lines.append(f"| {names[f]} | {r['range_analysis']['breakage']['factors'][f]['range']:.2f} | {meas('breakage', f)} | "
+                     f"{r['range_analysis']['pressure_drop']['factors'][f]['range']:.2f} | {meas('pressure_drop', f)} |")
     rb = " > ".join(names[k] for k in r["range_analysis"]["breakage"]["ranking"])
     rp = " > ".join(names[k] for k in r["range_analysis"]["pressure_drop"]["ranking"])
-    lines += ["", f"Predicted ranking for breakage: {rb}. Paper: air velocity > elbow angle > particle size, air pressure small.",
-              f"Predicted ranking for pressure drop: {rp}. Paper: air pressure largest.", "",
+    mb = " > ".join(names[k] for k in mr["breakage"]["ranking"]) if mr.get("breakage") else "-"
+    mp = " > ".join(names[k] for k in mr["pressure_drop"]["ranking"]) if mr.get("pressure_drop") else "-"
+    lines += ["", f"Predicted ranking for breakage: {rb}. Measured (regression): {mb}. Paper: air velocity > elbow angle > "
+              "particle size, air pressure small.",
+              f"Predicted ranking for pressure drop: {rp}. Measured (regression): {mp}. Paper: air pressure largest. "
+              "The predictor does not reproduce it: its elbow effect on the pressure drop is too strong (particles "
+              "slowed in the elbow re-accelerate inside the measured section) and its air-pressure effect too weak "
+              "(only through the gas density, with a calibrated fraction beta of Pa in the line).", "",
               "## Known gaps", "",
               "- Pressure drop: the air pressure Pa is read as a supply pressure of which a calibrated fraction beta acts "
               "in the line (`line_gauge_fraction_of_pa`); reading it as the line pressure itself (beta = 1) gives a "

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from workflows.validate import regression_yardstick
+from workflows.validate import measured_ranges, regression_yardstick
 
 SCHEMES = Path(__file__).resolve().parents[2] / "data" / "validation" / "gangue_elbow" / "schemes.csv"  # the 12 published schemes
 
@@ -64,3 +64,26 @@ def test_published_schemes_show_the_papers_main_effects():
     assert p["coefficients"][terms.index("pa_mpa")] > 0
     # the scatter: even this regression does not predict unseen pressure drops within 10 %
     assert p["loo_mean_rel_dev_pct"] > 10.0
+
+
+def test_measured_ranges_are_main_effects_over_the_design_levels():
+    """A linear effect b x over levels spanning Dx has range |b| Dx in a balanced design."""
+    true = [1.0, -0.01, 0.2, 0.1, 3.0]
+    rows = _rows(lambda r: true[0] + true[1] * r["alpha_deg"] + true[2] * (r["d_lo_mm"] + 1) + true[3] * r["va_mps"]
+                 + true[4] * r["pa_mpa"])
+    m = measured_ranges(regression_yardstick(rows, "dp_kpa"))
+    assert m["factors"]["alpha_deg"]["range"] == pytest.approx(0.01 * 60) and m["factors"]["alpha_deg"]["sign"] == -1
+    assert m["factors"]["d_lo_mm"]["range"] == pytest.approx(0.2 * 6)
+    assert m["factors"]["va_mps"]["range"] == pytest.approx(0.1 * 15)
+    assert m["factors"]["pa_mpa"]["range"] == pytest.approx(3.0 * 0.6)
+    assert m["ranking"] == ["pa_mpa", "va_mps", "d_lo_mm", "alpha_deg"]
+    assert measured_ranges(None) is None
+
+
+def test_published_schemes_rank_the_factors_as_the_paper():
+    """The paper's range analysis: air velocity matters most for breakage, air pressure most for the
+    pressure drop; the regression of the 12 published schemes ranks them the same way."""
+    with SCHEMES.open() as f:
+        rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    assert measured_ranges(regression_yardstick(rows, "pbr_pct"))["ranking"][0] == "va_mps"
+    assert measured_ranges(regression_yardstick(rows, "dp_kpa"))["ranking"][0] == "pa_mpa"
