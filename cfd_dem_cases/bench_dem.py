@@ -541,7 +541,6 @@ def bench_closure(quick: bool = False) -> dict:
             lay["solids"].setdefault("feed_velocity_ratio", 0.5)
             for c, lo, hi in zip(stats[name]["classes"], edges[:-1], edges[1:]):
                 p = _predictor_class_stats(lay, mf_path, lo, hi, n_particles, seeds)
-                pred_runtimes[name] = pred_runtimes.get(name, 0.0) + p["runtime_s"]
                 row = {"case": name, "label": c["label"]}
                 for q in ("wall_collisions_per_particle", "particle_collisions_per_particle"):
                     row[f"cfd_dem_{q}"], row[f"predictor_{q}"] = c[q], p[q]

@@ -77,6 +77,8 @@ def format_version_of(corr: dict) -> int:
     """Lowest format that holds these correlations: 4 with a deflection curvature, 3 with
     post-bend particle-particle laws, else 2."""
     return 4 if _has_curvature(corr) else 3 if "post_bend" in corr else 2
+
+
 # segment kinds of the fitted laws: the log's two, plus the straights right after a bend for
 # particle-particle contacts (their rate there is several times the upstream one)
 FIT_SEGMENT_KINDS = SEGMENT_KINDS + ("post_bend",)
