@@ -513,11 +513,20 @@ def _unseen_tables(cfg: dict, mass_flow_kgps: float, duration: float) -> tuple[d
                               UNSEEN_U_MPS, segments, mass_flow_kgps, duration, feed_velocity_ratio=0.5)
 
 
+def _inserted_layout(layout_path: Path, cfg: dict) -> dict:
+    """A sweep case's layout table as the predictor is given it: the mass flow actually inserted
+    in the CFD-DEM (``feed_fraction`` of the layout's) and the DEM feed velocity ratio 0.5."""
+    import tomllib
+
+    lay = tomllib.loads(Path(layout_path).read_text())
+    lay["solids"]["mass_flow_kgps"] *= cfg["feed_fraction"]
+    lay["solids"].setdefault("feed_velocity_ratio", 0.5)
+    return lay
+
+
 def bench_closure(quick: bool = False) -> dict:
     """Collisions per particle and mean wall impact velocity per class: the fitting cases' logs against
     the predictor on the same layouts (item 4 of the module docstring)."""
-    import tomllib
-
     import yaml
 
     from workflows.cases import case_names
@@ -536,9 +545,7 @@ def bench_closure(quick: bool = False) -> dict:
     def closure(mf_path: Path) -> dict:
         rows = []
         for name in names:
-            lay = tomllib.loads((work / "cases" / name / "layout.toml").read_text())
-            lay["solids"]["mass_flow_kgps"] *= cfg["feed_fraction"]
-            lay["solids"].setdefault("feed_velocity_ratio", 0.5)
+            lay = _inserted_layout(work / "cases" / name / "layout.toml", cfg)
             for c, lo, hi in zip(stats[name]["classes"], edges[:-1], edges[1:]):
                 p = _predictor_class_stats(lay, mf_path, lo, hi, n_particles, seeds)
                 row = {"case": name, "label": c["label"]}
@@ -606,8 +613,6 @@ def bench_interpolation(quick: bool = False) -> dict:
     With ``data/machine_functions/gangue_elbow_3defl.json`` (``make machine-functions
     RIG=gangue_elbow_3defl``: the sweep with a third deflection, 60 deg) the predictor also
     runs with it (keys ``predictor_3defl_*``; the 60 deg case is then inside its fitted set)."""
-    import tomllib
-
     import pandas as pd
     import yaml
 
@@ -629,9 +634,7 @@ def bench_interpolation(quick: bool = False) -> dict:
             t0, t1 = st["t_log_s"]
             ev = ev[(ev["t_s"] >= t0) & (ev["t_s"] <= t1) & (ev["kind"] == "wall")]
             cls = _class_of(ev["d_i_m"].to_numpy(), np.asarray(edges, float))
-            lay = tomllib.loads(case_path.with_name("layout.toml").read_text())
-            lay["solids"]["mass_flow_kgps"] *= cfg["feed_fraction"]
-            lay["solids"].setdefault("feed_velocity_ratio", 0.5)
+            lay = _inserted_layout(case_path.with_name("layout.toml"), cfg)
             if not pred_runtimes:  # warm-up (imports, JIT) outside the timings
                 _predictor_class_stats(lay, MACHINE_FUNCTIONS, edges[0], edges[1], 100, [0])
             for k, (c, lo, hi) in enumerate(zip(st["classes"], edges[:-1], edges[1:])):

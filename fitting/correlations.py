@@ -123,9 +123,12 @@ def fit_power_law(u_mps: np.ndarray, d_m: np.ndarray, deflection_deg: np.ndarray
 
 
 def deflection_factor(entry: dict, deflection_deg):
-    """(deflection / 90 deg)^(exp_theta + exp_theta2 ln(deflection / 90 deg)) (formats.md section 3)."""
-    lt = np.log(np.asarray(deflection_deg, float) / 90.0)
-    return np.exp(lt * (entry.get("exp_theta", 0.0) + entry.get("exp_theta2", 0.0) * lt))
+    """(deflection / 90 deg)^(exp_theta + exp_theta2 ln(deflection / 90 deg)) of a correlation entry, as the
+    predictor evaluates it (predictor.machine_functions.PowerLaw, formats.md section 3)."""
+    from predictor.machine_functions import PowerLaw
+
+    return PowerLaw(1.0, exp_theta=entry.get("exp_theta", 0.0),
+                    exp_theta2=entry.get("exp_theta2", 0.0)).deflection_factor(deflection_deg)
 
 
 def evaluate(entry: dict, u_mps: float, d_m: float, deflection_deg: float = 90.0) -> float:

@@ -157,17 +157,16 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     parity_plot(out / "validation_gangue.png", rows, loo)
+    yard = {"breakage": regression_yardstick(rows, "pbr_pct"), "pressure_drop": regression_yardstick(rows, "dp_kpa")}
     result = {"format_version": 1, "kind": "validation", "set": "gangue_elbow", "machine_functions": mf_path.name,
               "machine_functions_synthetic": mf.synthetic, "material": mat_path.name,
               "n_particles": a.particles, "rows": rows,
               "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
               "loo_mean_rel_dev_pbr_pct": cal.get("loo_mean_rel_dev_pbr_pct") if cal else None,
               "loo_mean_rel_dev_dp_pct": cal.get("loo_mean_rel_dev_dp_pct") if cal else None,
-              "regression_yardstick": {"breakage": regression_yardstick(rows, "pbr_pct"),
-                                       "pressure_drop": regression_yardstick(rows, "dp_kpa")},
+              "regression_yardstick": yard,
               "range_analysis": {"breakage": ra_b, "pressure_drop": ra_p}, "l16": l16,
-              "measured_ranges": {"breakage": measured_ranges(regression_yardstick(rows, "pbr_pct")),
-                                  "pressure_drop": measured_ranges(regression_yardstick(rows, "dp_kpa"))},
+              "measured_ranges": {k: measured_ranges(v) for k, v in yard.items()},
               "runtime_s": time.perf_counter() - t0,
               "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
                                        "material": mat_path, "machine_functions": mf_path}, seed=a.seed)}
