@@ -80,13 +80,15 @@ class DemSettings:
     coupling_passes: int = 2            # DEM runs with case.dem.two_way_coupling (gas re-solved between)
     gas_drag: bool = True               # False: no fix gas/drag (gravity and feed velocity only: plain DEM)
     log_collisions: bool = True         # False: no fix attrition/log (no logs; counts from the thermo output)
+    wall_roughness_deg: float = 0.0     # virtual-wall roughness: s.d. of the wall tilt at each wall impact (0: smooth)
 
     @classmethod
     def from_case(cls, case) -> "DemSettings":
         """Settings from a :class:`cfd_dem_cases.case.Case` (``dem`` table, ``dem.extra`` keys
         ``softening``, ``drag_every``, ``feed_velocity_fraction``, ``dispersion``,
         ``pressure_gradient``, ``dump_interval_s``, ``residence_every``, ``skin_fraction``,
-        ``sub_diameters``, ``n_procs``, ``coupling_passes``, ``gas_drag``, ``log_collisions``)."""
+        ``sub_diameters``, ``n_procs``, ``coupling_passes``, ``gas_drag``, ``log_collisions``,
+        ``wall_roughness_deg``)."""
         d = case.dem
         extra = dict(getattr(d, "extra", {}) or {})
         src = str(getattr(case, "path", "<case>"))
@@ -95,7 +97,7 @@ class DemSettings:
                          ("dispersion", bool), ("pressure_gradient", bool), ("dump_interval_s", float),
                          ("residence_every", int), ("skin_fraction", float), ("sub_diameters", int),
                          ("n_procs", int), ("coupling_passes", int), ("gas_drag", bool),
-                         ("log_collisions", bool)):
+                         ("log_collisions", bool), ("wall_roughness_deg", float)):
             if key in extra:
                 v = extra.pop(key)
                 if typ is bool and not isinstance(v, bool) or typ is not bool and (
@@ -135,6 +137,10 @@ class DemSettings:
         for name in ("gas_drag", "log_collisions"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "must be true or false")
+        if not (0.0 <= self.wall_roughness_deg <= 30.0):
+            bad("wall_roughness_deg", "must be in [0, 30] deg (standard deviation of the virtual wall tilt)")
+        if self.wall_roughness_deg > 0.0 and not self.log_collisions:
+            bad("wall_roughness_deg", "needs log_collisions = true (fix attrition/log applies the roughness)")
 
 
 # --------------------------------------------------------------------------- executable
@@ -754,7 +760,9 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
     if s.log_collisions:
         deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {R:.9g} "
                     f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every} "
-                    f"gravity 0 0 {-G_MPS2}")
+                    f"gravity 0 0 {-G_MPS2}"
+                    + (f" roughness_deg {s.wall_roughness_deg:.9g} roughness_seed {sd[-1] + 7}"
+                       if s.wall_roughness_deg > 0.0 else ""))
     deck.append("thermo_style custom step time atoms ke cpu\nthermo_modify lost ignore norm no")
     # without fix attrition/log the particle-steps come from the thermo atom counts: sample finer
     deck.append(f"thermo {max(1, n_steps // (50 if s.log_collisions else 1000))}")
@@ -986,7 +994,7 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
                         drag_every: int = 1, sphericity: float = 1.0, dispersion: bool = False,
                         contact: dict | None = None, log_start_s: float = 0.0,
                         plate_split_x_m: float | None = None, pressure_gradient: bool = False,
-                        n_procs: int = 1) -> dict:
+                        n_procs: int = 1, roughness_deg: float = 0.0, roughness_seed: int = 1) -> dict:
     """Small LIGGGHTS run with the production contact model and fixes, for validation tests:
     a few particles, an optional horizontal plate (wall mesh, segment 0) at ``plate_z_m``,
     gravity and an optional gas field. With ``plate_split_x_m`` the plate is two meshes
@@ -1029,9 +1037,8 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
                     f"n_meshes {len(plates)} meshes " + " ".join(f"plate{k}" for k in range(len(plates))))
     for k, p in enumerate(particles, start=1):
         deck.append(f"create_atoms 1 single {p.x_m[0]:.12g} {p.x_m[1]:.12g} {p.x_m[2]:.12g} units box")
-        deck.append(f"set atom {k} diameter {p.d_m:.12g} density {p.rho_kgpm3:.12g}")
-        deck.append(f"group g{k} id {k}")
-        deck.append(f"velocity g{k} set {p.v_mps[0]:.12g} {p.v_mps[1]:.12g} {p.v_mps[2]:.12g} units box")
+        deck.append(f"set atom {k} diameter {p.d_m:.12g} density {p.rho_kgpm3:.12g} "
+                    f"vx {p.v_mps[0]:.12g} vy {p.v_mps[1]:.12g} vz {p.v_mps[2]:.12g}")
     if gravity:
         deck.append(f"fix grav all gravity {G_MPS2} vector 0 0 -1")
     if gas_npz is not None:
@@ -1044,7 +1051,8 @@ def run_validation_deck(work_dir: Path, particles: list[FreeParticle], *, dt_s: 
     deck.append("fix integr all nve/sphere")
     deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {L:.9g} "
                 f"rmax {rmax:.9g} start {log_start_s:.9g} residence_every 10"
-                + (f" gravity 0 0 {-G_MPS2}" if gravity else ""))
+                + (f" gravity 0 0 {-G_MPS2}" if gravity else "")
+                + (f" roughness_deg {roughness_deg:.9g} roughness_seed {int(roughness_seed)}" if roughness_deg > 0 else ""))
     deck.append("thermo_style custom step time atoms ke\nthermo_modify lost ignore norm no")
     deck.append(f"thermo {max(1, steps // 10)}")
     deck.append(f"dump fin all custom {steps} final.*.txt id x y z vx vy vz")

@@ -3,6 +3,7 @@
 Syntax:
   fix ID group attrition/log prefix P walls WALLFILE line LINEFILE pipe_radius R rmax RMAX
       [start T] [residence_every N] [check_every N] [escape_margin M] [gravity gx gy gz]
+      [roughness_deg S] [roughness_seed N]
 
   P             output prefix; per rank: P.events.<rank>.bin (16 doubles per event),
                 P.residence.<rank>.bin (7 doubles per passage), P.status.<rank>.txt
@@ -24,6 +25,16 @@ the contact force acts. The event is moved back to the touching instant t - tau,
 overlap / vn (the particle moved with v(n+1/2) during the step), and the velocity is
 corrected for gravity (keyword gravity) between t - dt/2 and t - tau; other body forces
 (drag) leave an error below |a_drag| dt / 2.
+
+Wall roughness (roughness_deg S > 0; default 0, off): the virtual-wall model of Sommerfeld &
+Huber (Exp. Fluids 26, 1999): at each wall contact onset the wall is taken as tilted by two
+random angles, tan(g1) along the particle's tangential velocity and tan(g2) across it, g1, g2
+~ N(0, S) (resampled, at most 20 times, while the particle would not approach the tilted wall:
+the shadow effect). The particle's velocity and spin are rotated by the rotation that takes the
+tilted normal onto the real one, so the Hertz-Mindlin contact with the real wall resolves the
+impact as one on the tilted wall; the logged onset velocity is the one relative to the tilted
+wall. Speed and kinetic energy are unchanged by the rotation. Random numbers: mt19937_64
+seeded with roughness_seed and the rank.
 
 Event record (doubles): t, kind (0 wall, 1 particle), id_i, id_j (-1 wall), d_i, d_j
 (NaN wall), segment, x, y, z (contact point), vn (approaching >= 0), vt (tangential relative
@@ -60,7 +71,7 @@ using namespace FixConst;
 static const double NaN = std::numeric_limits<double>::quiet_NaN();
 
 FixAttritionLog::FixAttritionLog(LAMMPS *lmp, int narg, char **arg)
-  : Fix(lmp, narg, arg), state(0), fev(0), fres(0)
+  : Fix(lmp, narg, arg), state(0), fev(0), fres(0), rough_gauss(0.0, 1.0)
 {
   std::string wallfile, linefile;
   t_start = 0.0;
@@ -70,6 +81,8 @@ FixAttritionLog::FixAttritionLog(LAMMPS *lmp, int narg, char **arg)
   res_every = 10;
   check_every = 1000;
   grav[0] = grav[1] = grav[2] = 0.0;
+  double rough_deg = 0.0;
+  long rough_seed = 4711;
   for (int iarg = 3; iarg < narg; iarg += 2) {
     if (iarg + 1 >= narg) error->all(FLERR, "fix attrition/log: keyword without value");
     const char *k = arg[iarg], *v = arg[iarg+1];
@@ -82,6 +95,8 @@ FixAttritionLog::FixAttritionLog(LAMMPS *lmp, int narg, char **arg)
     else if (strcmp(k, "residence_every") == 0) res_every = atoi(v);
     else if (strcmp(k, "check_every") == 0) check_every = atoi(v);
     else if (strcmp(k, "escape_margin") == 0) escape_margin = atof(v);
+    else if (strcmp(k, "roughness_deg") == 0) rough_deg = atof(v);
+    else if (strcmp(k, "roughness_seed") == 0) rough_seed = atol(v);
     else if (strcmp(k, "gravity") == 0) {
       if (iarg + 3 >= narg) error->all(FLERR, "fix attrition/log: gravity needs gx gy gz");
       grav[0] = atof(arg[iarg+1]); grav[1] = atof(arg[iarg+2]); grav[2] = atof(arg[iarg+3]);
@@ -93,6 +108,10 @@ FixAttritionLog::FixAttritionLog(LAMMPS *lmp, int narg, char **arg)
     error->all(FLERR, "fix attrition/log: needs prefix, walls, line, pipe_radius, rmax");
   if (res_every < 1 || check_every < 1) error->all(FLERR, "fix attrition/log: bad *_every");
   if (escape_margin < 0.0) escape_margin = 2.0*rmax;
+  if (!(rough_deg >= 0.0 && rough_deg <= 30.0)) error->all(FLERR, "fix attrition/log: roughness_deg must be in [0, 30]");
+  rough_sigma = rough_deg*M_PI/180.0;
+  rough_rng.seed((unsigned long long) rough_seed*1000003ULL + comm->me);
+  n_rough_resampled = 0.0;
   if (!atom->radius_flag || !atom->rmass_flag || !atom->omega_flag)
     error->all(FLERR, "fix attrition/log needs atom_style sphere/granular");
 
@@ -217,11 +236,14 @@ void FixAttritionLog::wall_contacts(double t, bool logging)
       for (int m = 0; m < nmesh; m++)
         if (fresh & (1ULL << m)) { nfresh++; if (best < 0 || depth[m] > depth[best]) best = m; }
       const int junction = (nfresh > 1 || old != 0ULL) ? 1 : 0;
-      if (logging) {
+      if (rough_sigma > 0.0 || logging) {
         const double *q = &cps[3*best];
         double n[3] = {x[i][0]-q[0], x[i][1]-q[1], x[i][2]-q[2]};
         double nn = std::sqrt(n[0]*n[0] + n[1]*n[1] + n[2]*n[2]);
         if (nn > 0.0) { n[0] /= nn; n[1] /= nn; n[2] /= nn; }
+        // a junction crossing of a contact that goes on is no new impact: no new tilt
+        if (rough_sigma > 0.0 && old == 0ULL && nn > 0.0) roughen(i, n);
+        if (!logging) { state[i][C_MASK] = (double) now_mask; continue; }
         // velocity of the particle surface at the contact point: v + omega x (q - x)
         double rc[3] = {q[0]-x[i][0], q[1]-x[i][1], q[2]-x[i][2]};
         double *w = omega[i];
@@ -246,6 +268,47 @@ void FixAttritionLog::wall_contacts(double t, bool logging)
       }
     }
     state[i][C_MASK] = (double) now_mask;
+  }
+}
+
+void FixAttritionLog::roughen(int i, const double *n)
+{
+  double *v = atom->v[i], *w = atom->omega[i];
+  const double vn = v[0]*n[0] + v[1]*n[1] + v[2]*n[2];
+  double t1[3] = {v[0]-vn*n[0], v[1]-vn*n[1], v[2]-vn*n[2]};
+  double tm = std::sqrt(t1[0]*t1[0] + t1[1]*t1[1] + t1[2]*t1[2]);
+  if (tm <= 1e-12*std::max(std::fabs(vn), 1e-30)) {  // normal incidence: any direction in the wall plane
+    const double a[3] = {std::fabs(n[0]) < 0.9 ? 1.0 : 0.0, std::fabs(n[0]) < 0.9 ? 0.0 : 1.0, 0.0};
+    const double an = a[0]*n[0] + a[1]*n[1] + a[2]*n[2];
+    for (int d = 0; d < 3; d++) t1[d] = a[d] - an*n[d];
+    tm = std::sqrt(t1[0]*t1[0] + t1[1]*t1[1] + t1[2]*t1[2]);
+  }
+  for (int d = 0; d < 3; d++) t1[d] /= tm;
+  const double t2[3] = {n[1]*t1[2]-n[2]*t1[1], n[2]*t1[0]-n[0]*t1[2], n[0]*t1[1]-n[1]*t1[0]};
+  double nv[3];
+  bool ok = false;
+  for (int k = 0; k < 20 && !ok; k++) {
+    const double a1 = std::tan(rough_sigma*rough_gauss(rough_rng));
+    const double a2 = std::tan(rough_sigma*rough_gauss(rough_rng));
+    for (int d = 0; d < 3; d++) nv[d] = n[d] + a1*t1[d] + a2*t2[d];
+    const double m = std::sqrt(nv[0]*nv[0] + nv[1]*nv[1] + nv[2]*nv[2]);
+    for (int d = 0; d < 3; d++) nv[d] /= m;
+    ok = v[0]*nv[0] + v[1]*nv[1] + v[2]*nv[2] < 0.0;  // approaching the tilted wall
+    if (!ok) n_rough_resampled += 1.0;
+  }
+  if (!ok) return;
+  // rotation taking nv onto n (Rodrigues): axis k = nv x n / |nv x n|, cos = nv . n
+  double k[3] = {nv[1]*n[2]-nv[2]*n[1], nv[2]*n[0]-nv[0]*n[2], nv[0]*n[1]-nv[1]*n[0]};
+  const double s = std::sqrt(k[0]*k[0] + k[1]*k[1] + k[2]*k[2]);
+  if (s < 1e-15) return;
+  for (int d = 0; d < 3; d++) k[d] /= s;
+  const double c = nv[0]*n[0] + nv[1]*n[1] + nv[2]*n[2];
+  double *vec[2] = {v, w};
+  for (int r = 0; r < 2; r++) {
+    double *u = vec[r];
+    const double kd = k[0]*u[0] + k[1]*u[1] + k[2]*u[2];
+    const double kx[3] = {k[1]*u[2]-k[2]*u[1], k[2]*u[0]-k[0]*u[2], k[0]*u[1]-k[1]*u[0]};
+    for (int d = 0; d < 3; d++) u[d] = u[d]*c + kx[d]*s + k[d]*kd*(1.0 - c);
   }
 }
 
@@ -436,6 +499,8 @@ void FixAttritionLog::write_status(bool finished)
   fprintf(f, "in_domain %d\nin_domain_mass_kg %.17g\n", n_dom, m_dom);
   fprintf(f, "events_wall %.0f\nevents_particle %.0f\nevents_junction %.0f\npartner_overflow %.0f\n",
           n_wall, n_pp, n_junction, n_overflow);
+  if (rough_sigma > 0.0)
+    fprintf(f, "roughness_deg %.17g\nroughness_resampled %.0f\n", rough_sigma*180.0/M_PI, n_rough_resampled);
   if (lost) fprintf(f, "message %s\n", lost_message.c_str());
   fclose(f);
   rename(tmp.c_str(), name.str().c_str());

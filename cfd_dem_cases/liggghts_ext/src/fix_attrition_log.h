@@ -8,6 +8,7 @@ FixStyle(attrition/log,FixAttritionLog)
 #define LMP_FIX_ATTRITION_LOG_H
 
 #include <cstdio>
+#include <random>
 #include <string>
 #include <vector>
 #include "fix.h"
@@ -51,11 +52,16 @@ class FixAttritionLog : public Fix {
   double particle_steps, rmax_;
   double n_steps_logged;
   bool lost;
+  // virtual-wall roughness (Sommerfeld & Huber 1999): standard deviation of the wall tilt, rad
+  double rough_sigma, n_rough_resampled;
+  std::mt19937_64 rough_rng;
+  std::normal_distribution<double> rough_gauss;
   std::string lost_message;
 
   double now() const;
   void init_atom(int i, double t);
   void wall_contacts(double t, bool logging);
+  void roughen(int i, const double *n);
   void pair_contacts(double t, bool logging);
   void residence(double t);
   void check_balance();
