@@ -56,6 +56,7 @@ class CaseLog:
     res: dict[str, np.ndarray] = field(repr=False)  # residence columns
     notes: list[str] = field(default_factory=list)
     summary: dict = field(default_factory=dict)
+    wall_roughness_deg: float = 0.0  # virtual-wall roughness of the DEM run (case dem.extra), 0 = smooth
 
 
 def _read_meta(path: Path) -> tuple[dict, pa.Schema]:
@@ -139,6 +140,12 @@ def _material(meta: dict, path: Path) -> dict | None:
         if isinstance(summ.get("wall_youngs_modulus_used_Pa"), (int, float)):
             mat["wall"] = {**(mat.get("wall") or {}), "youngs_modulus_Pa": float(summ["wall_youngs_modulus_used_Pa"])}
     return mat
+
+
+def _wall_roughness_deg(meta: dict) -> float:
+    """The case's DEM wall roughness (``case.dem.extra.wall_roughness_deg``; absent: 0, smooth)."""
+    v = _get(meta, "case", "dem", "extra", "wall_roughness_deg")
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else 0.0
 
 
 def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
@@ -285,4 +292,4 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
                    segment_s_edges_m=s_edges, bend_radius_by_segment=radii,
                    pipe_diameter_m=float(pipe_d) if isinstance(pipe_d, (int, float)) else None,
                    material=material if isinstance(material, dict) else None, synthetic=synthetic,
-                   ev=ev, res=res, notes=notes)
+                   ev=ev, res=res, notes=notes, wall_roughness_deg=_wall_roughness_deg(meta))

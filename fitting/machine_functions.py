@@ -255,6 +255,7 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
                    "contacts_in_window": int(c["t_s"].size - c["mirror"].sum()),
                    "contacts_outside_size_classes": int((cls < 0).sum()),
                    "material_source": "log metadata" if log.material else "reference",
+                   "wall_roughness_deg": log.wall_roughness_deg,
                    "notes": log.notes}
     if log.summary["contacts_outside_size_classes"]:
         log.notes.append(f"{log.summary['contacts_outside_size_classes']} contacts have diameters outside "

@@ -92,6 +92,7 @@ class MachineFunctions:
     straight_fitted_length_m: tuple | None = None   # lengths of the straights that gave the straight wall rate
     post_bend_particle_fitted_length_m: tuple | None = None  # lengths the post-bend pp laws were measured on
     post_bend_axial_speed_law: PowerLaw | None = None  # mean axial particle speed there (CFD-DEM), format 3
+    wall_roughness_deg: float = 0.0  # largest DEM wall roughness of the fitting cases (0: smooth walls)
 
     def post_bend_axial_speed_mps(self, d_m, u_gas_mps, deflection_deg) -> np.ndarray | None:
         """Mean axial particle speed over the post_bend length after a bend of this deflection, m/s (CFD-DEM)."""
@@ -203,11 +204,17 @@ class MachineFunctions:
         if self.straight_fitted_length_m is not None and straights:
             longest, fitted = max(straights), float(self.straight_fitted_length_m[1])
             if longest > fitted * (1.0 + 1e-9):
-                notes.append(f"straights up to {longest:.4g} m long; the straight wall rate of {self.source} was measured "
-                             f"on straights up to {fitted:.4g} m (particles settling from the feed) and is applied "
-                             "unchanged along the whole length: in longer smooth-walled CFD-DEM straights the bounces "
-                             "die out into sliding contacts, so the developed rate rests on wall roughness and particle "
-                             "shape, which the fitting cases do not model (docs/formats.md section 3)")
+                head = (f"straights up to {longest:.4g} m long; the straight wall rate of {self.source} was measured "
+                        f"on straights up to {fitted:.4g} m (particles settling from the feed) and is applied "
+                        "unchanged along the whole length: ")
+                if self.wall_roughness_deg > 0.0:
+                    notes.append(head + f"with the cases' wall roughness ({self.wall_roughness_deg:g} deg) the CFD-DEM "
+                                 "wall impacts of a long straight settle to a developed rate after about 1 m; bench part "
+                                 "straight_development sets it beside this rate (docs/formats.md section 3)")
+                else:
+                    notes.append(head + "in longer smooth-walled CFD-DEM straights the bounces die out into sliding "
+                                 "contacts, so the developed rate rests on wall roughness and particle shape, which the "
+                                 "fitting cases do not model (docs/formats.md section 3)")
         return notes
 
     def out_of_range(self, u_gas_mps=None, d_m=None, deflection_deg=None) -> list[str]:
@@ -316,10 +323,14 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     if not laws:
         raise f.error("correlations", None, "must hold at least one segment kind / collision kind")
     groups = f.raw("groups", default=[])
+    cases = f.raw("cases", default=[])
+    rough = [c.get("wall_roughness_deg") for c in cases if isinstance(c, dict)] if isinstance(cases, list) else []
+    rough = [float(r) for r in rough if isinstance(r, (int, float)) and not isinstance(r, bool) and 0.0 <= r <= 90.0]
     for k in list(f.table):
         f.used.add(k)  # other top-level diagnostics (skipped_groups, notes)
     return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len,
-                            lengths.get(("straight", "wall")), lengths.get(("post_bend", "particle")), pb_speed)
+                            lengths.get(("straight", "wall")), lengths.get(("post_bend", "particle")), pb_speed,
+                            max(rough, default=0.0))
 
 
 def load_machine_functions(path: str | Path) -> MachineFunctions:
