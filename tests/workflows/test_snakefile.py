@@ -55,6 +55,26 @@ def test_a_case_with_its_log_is_not_run_again(tmp_path):
     assert jobs["case_files"] == len(case_names(cfg)) - 1
 
 
+def test_an_edited_sweep_configuration_reruns_the_cases(tmp_path):
+    """A case file older than the sweep configuration (e.g. after a change of the DEM settings) is
+    made again, and its case run again, even though the log exists."""
+    cfg_file = REPO / "workflows" / "config" / "gangue_elbow.yaml"
+    cfg = yaml.safe_load(cfg_file.read_text())
+    done = case_names(cfg)[0]
+    case = tmp_path / "work" / "gangue_elbow" / "cases" / done / "case.toml"
+    case.parent.mkdir(parents=True)
+    case.write_text("# stand-in\n")
+    run = tmp_path / "work" / "gangue_elbow" / "runs" / done
+    run.mkdir(parents=True)
+    older = cfg_file.stat().st_mtime - 100
+    os.utime(case, (older, older))  # the configuration was edited after the case file was made
+    for name in ("collisions.parquet", "residence.parquet"):
+        (run / name).write_bytes(b"")
+        os.utime(run / name, (older + 50, older + 50))
+    jobs = dry_run_jobs(tmp_path, "gangue_elbow")
+    assert jobs["case_files"] == jobs["cfd_dem_case"] == len(case_names(cfg))
+
+
 def test_cluster_profile_names_existing_rules():
     prof = yaml.safe_load((REPO / "workflows" / "profiles" / "slurm" / "config.yaml").read_text())
     assert prof["executor"] == "slurm"
