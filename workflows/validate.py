@@ -197,7 +197,8 @@ def _breakage_gap(cal: dict | None, rows: list) -> str:
         text += (f" The 150 deg schemes deviate by {min(gentle):+.0f} % to {max(gentle):+.0f} %. The elbow angle's "
                  "effect rests on the bend radius, which is not published; R/D 1 was chosen over 1.5 on these 12 "
                  "schemes (reasons and figures: data/validation/gangue_elbow/README.md), so the leave-one-out figure "
-                 "does not include that choice.")
+                 "does not include that choice. So does the CFD-DEM wall roughness of 4 deg (an effective value for the "
+                 "irregular gangue, chosen from 0, 4, 8 and 12 deg on these schemes; same README, \"Wall roughness\").")
     loo = (cal or {}).get("loo") or []
     moves = []
     for name, label in (("strength_F50_N", "the strength F50"), ("outlet_impact_velocity_ratio", "the cyclone ratio")):
@@ -298,7 +299,8 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "14.3-14.9 %; a robust loss (soft L1, scale 5 %) in place of least squares, closer to the mean absolute "
               "deviation that is reported, gave 13.9 % with leave-one-out 20.4 %, as before. With the calibrated values "
               "the particles enter the measured section faster than their friction-limited velocity and slow down "
-              "along the first straight (scheme 2: 13.8 to 10.5 m/s), although the rig's README reads the feed as "
+              "along the first straight (scheme 2: 13.8 to 10.5 m/s; these one-off variants were run with the "
+              "smooth-wall machine functions, friction multiplier 4.18), although the rig's README reads the feed as "
               "particles still accelerating; giving the feed velocity instead as a fraction (0-1) of that "
               "friction-limited velocity (a 40 m straight's end velocity) keeps them accelerating and gives a "
               "friction multiplier of 1.56 instead of 4.18, a feed at 0.68 of that velocity, 14.7 % and leave-one-out "

@@ -83,3 +83,31 @@ def test_bend_velocity_ratio_from_passage_speeds(tmp_path):
     assert ratios and all(abs(r["velocity_ratio"] - 0.6) < 1e-9 for r in ratios)
     assert all("passages" in r["estimator"] for r in ratios)
     json.dumps(doc)  # still serialisable
+
+
+def test_wall_roughness_of_the_cases_is_recorded(tmp_path):
+    """The DEM wall roughness in a log's case metadata (case.dem.extra.wall_roughness_deg) is kept in
+    the fitted file's cases; a log without it counts as smooth (0)."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from cfd_dem_cases import collision_log
+    from fitting.machine_functions import FitOptions, fit_logs
+    from fitting.synthetic import SyntheticCase, write_case
+    from predictor.machine_functions import parse_machine_functions
+
+    src = write_case(tmp_path / "src", SyntheticCase(name="r", u_gas_mps=20.0, particles_per_class=300), seed=3)
+    meta = json.loads(pq.read_schema(src).metadata[b"attrition"])
+    meta["units"] = collision_log.UNITS
+    meta["case"] = {**(meta.get("case") or {}), "dem": {"extra": {"wall_roughness_deg": 4.0}}}
+    dst = tmp_path / "dst"
+    collision_log.write_parquet_atomic(pq.read_table(src).to_pandas(), dst / "collisions.parquet", meta)
+    collision_log.write_parquet_atomic(pq.read_table(src.with_name("residence.parquet")).to_pandas(),
+                                       dst / "residence.parquet", {**meta, "units": collision_log.RESIDENCE_UNITS})
+    opts = FitOptions(n_boot=20, deterministic=True)
+    rough = fit_logs([dst / "collisions.parquet"], options=opts, warn=lambda m: None)
+    smooth = fit_logs([src], options=opts, warn=lambda m: None)
+    assert [c["wall_roughness_deg"] for c in rough["cases"]] == [4.0]
+    assert [c["wall_roughness_deg"] for c in smooth["cases"]] == [0.0]
+    assert parse_machine_functions(rough, "rough").wall_roughness_deg == 4.0

@@ -100,7 +100,16 @@ def test_straights_longer_than_the_fitted_ones_are_noted(repo):
     assert mf.straight_fitted_length_m == (1.0, 1.0)
     assert mf.extrapolation_notes([], [0.5, 1.0]) == []
     (note,) = mf.extrapolation_notes([], [0.5, 40.0])
-    assert "40 m" in note and "up to 1 m" in note and "sliding contacts" in note
+    assert "40 m" in note and "up to 1 m" in note
+    # the shipped cases have rough walls: the note names the roughness and the developed rate; fitted
+    # on smooth-walled cases the note says that their bounces die out into sliding contacts
+    assert mf.wall_roughness_deg > 0 and f"wall roughness ({mf.wall_roughness_deg:g} deg)" in note
+    data = json.loads((repo / "data/machine_functions/gangue_elbow.json").read_text())
+    for c in data["cases"]:
+        c["wall_roughness_deg"] = 0.0
+    smooth = parse_machine_functions(data, "smooth")
+    assert smooth.wall_roughness_deg == 0.0
+    assert "sliding contacts" in smooth.extrapolation_notes([], [40.0])[0]
 
 
 def test_shipped_waiting_laws_reproduce_the_count_rates(repo):

@@ -38,6 +38,13 @@ dem:
   duration_s: 1.2
   log_start_s: 0.3
   seed: 1
+  extra:
+    # Virtual-wall roughness, s.d. of the wall tilt at each wall impact (Sommerfeld & Huber 1999):
+    # an effective value for the irregular gangue (sphericity 0.85) that the DEM's spheres lack.
+    # Smooth walls (0) let the straights' bounces die out into sliding contacts and calibrate worse
+    # on the published schemes (4.1-5.4 % against 2.9-3.7 % with 4-12 deg, two DEM seeds; reasons
+    # and figures: data/validation/gangue_elbow/README.md, "Wall roughness").
+    wall_roughness_deg: 4.0
 gas:
   # coarse unresolved meshes: the U residual stalls near 1e-2 (oscillating cross-flow); stop on a stationary pressure drop (p, U residuals < 0.1)
   residual_p: 1.0e-2

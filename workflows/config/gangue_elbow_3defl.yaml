@@ -4,7 +4,7 @@
 # writes data/machine_functions/gangue_elbow_3defl.json (not shipped). It reproduces the CFD-DEM
 # between the fitted deflections better, but calibrates worse on the 12 published schemes
 # (data/validation/gangue_elbow/README.md, "Three deflections"), so gangue_elbow.yaml stays the
-# default.
+# default. It keeps smooth walls (no dem.extra.wall_roughness_deg), as when those figures were made.
 # CFD-DEM sweep that pins down the gangue elbow rig's machine functions.
 # "Model no more than a scene needs": two gas velocities (the ends of the L16 range), two
 # deflections (90 and 30 deg, the ends of the elbow-angle range 90-150 deg) and two size classes
