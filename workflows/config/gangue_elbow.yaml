@@ -4,9 +4,10 @@
 # carried in every case (5-7 and 7-9 mm), i.e. 4 cases; the predictor interpolates through the
 # fitted power laws in u_gas, d and deflection. Short sections (1 m + elbow + 1 m) keep each
 # case small; the predictor extends them to the rig's 3 m. Between the two deflections the
-# CFD-DEM is not a power law (a 60 deg bend misses by -22 % wall and -51 % pp collisions, bench
-# part interpolation); gangue_elbow_3defl.yaml adds 60 deg, but calibrates worse on the
-# published schemes (data/validation/gangue_elbow/README.md), so this stays the default.
+# CFD-DEM is not a power law (a 60 deg bend misses by -37 to -32 % wall and -36 to -32 % pp
+# collisions, bench part interpolation); gangue_elbow_3defl.yaml adds 60 deg (smooth walls), but
+# calibrated worse on the published schemes (data/validation/gangue_elbow/README.md), so this
+# stays the default.
 rig: gangue_elbow
 material: data/materials/gangue.toml
 diameter_m: 0.05
