@@ -209,8 +209,9 @@ class MachineFunctions:
                         "unchanged along the whole length: ")
                 if self.wall_roughness_deg > 0.0:
                     notes.append(head + f"with the cases' wall roughness ({self.wall_roughness_deg:g} deg) the CFD-DEM "
-                                 "wall impacts of a long straight settle to a developed rate after about 1 m; bench part "
-                                 "straight_development sets it beside this rate (docs/formats.md section 3)")
+                                 "wall impacts of a long straight settle to a developed rate after about 1 m, which a rate "
+                                 "measured on short feed straights underestimates (gangue sweep: 0.7 of it at 20 m/s, a "
+                                 "sixth at 35 m/s; bench part straight_development, docs/formats.md section 3)")
                 else:
                     notes.append(head + "in longer smooth-walled CFD-DEM straights the bounces die out into sliding "
                                  "contacts, so the developed rate rests on wall roughness and particle shape, which the "
