@@ -197,7 +197,7 @@ def _breakage_gap(cal: dict | None, rows: list) -> str:
         text += (f" The 150 deg schemes deviate by {min(gentle):+.0f} % to {max(gentle):+.0f} %. The elbow angle's "
                  "effect rests on the bend radius, which is not published; R/D 1 was chosen over 1.5 on these 12 "
                  "schemes (reasons and figures: data/validation/gangue_elbow/README.md), so the leave-one-out figure "
-                 "does not include that choice. So does the CFD-DEM wall roughness of 4 deg (an effective value for the "
+                 "does not include that choice, nor the choice of the CFD-DEM wall roughness of 4 deg (an effective value for the "
                  "irregular gangue, chosen from 0, 4, 8 and 12 deg on these schemes; same README, \"Wall roughness\").")
     loo = (cal or {}).get("loo") or []
     moves = []
