@@ -32,30 +32,39 @@ def test_fit_cfd_dem_smoke_log(tmp_path, smoke_cfd_dem_run):
         assert 0.0 < float(mf.velocity_ratio(d, u, 90.0)) <= 1.0
 
 
-def test_log_written_by_the_cfd_dem_writer_is_read(tmp_path):
-    """A log passed through cfd_dem_cases.collision_log.write_parquet_atomic (pandas ->
-    Arrow, the CFD-DEM stage's writer) fits like the original."""
-    try:
-        from cfd_dem_cases import collision_log
-    except ImportError as exc:
-        pytest.skip(f"cfd_dem_cases.collision_log is not importable ({exc})")
+def rewritten_synthetic_log(tmp_path, name: str, edit_meta=None):
+    """A synthetic log (``tmp_path/src``) and the same log passed through the CFD-DEM stage's
+    writer (cfd_dem_cases.collision_log.write_parquet_atomic) into ``tmp_path/dst``, its metadata
+    changed by ``edit_meta``; returns both collision-log paths."""
     import json
 
     import pyarrow.parquet as pq
 
-    from fitting.machine_functions import FitOptions, fit_logs
+    from cfd_dem_cases import collision_log
     from fitting.synthetic import SyntheticCase, write_case
 
-    src = write_case(tmp_path / "src", SyntheticCase(name="w", u_gas_mps=20.0, particles_per_class=300), seed=3)
+    src = write_case(tmp_path / "src", SyntheticCase(name=name, u_gas_mps=20.0, particles_per_class=300), seed=3)
     meta = json.loads(pq.read_schema(src).metadata[b"attrition"])
     meta["units"] = collision_log.UNITS
+    if edit_meta is not None:
+        edit_meta(meta)
     dst = tmp_path / "dst"
     collision_log.write_parquet_atomic(pq.read_table(src).to_pandas(), dst / "collisions.parquet", meta)
     collision_log.write_parquet_atomic(pq.read_table(src.with_name("residence.parquet")).to_pandas(),
                                        dst / "residence.parquet", {**meta, "units": collision_log.RESIDENCE_UNITS})
+    return src, dst / "collisions.parquet"
+
+
+def test_log_written_by_the_cfd_dem_writer_is_read(tmp_path):
+    """A log passed through cfd_dem_cases.collision_log.write_parquet_atomic (pandas ->
+    Arrow, the CFD-DEM stage's writer) fits like the original."""
+    pytest.importorskip("cfd_dem_cases.collision_log")
+    from fitting.machine_functions import FitOptions, fit_logs
+
+    src, dst = rewritten_synthetic_log(tmp_path, "w")
     opts = FitOptions(n_boot=20, deterministic=True)
     a = fit_logs([src], options=opts, warn=lambda m: None)
-    b = fit_logs([dst / "collisions.parquet"], options=opts, warn=lambda m: None)
+    b = fit_logs([dst], options=opts, warn=lambda m: None)
     assert a["correlations"] == b["correlations"]
 
 
@@ -88,25 +97,15 @@ def test_bend_velocity_ratio_from_passage_speeds(tmp_path):
 def test_wall_roughness_of_the_cases_is_recorded(tmp_path):
     """The DEM wall roughness in a log's case metadata (case.dem.extra.wall_roughness_deg) is kept in
     the fitted file's cases; a log without it counts as smooth (0)."""
-    import json
-
-    import pyarrow.parquet as pq
-
-    from cfd_dem_cases import collision_log
     from fitting.machine_functions import FitOptions, fit_logs
-    from fitting.synthetic import SyntheticCase, write_case
     from predictor.machine_functions import parse_machine_functions
 
-    src = write_case(tmp_path / "src", SyntheticCase(name="r", u_gas_mps=20.0, particles_per_class=300), seed=3)
-    meta = json.loads(pq.read_schema(src).metadata[b"attrition"])
-    meta["units"] = collision_log.UNITS
-    meta["case"] = {**(meta.get("case") or {}), "dem": {"extra": {"wall_roughness_deg": 4.0}}}
-    dst = tmp_path / "dst"
-    collision_log.write_parquet_atomic(pq.read_table(src).to_pandas(), dst / "collisions.parquet", meta)
-    collision_log.write_parquet_atomic(pq.read_table(src.with_name("residence.parquet")).to_pandas(),
-                                       dst / "residence.parquet", {**meta, "units": collision_log.RESIDENCE_UNITS})
+    def rough_walls(meta):
+        meta["case"] = {**(meta.get("case") or {}), "dem": {"extra": {"wall_roughness_deg": 4.0}}}
+
+    src, dst = rewritten_synthetic_log(tmp_path, "r", rough_walls)
     opts = FitOptions(n_boot=20, deterministic=True)
-    rough = fit_logs([dst / "collisions.parquet"], options=opts, warn=lambda m: None)
+    rough = fit_logs([dst], options=opts, warn=lambda m: None)
     smooth = fit_logs([src], options=opts, warn=lambda m: None)
     assert [c["wall_roughness_deg"] for c in rough["cases"]] == [4.0]
     assert [c["wall_roughness_deg"] for c in smooth["cases"]] == [0.0]

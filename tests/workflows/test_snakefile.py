@@ -38,41 +38,40 @@ def test_one_job_per_case_and_one_fit(tmp_path, rig, n_cases):
     assert jobs["fit"] == 1 and jobs["report"] == 1
 
 
-def test_a_case_with_its_log_is_not_run_again(tmp_path):
-    cfg = yaml.safe_load((REPO / "workflows" / "config" / "gangue_elbow.yaml").read_text())
-    done = case_names(cfg)[0]
-    case = tmp_path / "work" / "gangue_elbow" / "cases" / done / "case.toml"
+CONFIG = REPO / "workflows" / "config" / "gangue_elbow.yaml"
+
+
+def stand_in_case(tmp_path: Path, case_mtime: float, log_mtime: float) -> list[str]:
+    """A stand-in case file and log of the sweep's first case in the scratch working directory, with
+    these modification times; returns the sweep's case names."""
+    names = case_names(yaml.safe_load(CONFIG.read_text()))
+    case = tmp_path / "work" / "gangue_elbow" / "cases" / names[0] / "case.toml"
     case.parent.mkdir(parents=True)
     case.write_text("# stand-in\n")
-    run = tmp_path / "work" / "gangue_elbow" / "runs" / done
+    os.utime(case, (case_mtime, case_mtime))
+    run = tmp_path / "work" / "gangue_elbow" / "runs" / names[0]
     run.mkdir(parents=True)
-    later = time.time() + 5
     for name in ("collisions.parquet", "residence.parquet"):
         (run / name).write_bytes(b"")
-        os.utime(run / name, (later, later))  # the log is newer than its case file
+        os.utime(run / name, (log_mtime, log_mtime))
+    return names
+
+
+def test_a_case_with_its_log_is_not_run_again(tmp_path):
+    now = time.time()
+    names = stand_in_case(tmp_path, now, now + 5)  # the log is newer than its case file
     jobs = dry_run_jobs(tmp_path, "gangue_elbow")
-    assert jobs["cfd_dem_case"] == len(case_names(cfg)) - 1
-    assert jobs["case_files"] == len(case_names(cfg)) - 1
+    assert jobs["cfd_dem_case"] == len(names) - 1
+    assert jobs["case_files"] == len(names) - 1
 
 
 def test_an_edited_sweep_configuration_reruns_the_cases(tmp_path):
     """A case file older than the sweep configuration (e.g. after a change of the DEM settings) is
     made again, and its case run again, even though the log exists."""
-    cfg_file = REPO / "workflows" / "config" / "gangue_elbow.yaml"
-    cfg = yaml.safe_load(cfg_file.read_text())
-    done = case_names(cfg)[0]
-    case = tmp_path / "work" / "gangue_elbow" / "cases" / done / "case.toml"
-    case.parent.mkdir(parents=True)
-    case.write_text("# stand-in\n")
-    run = tmp_path / "work" / "gangue_elbow" / "runs" / done
-    run.mkdir(parents=True)
-    older = cfg_file.stat().st_mtime - 100
-    os.utime(case, (older, older))  # the configuration was edited after the case file was made
-    for name in ("collisions.parquet", "residence.parquet"):
-        (run / name).write_bytes(b"")
-        os.utime(run / name, (older + 50, older + 50))
+    older = CONFIG.stat().st_mtime - 100  # the configuration was edited after the case file was made
+    names = stand_in_case(tmp_path, older, older + 50)
     jobs = dry_run_jobs(tmp_path, "gangue_elbow")
-    assert jobs["case_files"] == jobs["cfd_dem_case"] == len(case_names(cfg))
+    assert jobs["case_files"] == jobs["cfd_dem_case"] == len(names)
 
 
 def test_cluster_profile_names_existing_rules():

@@ -243,28 +243,29 @@ void FixAttritionLog::wall_contacts(double t, bool logging)
         if (nn > 0.0) { n[0] /= nn; n[1] /= nn; n[2] /= nn; }
         // a junction crossing of a contact that goes on is no new impact: no new tilt
         if (rough_sigma > 0.0 && old == 0ULL && nn > 0.0) roughen(i, n);
-        if (!logging) { state[i][C_MASK] = (double) now_mask; continue; }
-        // velocity of the particle surface at the contact point: v + omega x (q - x)
-        double rc[3] = {q[0]-x[i][0], q[1]-x[i][1], q[2]-x[i][2]};
-        double *w = omega[i];
-        double vc[3] = {v[i][0] + w[1]*rc[2] - w[2]*rc[1],
-                        v[i][1] + w[2]*rc[0] - w[0]*rc[2],
-                        v[i][2] + w[0]*rc[1] - w[1]*rc[0]};
-        double vnn = vc[0]*n[0] + vc[1]*n[1] + vc[2]*n[2];
-        // back to the touching instant: in the step the particle moved with v(n+1/2), so the
-        // overlap built up in tau = overlap / vn; gravity acted between t - dt/2 and t - tau
-        const double dt = update->dt;
-        const double tau = (-vnn > 0.0) ? std::min(depth[best]/(-vnn), dt) : 0.5*dt;
-        const double shift = 0.5*dt - tau;
-        double vp[3] = {v[i][0] + grav[0]*shift, v[i][1] + grav[1]*shift, v[i][2] + grav[2]*shift};
-        for (int d = 0; d < 3; d++) vc[d] += grav[d]*shift;
-        vnn = vc[0]*n[0] + vc[1]*n[1] + vc[2]*n[2];
-        double vt[3] = {vc[0]-vnn*n[0], vc[1]-vnn*n[1], vc[2]-vnn*n[2]};
-        double vtm = std::sqrt(vt[0]*vt[0] + vt[1]*vt[1] + vt[2]*vt[2]);
-        write_event(t - tau, 0, atom->tag[i], -1.0, 2.0*r, NaN, best, q, std::max(-vnn, 0.0), vtm,
-                    vp, junction);
-        n_wall += 1.0;
-        if (junction) n_junction += 1.0;
+        if (logging) {
+          // velocity of the particle surface at the contact point: v + omega x (q - x)
+          double rc[3] = {q[0]-x[i][0], q[1]-x[i][1], q[2]-x[i][2]};
+          double *w = omega[i];
+          double vc[3] = {v[i][0] + w[1]*rc[2] - w[2]*rc[1],
+                          v[i][1] + w[2]*rc[0] - w[0]*rc[2],
+                          v[i][2] + w[0]*rc[1] - w[1]*rc[0]};
+          double vnn = vc[0]*n[0] + vc[1]*n[1] + vc[2]*n[2];
+          // back to the touching instant: in the step the particle moved with v(n+1/2), so the
+          // overlap built up in tau = overlap / vn; gravity acted between t - dt/2 and t - tau
+          const double dt = update->dt;
+          const double tau = (-vnn > 0.0) ? std::min(depth[best]/(-vnn), dt) : 0.5*dt;
+          const double shift = 0.5*dt - tau;
+          double vp[3] = {v[i][0] + grav[0]*shift, v[i][1] + grav[1]*shift, v[i][2] + grav[2]*shift};
+          for (int d = 0; d < 3; d++) vc[d] += grav[d]*shift;
+          vnn = vc[0]*n[0] + vc[1]*n[1] + vc[2]*n[2];
+          double vt[3] = {vc[0]-vnn*n[0], vc[1]-vnn*n[1], vc[2]-vnn*n[2]};
+          double vtm = std::sqrt(vt[0]*vt[0] + vt[1]*vt[1] + vt[2]*vt[2]);
+          write_event(t - tau, 0, atom->tag[i], -1.0, 2.0*r, NaN, best, q, std::max(-vnn, 0.0), vtm,
+                      vp, junction);
+          n_wall += 1.0;
+          if (junction) n_junction += 1.0;
+        }
       }
     }
     state[i][C_MASK] = (double) now_mask;
