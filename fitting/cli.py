@@ -51,6 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--post-bend-particle", action="store_true",
                    help="fit the particle-particle laws of the straights right after a bend apart (segment kind "
                         "post_bend, machine functions format 3); default: one straight pp law over all straights")
+    f.add_argument("--developed-from-m", type=float, default=None, metavar="X_m",
+                   help="straight laws (wall and particle) only from developed straights: straight segments that "
+                        "start at least X_m metres from the inlet and do not follow a bend (split a long straight "
+                        "case there); feed straights are left out, and the post-bend excess is counted over the "
+                        "developed wall rate at the same gas velocity (needs such a straight case at every gas "
+                        "velocity of the bend cases)")
     f.add_argument("--deterministic", action="store_true",
                    help="leave the timestamp and command out of the provenance (same inputs + seed -> same bytes)")
     y = sub.add_parser("synth", help="write a synthetic collision log drawn from known machine functions "
@@ -79,10 +85,13 @@ def main(argv: list[str] | None = None) -> int:
             if args.censor_threshold_mps is not None and not args.censor_threshold_mps >= 0:
                 raise InputError("<command line>", "--censor-threshold-mps", args.censor_threshold_mps,
                                  "must be >= 0 m/s")
+            if args.developed_from_m is not None and not 0 < args.developed_from_m <= 1e4:
+                raise InputError("<command line>", "--developed-from-m", args.developed_from_m,
+                                 "must be in (0, 1e4] m")
             classes = _classes(args.classes) if args.classes else None
             opts = FitOptions(n_boot=args.bootstrap, seed=args.seed, min_samples=args.min_samples,
                               censor_threshold_mps=args.censor_threshold_mps, deterministic=args.deterministic,
-                              post_bend_particle=args.post_bend_particle)
+                              post_bend_particle=args.post_bend_particle, developed_from_m=args.developed_from_m)
             doc = fit_logs(args.logs, classes, opts)
             write_json_atomic(args.out, doc)
             from fitting.report import table

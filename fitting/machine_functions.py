@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import sys
 import zlib
+from types import SimpleNamespace
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,7 +62,8 @@ from fitting.logs import COLLISION_KINDS, SEGMENT_KINDS, CaseLog, read_log
 from predictor.provenance import PROJECT_VERSION, provenance
 from predictor.validation import InputError
 
-MF_FORMAT_VERSION = 4  # 2: correlations.straight.post_bend; 3: correlations.post_bend.particle; 4: exp_theta2
+MF_FORMAT_VERSION = 5  # 2: correlations.straight.post_bend; 3: correlations.post_bend.particle; 4: exp_theta2;
+#                        5: correlations.straight.developed_from_m (straight laws from developed straights only)
 
 
 def _has_curvature(node) -> bool:
@@ -74,8 +76,10 @@ def _has_curvature(node) -> bool:
 
 
 def format_version_of(corr: dict) -> int:
-    """Lowest format that holds these correlations: 4 with a deflection curvature, 3 with
-    post-bend particle-particle laws, else 2."""
+    """Lowest format that holds these correlations: 5 with developed-straight laws, 4 with a
+    deflection curvature, 3 with post-bend particle-particle laws, else 2."""
+    if "developed_from_m" in corr.get("straight", {}):
+        return 5
     return 4 if _has_curvature(corr) else 3 if "post_bend" in corr else 2
 
 
@@ -96,6 +100,10 @@ class FitOptions:
     censor_threshold_mps: float | None = None   # override of the physical threshold
     deterministic: bool = False
     post_bend_particle: bool = False  # pp laws of the straights after a bend apart (format 3)
+    # straight laws from developed straights only (format 5): straight segments that start at least
+    # this far from the inlet and do not follow a bend; the feed straights before are left out, and the
+    # post-bend excess is counted over the developed rate at the same gas velocity and size class
+    developed_from_m: float | None = None
 
 
 @dataclass
@@ -243,8 +251,24 @@ def _passages(log: CaseLog, c: dict[str, np.ndarray]) -> np.ndarray:
     return out
 
 
-def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list[Group], list[dict], list, list]:
-    """Groups of one case, the skipped groups, the bend velocity ratios and the post-bend records."""
+def entry_straights(log: CaseLog, opts: FitOptions) -> list[int]:
+    """Straight segments left out of the straight laws with ``FitOptions.developed_from_m``: those
+    that start closer than that to the inlet and do not follow a bend (feed straights)."""
+    if opts.developed_from_m is None:
+        return []
+    if log.segment_s_edges_m is None:
+        raise InputError(str(log.path), "metadata.case.layout.segments", None,
+                         "--developed-from-m needs the layout's segment lengths in the log's metadata")
+    n_seg = log.segment_s_edges_m.size - 1
+    return [j for j in range(n_seg) if j not in log.deflection_by_segment and (j - 1) not in log.deflection_by_segment
+            and float(log.segment_s_edges_m[j]) < opts.developed_from_m - 1e-9]
+
+
+def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
+                developed_rates: dict | None = None) -> tuple[list[Group], list[dict], list, list]:
+    """Groups of one case, the skipped groups, the bend velocity ratios and the post-bend records.
+    ``developed_rates`` ((u_gas_mps, class) -> straight wall rate, 1/s, of developed straights)
+    is the upstream rate of the post-bend excess with ``FitOptions.developed_from_m``."""
     ratios = _velocity_ratios(log, edges, opts)
     n_rows = int(log.ev["t_s"].size)
     c = _contacts(log)  # frees log.ev: the contacts hold what is needed from here on
@@ -293,6 +317,18 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
     pb_rows = []   # (class, impacts in post-bend straights, their passage mask)
     key_df = pd.DataFrame({"sk": c["segment_kind"], "defl": defl, "kind": c["kind"], "cls": cls})
     valid = cls >= 0
+    entry = entry_straights(log, opts)
+    if opts.developed_from_m is not None:
+        # feed straights are not developed: left out of the straight laws (wall and pp); so are the
+        # pp contacts of the straights after a bend (their wall impacts give the post-bend law),
+        # unless they form their own segment kind (post_bend_particle)
+        seg_c, seg_r = c["segment_index"], np.asarray(r["segment_index"])
+        pp_out = entry + ([] if opts.post_bend_particle else pb_segs)
+        valid &= ~np.isin(seg_c, entry) & ~((c["kind"] == 1) & np.isin(seg_c, pp_out))
+        r_sk[0] = np.where(np.isin(seg_r, entry), -1, r_sk[0])
+        r_sk[1] = np.where(np.isin(seg_r, pp_out), -1, r_sk[1])
+        log.summary["entry_straights"] = [int(j) for j in entry]
+    handled = set()  # groups that only feed the post-bend law
     for (sk, th, kind, k), idx in sorted(key_df[valid].groupby(["sk", "defl", "kind", "cls"]).indices.items()):
         idx = np.flatnonzero(valid)[idx]
         seg_kind, coll = FIT_SEGMENT_KINDS[sk], COLLISION_KINDS[kind]
@@ -340,12 +376,17 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
             pmask &= r_defl_k[kind] == th
         if seg_kind == "straight" and coll == "wall" and pb_segs:
             r_pb = np.isin(np.asarray(r["segment_index"]), pb_segs)
-            if np.any(pmask & ~r_pb):   # upstream straights exist: they alone give the rate
+            # upstream straights exist: they alone give the rate (developed ones: always, as the
+            # post-bend straights are never developed)
+            if opts.developed_from_m is not None or np.any(pmask & ~r_pb):
                 e_pb = np.isin(c["segment_index"][idx_k], pb_segs)
                 pb_rows.append((k, idx_k[e_pb], pmask & r_pb))
                 idx_k = idx_k[~e_pb]
                 pmask &= ~r_pb
                 g.n_impacts = int(idx_k.size)
+                if not np.any(pmask):   # a bend case with developed-straight laws: post-bend records only
+                    handled.add((seg_kind, th, coll, float(edges[k])))
+                    continue
         pidx = np.flatnonzero(pmask)
         g.exposure_s = float((end[pidx] - start[pidx]).sum())
         if seg_kind != "bend" and log.segment_s_edges_m is not None:
@@ -393,14 +434,27 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> tuple[list
     post_bend = []
     by_cls = {g.cls: g for g in groups if g.segment_kind == "straight" and g.collision_kind == "wall"}
     for k, idx_pb, pm in pb_rows:
-        if k in by_cls:
+        if opts.developed_from_m is not None:
+            key = (float(log.u_gas_mps), int(k))
+            if developed_rates is None or key not in developed_rates:
+                raise InputError(str(log.path), "u_gas_mps", log.u_gas_mps,
+                                 f"--developed-from-m: no developed straight of size class "
+                                 f"[{edges[k]:g}, {edges[k + 1]:g}] m at this gas velocity among the logs, "
+                                 "which the post-bend excess needs: add a straight case at this velocity")
+            if idx_pb.size:
+                d_rep = float(np.exp(np.log(c["d_i_m"][idx_pb]).mean()))
+                up = SimpleNamespace(rate_per_s=developed_rates[key], cls=int(k), d_lo_m=float(edges[k]),
+                                     d_hi_m=float(edges[k + 1]), d_rep_m=d_rep)
+                post_bend += _post_bend_records(log, c, passage, idx_pb, pm & complete, up, pb_segs, opts)
+        elif k in by_cls:
             post_bend += _post_bend_records(log, c, passage, idx_pb, pm & complete, by_cls[k], pb_segs, opts)
 
     # classes that passed through a segment kind but had no contact at all: report them too
     seen = {(s_["segment_kind"], s_["deflection_deg"], s_["collision_kind"], s_["d_lo_m"]) for s_ in skipped}
-    seen |= {(g.segment_kind, g.deflection_deg, g.collision_kind, g.d_lo_m) for g in groups}
+    seen |= {(g.segment_kind, g.deflection_deg, g.collision_kind, g.d_lo_m) for g in groups} | handled
     for kind, coll in enumerate(COLLISION_KINDS):
-        rk = pd.DataFrame({"sk": r_sk[kind], "defl": r_defl_k[kind], "cls": r_cls})[(r_cls >= 0) & (end > start)]
+        rk = pd.DataFrame({"sk": r_sk[kind], "defl": r_defl_k[kind], "cls": r_cls})[
+            (r_cls >= 0) & (end > start) & (r_sk[kind] >= 0)]
         for sk, th, k in sorted(set(map(tuple, rk.drop_duplicates().to_numpy().tolist()))):
             sk, k = int(sk), int(k)
             th = float(th) if sk != 0 else None
@@ -815,13 +869,28 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
     phi_ref = float(np.mean([log.solids_fraction for log in logs]))
 
     groups, skipped, ratios, post_bend = [], [], [], []
-    for log in logs:
-        g, s, r, pb = case_groups(log, edges, opts)
+    # with developed-straight laws the cases without bends go first: their straight wall rates are
+    # the upstream rates of the bend cases' post-bend excess; the output keeps the order of the logs
+    order = list(range(len(logs)))
+    developed_rates = None
+    if opts.developed_from_m is not None:
+        order.sort(key=lambda i: bool(logs[i].deflection_by_segment))
+        developed_rates = {}
+    per_log = {}
+    for i in order:
+        log = logs[i]
+        per_log[i] = case_groups(log, edges, opts, developed_rates)
+        if developed_rates is not None and not log.deflection_by_segment:
+            for g in per_log[i][0]:
+                if g.segment_kind == "straight" and g.collision_kind == "wall":
+                    developed_rates[(float(log.u_gas_mps), g.cls)] = g.rate_per_s
+        log.ev = log.res = None  # free memory early
+    for i in range(len(logs)):
+        g, s, r, pb = per_log.pop(i)
         groups += g
         skipped += s
         ratios += r
         post_bend += pb
-        log.ev = log.res = None  # free memory early
     if not groups:
         raise InputError(", ".join(map(str, paths)), "groups", 0,
                          f"no group has at least {opts.min_samples} impacts: nothing to fit")
@@ -850,6 +919,12 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
     pbc = _post_bend_correlation(post_bend)
     if pbc is not None and "wall" in corr.get("straight", {}):
         corr["straight"]["post_bend"] = pbc
+    if opts.developed_from_m is not None:
+        if "straight" not in corr:
+            raise InputError(", ".join(map(str, paths)), "--developed-from-m", opts.developed_from_m,
+                             "leaves no straight segment (a straight that starts at least this far from the "
+                             "inlet and does not follow a bend): add a straight case, or lower the value")
+        corr["straight"]["developed_from_m"] = float(opts.developed_from_m)
 
     ratio_by = {(r["case"], r["deflection_deg"], r["d_lo_m"]): r for r in ratios}
     group_docs = [_group_json(g, opts, ratio_by.get((g.case, g.deflection_deg, g.d_lo_m))
@@ -892,6 +967,10 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
                          "upstream-straight rate x residence; decay length lambda of exp(-x/lambda) on [0, L] by "
                          "maximum likelihood; impacts_per_passage = N_L / (1 - exp(-L/lambda)) (unbounded straight); "
                          "the straight wall rate and waiting times from the other straights",
+            **({"developed_straight": f"straight laws (wall and pp) only from straights that start at least "
+                                      f"{opts.developed_from_m:g} m from the inlet and do not follow a bend; the "
+                                      "post-bend excess over the developed wall rate at the same gas velocity and "
+                                      "size class"} if opts.developed_from_m is not None else {}),
             "particle_particle": "pp contacts counted for both particles; rates scaled to "
                                  "reference_solids_fraction linearly",
             **({"post_bend_particle": "pp contacts in the straights right after a bend: segment kind post_bend "

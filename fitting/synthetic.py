@@ -14,6 +14,8 @@ length is taken at the smallest class) adds post-bend wall impacts to the second
 Poisson(N_inf (1 - exp(-L/lambda))) per passage at distances from a truncated exponential.
 An optional ``truth["post_bend_particle"]`` (laws like ``truth["straight"]["particle"]``, the
 deflection term taken at the case's deflection) replaces the particle-particle laws there.
+``layout_kind = "straight"`` writes an entry straight and a straight without a bend instead, and
+``feed_rate_factor`` scales the rates of the first straight (a feed that is not yet developed).
 The files carry ``provenance.synthetic = true``.
 """
 from __future__ import annotations
@@ -77,6 +79,11 @@ class SyntheticCase:
     symmetric_pp_rows: bool = False     # also write the mirrored row of every pp contact
     complete: bool = True
     truth: dict = field(default_factory=default_truth)
+    # "bend": straight - bend - straight; "straight": an entry straight of entry_length_m, then a
+    # straight of straight_length_m (no bend)
+    layout_kind: str = "bend"
+    entry_length_m: float = 1.0
+    feed_rate_factor: float = 1.0       # wall and pp rates of the first straight (the feed) x this
 
 
 def _draw(rng, family: str, params: dict, n: int) -> np.ndarray:
@@ -107,12 +114,19 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
     eta = law(case.truth["velocity_ratio"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
     arc = case.bend_radius_m * math.radians(case.deflection_deg)
     L = case.straight_length_m
-    seg_len = [L, arc, L]
-    speeds = [np.full(n, v), np.full(n, v), v * eta]
-    s_start = [0.0, L, L + arc]
+    bend = case.layout_kind == "bend"
+    if bend:
+        seg_len = [L, arc, L]
+        speeds = [np.full(n, v), np.full(n, v), v * eta]
+    else:
+        seg_len = [case.entry_length_m, L]
+        speeds = [np.full(n, v), np.full(n, v)]
+    n_seg = len(seg_len)
+    s_start = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]]).tolist()
+    kinds = ["bend" if (bend and k == 1) else "straight" for k in range(n_seg)]
     t_enter, t_exit = [], []
     t = t0.copy()
-    for k in range(3):
+    for k in range(n_seg):
         t_enter.append(t.copy())
         t = t + seg_len[k] / speeds[k]
         t_exit.append(t.copy())
@@ -153,7 +167,7 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
             p, te, partner = p[ok], te[ok], partner[ok]
         vn = vn_fn(p)
         sp = speeds[seg][p] * (1.0 + 0.05 * rng.standard_normal(p.size))
-        ang = math.radians(case.deflection_deg) * (0.0 if seg == 0 else (1.0 if seg == 2 else 0.5))
+        ang = 0.0 if not bend else math.radians(case.deflection_deg) * (0.0 if seg == 0 else (1.0 if seg == 2 else 0.5))
         rows["t_s"].append(te)
         rows["kind"].append(np.full(p.size, kind, dtype=object))
         rows["id_i"].append(p)
@@ -161,7 +175,7 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
         rows["d_i_m"].append(d[p])
         rows["d_j_m"].append(d[partner] if kind == "particle" else np.full(p.size, np.nan))
         rows["segment_index"].append(np.full(p.size, seg, np.int32))
-        rows["segment_kind"].append(np.full(p.size, "bend" if seg == 1 else "straight", dtype=object))
+        rows["segment_kind"].append(np.full(p.size, kinds[seg], dtype=object))
         rows["s_m"].append(s_start[seg] + (te - t_enter[seg][p]) * speeds[seg][p])
         rows["vn_mps"].append(vn)
         rows["vt_mps"].append(vn * 0.5 * np.exp(0.3 * rng.standard_normal(p.size)))
@@ -170,13 +184,16 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
         rows["vz_mps"].append(np.zeros(p.size))
 
     thr_wall = min(group_threshold_mps(SYNTHETIC_MATERIAL, "wall", float(dd))[0] for dd in d_cls)
-    for seg in range(3):
-        sk = "bend" if seg == 1 else "straight"
+    for seg in range(n_seg):
+        sk = kinds[seg]
+        after_bend = bend and seg == 2
         for ck in ("wall", "particle"):
             tr = case.truth[sk][ck]
-            if seg == 2 and ck == "particle" and "post_bend_particle" in case.truth:
+            if after_bend and ck == "particle" and "post_bend_particle" in case.truth:
                 tr = case.truth["post_bend_particle"]   # pp laws of the straight after the bend
             lam = law(tr["rate_per_s"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
+            if seg == 0:
+                lam = lam * case.feed_rate_factor
             pars = {k: law(p_, case.u_gas_mps, d_cls, case.deflection_deg) for k, p_ in tr["params"].items()}
 
             def vn_fn(p, tr=tr, pars=pars):
@@ -187,7 +204,7 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
                 return out
 
             emit(None, seg, ck, lam, vn_fn)
-            if seg == 2 and ck == "wall" and "post_bend" in case.truth:
+            if after_bend and ck == "wall" and "post_bend" in case.truth:
                 # post-bend: N_inf exp(-x/lam_pb)/lam_pb per passage at distance x from the bend exit
                 pb = case.truth["post_bend"]
                 n_inf = law(pb["impacts_per_passage"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
@@ -213,9 +230,11 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
 
     layout = {"format_version": 1, "name": case.name, "pipe": {"diameter_m": case.pipe_diameter_m},
               "solids": {"psd": {"edges_m": edges.tolist(), "mass_fractions": [1.0 / n_cls] * n_cls}},
-              "segments": [{"kind": "straight", "length_m": L, "inclination_deg": 0.0},
-                           {"kind": "bend", "deflection_deg": case.deflection_deg, "radius_m": case.bend_radius_m},
-                           {"kind": "straight", "length_m": L, "inclination_deg": 0.0}]}
+              "segments": ([{"kind": "straight", "length_m": L, "inclination_deg": 0.0},
+                            {"kind": "bend", "deflection_deg": case.deflection_deg, "radius_m": case.bend_radius_m},
+                            {"kind": "straight", "length_m": L, "inclination_deg": 0.0}] if bend else
+                           [{"kind": "straight", "length_m": case.entry_length_m, "inclination_deg": 0.0},
+                            {"kind": "straight", "length_m": L, "inclination_deg": 0.0}])}
     units = {"t_s": "s", "d_i_m": "m", "d_j_m": "m", "x_m": "m", "y_m": "m", "z_m": "m", "s_m": "m",
              "vn_mps": "m/s", "vt_mps": "m/s", "vx_mps": "m/s", "vy_mps": "m/s", "vz_mps": "m/s"}
     meta = {"format_version": 1, "complete": case.complete, "units": units,
@@ -234,14 +253,14 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
     log = out / "collisions.parquet"
     pq.write_table(table, log)
 
-    ids = np.concatenate([pid] * 3)
+    ids = np.concatenate([pid] * n_seg)
     res_exit = np.concatenate(t_exit)
     res_enter = np.concatenate(t_enter)
     started = res_enter <= t_end
     res_exit = np.where(res_exit > t_end, np.nan, res_exit)
-    rtab = pa.table({"id": pa.array(ids[started]), "d_m": pa.array(np.concatenate([d] * 3)[started]),
-                     "segment_index": pa.array(np.repeat(np.arange(3, dtype=np.int32), n)[started]),
-                     "segment_kind": pa.array(np.repeat(np.array(["straight", "bend", "straight"]), n)[started]),
+    rtab = pa.table({"id": pa.array(ids[started]), "d_m": pa.array(np.concatenate([d] * n_seg)[started]),
+                     "segment_index": pa.array(np.repeat(np.arange(n_seg, dtype=np.int32), n)[started]),
+                     "segment_kind": pa.array(np.repeat(np.array(kinds), n)[started]),
                      "t_enter_s": pa.array(res_enter[started]), "t_exit_s": pa.array(res_exit[started])})
     pq.write_table(rtab.replace_schema_metadata({"attrition": json.dumps({"format_version": 1})}),
                    out / "residence.parquet")

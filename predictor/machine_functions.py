@@ -4,7 +4,8 @@ For each segment kind (straight, bend) and collision kind (wall, particle) the f
 the impact-velocity distribution and the distribution of waiting times between collisions
 of one particle, each parameter as a power law in gas velocity, size and deflection; bends
 also give wall impacts per passage and the particle velocity ratio out/in; straights after a
-bend (format 2) give the post-bend wall impacts N_inf and their decay length. Format:
+bend (format 2) give the post-bend wall impacts N_inf and their decay length; format 5 marks
+straight laws fitted on developed straights only (``developed_from_m``). Format:
 docs/formats.md section 3 (written by ``fitting fit``).
 """
 from __future__ import annotations
@@ -93,6 +94,9 @@ class MachineFunctions:
     post_bend_particle_fitted_length_m: tuple | None = None  # lengths the post-bend pp laws were measured on
     post_bend_axial_speed_law: PowerLaw | None = None  # mean axial particle speed there (CFD-DEM), format 3
     wall_roughness_deg: float = 0.0  # largest DEM wall roughness of the fitting cases (0: smooth walls)
+    # format 5: the straight laws come from developed straights (those starting at least this far
+    # from the CFD-DEM inlet); None: from the fitting cases' feed straights
+    straight_developed_from_m: float | None = None
 
     def post_bend_axial_speed_mps(self, d_m, u_gas_mps, deflection_deg) -> np.ndarray | None:
         """Mean axial particle speed over the post_bend length after a bend of this deflection, m/s (CFD-DEM)."""
@@ -201,6 +205,8 @@ class MachineFunctions:
                 notes.append(f"straights after bends up to {longest:.4g} m long; the post-bend law of {self.source} was "
                              f"measured on straights up to {fitted:.4g} m: its decay is extrapolated beyond that")
         straights = after + [float(x) for x in other_straights_m]
+        if self.straight_developed_from_m is not None:
+            return notes  # a developed rate holds along any length of straight
         if self.straight_fitted_length_m is not None and straights:
             longest, fitted = max(straights), float(self.straight_fitted_length_m[1])
             if longest > fitted * (1.0 + 1e-9):
@@ -266,7 +272,7 @@ def _distribution(f: Fields, families: dict) -> DistributionLaw:
 
 def parse_machine_functions(data: dict, source: str = "<machine functions>") -> MachineFunctions:
     f = Fields(data, source)
-    check_format_version(f, (1, 2, 3, 4))
+    check_format_version(f, (1, 2, 3, 4, 5))
     kind = f.string("kind", default="machine_functions")
     if kind != "machine_functions":
         raise f.error("kind", kind, "must be 'machine_functions'")
@@ -292,6 +298,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     pb_len = None
     lengths = {}
     pb_speed = None
+    developed_from = None
     for sk in SEGMENT_KINDS:
         s = corr.sub(sk, required=False)
         if s is None:
@@ -312,6 +319,8 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
                 c.used.add(k)
         if sk == "bend" and s.has("velocity_ratio"):
             vr = _power_law(s.sub("velocity_ratio"))
+        if sk == "straight" and s.has("developed_from_m"):
+            developed_from = s.number("developed_from_m", lo=0.0, hi=1e4, lo_open=True, unit="m")
         if sk == "straight" and s.has("post_bend"):
             pb = s.sub("post_bend")
             post_bend = (_power_law(pb.sub("impacts_per_passage")), _power_law(pb.sub("decay_length_m")))
@@ -331,7 +340,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
         f.used.add(k)  # other top-level diagnostics (skipped_groups, notes)
     return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len,
                             lengths.get(("straight", "wall")), lengths.get(("post_bend", "particle")), pb_speed,
-                            max(rough, default=0.0))
+                            max(rough, default=0.0), developed_from)
 
 
 def load_machine_functions(path: str | Path) -> MachineFunctions:
