@@ -456,7 +456,8 @@ def bench_resolution(quick: bool = False) -> dict:
     import yaml
 
     cfg = yaml.safe_load(SWEEP_CONFIG.read_text())
-    case_label = (f"gangue_elbow u20_defl90 (1 m + 90 deg bend R/D {cfg['bend_radius_over_D']:g} + 1 m, 20 m/s, "
+    case_label = (f"gangue_elbow u20_defl90 ({cfg['straight_before_m']:g} m + 90 deg bend R/D "
+                  f"{cfg['bend_radius_over_D']:g} + {cfg['straight_after_m']:g} m, 20 m/s, "
                   f"{cfg['edges_m'][0] * 1e3:g}-{cfg['edges_m'][-1] * 1e3:g} mm)")
     return {"case": case_label, "quick": quick,
             "resolution_parameter": "simulated duration (log window = duration - 0.3 s)",
@@ -692,8 +693,9 @@ STRAIGHT_BAND_M = 0.4
 def bench_straight_development(quick: bool = False) -> dict:
     """A 4 m straight without bends (two 2 m segments), gangue of the sweep at 20 and 35 m/s: wall
     contacts, impacts above 0.1 m/s and their mean normal velocity per 0.4 m band from the feed,
-    per particle passage, against the uniform wall rate of the fitted machine functions (measured
-    on the sweep's 1 m feed straights). Shows whether the CFD-DEM straight rate is a developed one."""
+    per particle passage, against the uniform wall rate of the fitted machine functions (from the
+    sweep's developed straights with format 5, else its feed straights). Shows whether the
+    CFD-DEM straight rate is a developed one, and how the fitted rate compares with it."""
     import pandas as pd
     import tomli_w
     import yaml
@@ -735,7 +737,17 @@ def bench_straight_development(quick: bool = False) -> dict:
             d_mid = float(np.sqrt(cfg["edges_m"][0] * cfg["edges_m"][-1]))
             v_p = float(np.nanmean(STRAIGHT_LENGTH_M / 2 / (res["t_exit_s"] - res["t_enter_s"])))
             rate = float(mf.collision_rate_per_s("straight", "wall", d_mid, u))
+            # the fitted rate against the CFD-DEM bands past the developed length (1.2 m without one)
+            dev_from = mf.straight_developed_from_m or 1.2
+            dev_bands = edges[:-1] >= dev_from - 1e-9
+            contacts = np.asarray(per(np.ones(vn.size, bool)))
+            entry = (float(mf.collision_rate_per_s("entry", "wall", d_mid, u)) * STRAIGHT_BAND_M / v_p
+                     if mf.entry_length_m() is not None else None)
             out["velocities"].append({
+                "developed_from_m": dev_from,
+                "predictor_entry_wall_impacts_per_passage": entry,   # per band, over the entry length
+                "cfd_dem_entry_wall_contacts_per_passage": float(contacts[~dev_bands].mean()),
+                "predictor_over_cfd_dem_developed": rate * STRAIGHT_BAND_M / v_p / float(contacts[dev_bands].mean()),
                 "u_gas_mps": u, "cfd_dem_runtime_s": t_run, "passages": n_pass,
                 "wall_contacts_per_passage": per(np.ones(vn.size, bool)),
                 "wall_impacts_above_0.1mps_per_passage": per(vn > 0.1), "mean_vn_mps": mean_vn,

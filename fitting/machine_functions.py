@@ -84,9 +84,12 @@ def format_version_of(corr: dict) -> int:
 
 
 # segment kinds of the fitted laws: the log's two, plus the straights right after a bend for
-# particle-particle contacts (their rate there is several times the upstream one)
-FIT_SEGMENT_KINDS = SEGMENT_KINDS + ("post_bend",)
+# particle-particle contacts (their rate there is several times the upstream one), and with
+# developed-straight laws the feed straights (segment kind entry, format 5)
+FIT_SEGMENT_KINDS = SEGMENT_KINDS + ("post_bend", "entry")
 POST_BEND = 2
+ENTRY = 3
+DEFLECTED = (1, 2)   # segment kinds whose laws depend on a deflection (bend; post_bend: the bend upstream)
 RENEWAL_RATE_TOLERANCE = 0.1  # |1 / mean fitted wait / count rate - 1| allowed in every group
 VELOCITY_WINDOW_DIAMETERS = 10.0
 QUANTILE_P = tuple((i - 0.5) / 100.0 for i in range(1, 101))
@@ -101,8 +104,9 @@ class FitOptions:
     deterministic: bool = False
     post_bend_particle: bool = False  # pp laws of the straights after a bend apart (format 3)
     # straight laws from developed straights only (format 5): straight segments that start at least
-    # this far from the inlet and do not follow a bend; the feed straights before are left out, and the
-    # post-bend excess is counted over the developed rate at the same gas velocity and size class
+    # this far from the inlet and do not follow a bend; the feed straights before give the laws of
+    # segment kind entry, and the post-bend excess is counted over the developed rate at the same
+    # gas velocity and size class
     developed_from_m: float | None = None
 
 
@@ -315,24 +319,27 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
         r_sk[1] = np.where(r_pb_rows, POST_BEND, r_sk[1])
         r_defl_k[1][r_pb_rows] = [th_up[int(j)] for j in seg_r[r_pb_rows]]
     pb_rows = []   # (class, impacts in post-bend straights, their passage mask)
-    key_df = pd.DataFrame({"sk": c["segment_kind"], "defl": defl, "kind": c["kind"], "cls": cls})
     valid = cls >= 0
     entry = entry_straights(log, opts)
     if opts.developed_from_m is not None:
-        # feed straights are not developed: left out of the straight laws (wall and pp); so are the
-        # pp contacts of the straights after a bend (their wall impacts give the post-bend law),
-        # unless they form their own segment kind (post_bend_particle)
+        # feed straights are not developed: their contacts form segment kind entry (wall and pp),
+        # apart from the straight laws; the pp contacts of the straights after a bend are left out
+        # (their wall impacts give the post-bend law) unless they form their own segment kind
+        # (post_bend_particle)
         seg_c, seg_r = c["segment_index"], np.asarray(r["segment_index"])
-        pp_out = entry + ([] if opts.post_bend_particle else pb_segs)
-        valid &= ~np.isin(seg_c, entry) & ~((c["kind"] == 1) & np.isin(seg_c, pp_out))
-        r_sk[0] = np.where(np.isin(seg_r, entry), -1, r_sk[0])
-        r_sk[1] = np.where(np.isin(seg_r, pp_out), -1, r_sk[1])
+        c["segment_kind"][np.isin(seg_c, entry)] = ENTRY
+        for kind in (0, 1):
+            r_sk[kind] = np.where(np.isin(seg_r, entry), ENTRY, r_sk[kind])
+        if not opts.post_bend_particle:
+            valid &= ~((c["kind"] == 1) & np.isin(seg_c, pb_segs))
+            r_sk[1] = np.where(np.isin(seg_r, pb_segs), -1, r_sk[1])
         log.summary["entry_straights"] = [int(j) for j in entry]
+    key_df = pd.DataFrame({"sk": c["segment_kind"], "defl": defl, "kind": c["kind"], "cls": cls})
     handled = set()  # groups that only feed the post-bend law
     for (sk, th, kind, k), idx in sorted(key_df[valid].groupby(["sk", "defl", "kind", "cls"]).indices.items()):
         idx = np.flatnonzero(valid)[idx]
         seg_kind, coll = FIT_SEGMENT_KINDS[sk], COLLISION_KINDS[kind]
-        th = float(th) if sk != 0 else None
+        th = float(th) if sk in DEFLECTED else None
         if opts.censor_threshold_mps is not None:
             thr, src = float(opts.censor_threshold_mps), "command line --censor-threshold-mps"
         else:
@@ -372,7 +379,7 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
         g.rng = _rng(opts.seed, g.key)
         # passages of this class and segment kind (and deflection)
         pmask = (r_sk[kind] == sk) & (r_cls == k) & (end > start)
-        if sk != 0:
+        if sk in DEFLECTED:
             pmask &= r_defl_k[kind] == th
         if seg_kind == "straight" and coll == "wall" and pb_segs:
             r_pb = np.isin(np.asarray(r["segment_index"]), pb_segs)
@@ -457,7 +464,7 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
             (r_cls >= 0) & (end > start) & (r_sk[kind] >= 0)]
         for sk, th, k in sorted(set(map(tuple, rk.drop_duplicates().to_numpy().tolist()))):
             sk, k = int(sk), int(k)
-            th = float(th) if sk != 0 else None
+            th = float(th) if sk in DEFLECTED else None
             key = (FIT_SEGMENT_KINDS[sk], th, coll, float(edges[k]))
             if key not in seen:
                 skipped.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "segment_kind": FIT_SEGMENT_KINDS[sk],
@@ -745,7 +752,7 @@ def _correlate(groups: list[Group], getter, boots, deflected: bool) -> dict | No
 
 
 def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) -> dict:
-    deflected = groups[0].segment_kind != "straight"   # bends; post_bend: the deflection upstream
+    deflected = groups[0].segment_kind in ("bend", "post_bend")   # post_bend: the deflection upstream
     fam = min(dist.IMPACT_FAMILIES, key=lambda f: sum(g.imp[f].aic for g in groups))
     params = {}
     for i, name in enumerate(dist.IMPACT_PARAMS[fam]):
@@ -969,8 +976,9 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
                          "the straight wall rate and waiting times from the other straights",
             **({"developed_straight": f"straight laws (wall and pp) only from straights that start at least "
                                       f"{opts.developed_from_m:g} m from the inlet and do not follow a bend; the "
-                                      "post-bend excess over the developed wall rate at the same gas velocity and "
-                                      "size class"} if opts.developed_from_m is not None else {}),
+                                      "feed straights before give segment kind entry; the post-bend excess over the "
+                                      "developed wall rate at the same gas velocity and size class"}
+               if opts.developed_from_m is not None else {}),
             "particle_particle": "pp contacts counted for both particles; rates scaled to "
                                  "reference_solids_fraction linearly",
             **({"post_bend_particle": "pp contacts in the straights right after a bend: segment kind post_bend "

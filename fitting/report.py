@@ -60,6 +60,9 @@ def table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+DEFLECTED = ("bend", "post_bend")   # segment kinds whose laws depend on a deflection
+
+
 def sheet(doc: dict, out: str | Path) -> None:
     import matplotlib
 
@@ -71,7 +74,7 @@ def sheet(doc: dict, out: str | Path) -> None:
         raise InputError("machine functions", "groups", 0, "no fitted group to draw")
     n = len(groups)
     ncol = 2 * min(3, n)
-    kinds = [(sk, ck) for sk in ("straight", "bend", "post_bend") for ck in ("wall", "particle")
+    kinds = [(sk, ck) for sk in ("straight", "entry", "bend", "post_bend") for ck in ("wall", "particle")
              if isinstance(doc.get("correlations", {}).get(sk, {}).get(ck), dict)]
     # correlation panels: (title, parameter, law, records, value getter, by deflection)
     panels = []
@@ -81,8 +84,8 @@ def sheet(doc: dict, out: str | Path) -> None:
         pname = sorted(corr["impact_velocity"]["params"])[0] if fam != "lognormal" else "median_mps"
         gs = [g for g in groups if g["segment_kind"] == sk and g["collision_kind"] == ck]
         panels += [(f"{sk} {ck}", pname, corr["impact_velocity"]["params"][pname], gs,
-                    lambda g, fam=fam, pname=pname: g["impact_velocity"]["candidate_params"][fam][pname], sk != "straight"),
-                   (f"{sk} {ck}", "rate_per_s", corr.get("rate_per_s"), gs, lambda g: g["rate_per_s"], sk != "straight")]
+                    lambda g, fam=fam, pname=pname: g["impact_velocity"]["candidate_params"][fam][pname], sk in DEFLECTED),
+                   (f"{sk} {ck}", "rate_per_s", corr.get("rate_per_s"), gs, lambda g: g["rate_per_s"], sk in DEFLECTED)]
     pb = doc.get("correlations", {}).get("straight", {}).get("post_bend")
     if isinstance(pb, dict):   # format 2: post-bend wall impacts, by the deflection of the bend upstream
         recs = doc.get("post_bend", [])

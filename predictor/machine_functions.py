@@ -21,7 +21,9 @@ from .validation import Fields, InputError, check_format_version
 
 # post_bend (format 3): particle-particle laws of the straights right after a bend, with the
 # deflection of that bend; the predictor uses them over their fitted length after the bend exit
-SEGMENT_KINDS = ("straight", "bend", "post_bend")
+# entry (format 5): the feed straights of the fitting cases, whose particles have not settled into
+# the developed motion; the predictor uses them over the first developed_from_m of a line
+SEGMENT_KINDS = ("straight", "bend", "post_bend", "entry")
 COLLISION_KINDS = ("wall", "particle")
 IMPACT_FAMILIES = {"lognormal": ("median_mps", "sigma_ln"), "weibull": ("scale_mps", "shape"),
                    "gamma": ("shape", "scale_mps")}
@@ -110,6 +112,13 @@ class MachineFunctions:
         if not self.has("post_bend", "particle"):
             return None
         return float(self.post_bend_particle_fitted_length_m[1]) if self.post_bend_particle_fitted_length_m else np.inf
+
+    def entry_length_m(self) -> float | None:
+        """Distance from the line inlet over which the entry laws apply (straights before the first
+        bend), m; None without entry laws (format 1-4 files)."""
+        if self.straight_developed_from_m is None or not self.has("entry", "wall"):
+            return None
+        return float(self.straight_developed_from_m)
 
     def post_bend(self, d_m, u_gas_mps, deflection_deg) -> tuple[np.ndarray, np.ndarray] | None:
         """Wall impacts in a straight after a bend of this deflection: (N_inf, lambda_m) of the

@@ -61,6 +61,12 @@ particle-particle laws for that place (``post_bend``, format 3) the first
 velocity at the deflection of the bend upstream), the rest the straight's own; the pp clock
 starts afresh under the new laws at that point (a chunk end, not a station).
 
+Entry. With entry laws (machine functions format 5: the fitting cases' feed straights, whose
+particles have not yet settled into the developed motion) the straights before the first bend
+use them (wall and particle-particle) over the first ``MachineFunctions.entry_length_m()`` of the
+line, the developed straight laws beyond; both clocks start afresh under the new laws at that
+point (a chunk end, not a station), a non-exponential one conditioned on the elapsed time.
+
 Impacts. Normal impact velocities from the machine functions. For a particle-particle impact
 a partner diameter is drawn from the particles in the chunk at its start (number-weighted by
 parcel count, fines excluded; ``partner_weighting="mass"`` weights by mass instead); only the
@@ -879,12 +885,19 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         from tqdm import tqdm
 
         chunks_iter = tqdm(chunks_iter, desc="ODBA segments", unit="seg")
+    first_bend = next((j for j in range(nseg) if kinds[j] == "bend"), nseg)
+    entry_len = mf.entry_length_m() if hasattr(mf, "entry_length_m") else None
     for k in chunks_iter:
         sk = kinds[k]
         th = defl[k]
         s0, s1 = float(seg_edges[k]), float(seg_edges[k + 1])
         Lk = s1 - s0
-        has_w = mf.has(sk, "wall")
+        # a straight before the first bend, within the entry length of the inlet: entry laws up to
+        # s_entry_end, the straight's own beyond (sk_w: segment kind of the wall laws)
+        in_entry = entry_len is not None and sk == "straight" and k < first_bend and s0 < entry_len - tol
+        s_entry_end = entry_len if in_entry and entry_len < s1 - tol else None
+        sk_w = "entry" if in_entry else sk
+        has_w = mf.has(sk_w, "wall")
         cpp_law = sk == "bend" and has_w and mf.collisions_per_passage(np.array([1e-3]), 20.0, th) is not None
         # straight after a bend: its post-bend wall impacts, placed like the bend's, on top of the rate clock
         th_up = defl[k - 1] if k > 0 and kinds[k - 1] == "bend" else None
@@ -897,14 +910,14 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         pp_len = (mf.post_bend_particle_length_m() if sk == "straight" and th_up is not None
                   and hasattr(mf, "post_bend_particle_length_m") else None)
         s_switch = s0 + pp_len if pp_len is not None and s0 + pp_len < s1 - tol else None
-        sk_p, th_p = ("post_bend", th_up) if pp_len is not None else (sk, th)
+        sk_p, th_p = ("post_bend", th_up) if pp_len is not None else (sk_w, th)
         # their rates are per second of CFD-DEM residence; the 1D particles cross that stretch faster
         # (no axial loss from the post-bend wall impacts), so the rates are scaled by the ratio of the
         # residence times (CFD-DEM axial speed / 1D), which keeps the impacts per passage
         s_pp_end = min(s_switch if s_switch is not None else s1, s1)
         pb_speed = pp_len is not None and getattr(mf, "post_bend_axial_speed_law", None) is not None
         has_p = mf.has(sk_p, "particle")
-        fam_w = mf.waiting_family(sk, "wall") if has_w else None
+        fam_w = mf.waiting_family(sk_w, "wall") if has_w else None
         fam_p = mf.waiting_family(sk_p, "particle") if has_p else None
         ub = bend_u.get(k, None) if sk == "bend" else None
         if sk == "bend" and ub is None:
@@ -913,6 +926,8 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         bounds = np.concatenate([inner, [s1]])
         if s_switch is not None:  # a chunk end, not a station
             bounds = np.union1d(bounds, [s_switch])
+        if s_entry_end is not None:
+            bounds = np.union1d(bounds, [s_entry_end])
 
         def u_gas(s):
             if ub is not None:
@@ -922,7 +937,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
         def speedup(s):
             return np.asarray(flow.solids_fraction(s), float) / alpha_ref
 
-        laws = SegmentLaws(mf, sk, th, particle=(sk_p, th_p))
+        laws = SegmentLaws(mf, sk_w, th, particle=(sk_p, th_p))
 
         def law_base(ix, d):
             """Cached law parameters of entities ix (sizes d), with the post-bend residence correction."""
@@ -952,7 +967,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             if elapsed is None:
                 w = laws.wait(rng, "wall", d, pop.cache[ix], u)
             else:
-                w = _residual_wait(rng, mf, sk, "wall", d, u, th, elapsed, 1.0)
+                w = _residual_wait(rng, mf, sk_w, "wall", d, u, th, elapsed, 1.0)
             return pop.tc[ix] + w
 
         def draw_pp(ix, s_at, elapsed=None):
@@ -1022,19 +1037,26 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
             first = ci == 0
             # past the post-bend particle-particle length: the straight's own pp laws from here on
             switch = s_switch is not None and abs(a_chunk - s_switch) <= tol
-            if switch:
+            # past the entry length: the developed straight laws, wall and pp, from here on
+            entry_switch = s_entry_end is not None and abs(a_chunk - s_entry_end) <= tol
+            if entry_switch:
+                sk_w = sk
+                has_w = mf.has(sk, "wall")
+                fam_w = mf.waiting_family(sk, "wall") if has_w else None
+            if switch or entry_switch:
                 sk_p, th_p = sk, th
                 has_p = mf.has(sk, "particle")
                 fam_p = mf.waiting_family(sk, "particle") if has_p else None
                 laws = SegmentLaws(mf, sk, th)
                 if use_kernel:
                     k_lfam, k_leu = _law_codes(laws)
-            first_p = first or switch  # a pp clock starts under new laws
+            first_p = first or switch or entry_switch  # a pp clock starts under new laws
+            first_w = first or entry_switch            # ... and a wall clock
             exp_w = has_w and not cpp_law and fam_w == "exponential"
             exp_p = has_p and fam_p == "exponential"
             # the compiled engine sets tc, tb and the exponential clocks itself, unless a
             # non-exponential clock needs its conditional residual at a segment entry
-            k_init = use_kernel and not ((first and has_w and not cpp_law and not exp_w)
+            k_init = use_kernel and not ((first_w and has_w and not cpp_law and not exp_w)
                                          or (first_p and has_p and not exp_p))
             if act.size:
                 s_here = np.full(act.size, a_chunk)
@@ -1054,7 +1076,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
                 if has_w and not cpp_law:
                     if fam_w == "exponential":
                         pop.tw[act] = draw_wall(act, s_here)
-                    elif first:
+                    elif first_w:
                         pop.tw[act] = draw_wall(act, s_here, pop.tc[act] - pop.lw[act])
                 else:
                     pop.tw[act] = np.inf

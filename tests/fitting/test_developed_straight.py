@@ -1,4 +1,5 @@
-"""Straight laws from developed straights only (fitting fit --developed-from-m, format 5).
+"""Straight laws from developed straights only, entry laws from the feed straights (fitting fit
+--developed-from-m, format 5).
 
 Synthetic logs whose feed straights carry a quarter of the true straight rates (particles not yet
 settled into the developed motion): bend cases (straight - bend - straight, with post-bend wall
@@ -69,6 +70,26 @@ def test_straight_rates_are_the_developed_ones(developed_fit):
     assert doc["format_version"] == 5
     assert {g["case"] for g in doc["groups"] if g["segment_kind"] == "straight"} == {"s0", "s1"}
     assert [c["entry_straights"] for c in doc["cases"]] == [[0]] * 6
+
+
+def test_feed_straights_give_the_entry_laws(developed_fit):
+    """The feed straights (the bend cases' first straight, the straight cases' first 1 m) form segment
+    kind entry, at the quarter rate they were drawn with and the straight impact velocities."""
+    doc, truth = developed_fit
+    entry = doc["correlations"]["entry"]
+    groups = [g for g in doc["groups"] if g["segment_kind"] == "entry"]
+    assert {g["case"] for g in groups} == {"b0", "b1", "b2", "b3", "s0", "s1"}
+    for ck in ("wall", "particle"):
+        rate = entry[ck]["rate_per_s"]
+        for g in groups:
+            if g["collision_kind"] == ck:
+                u, d = g["u_gas_mps"], g["d_rep_m"]
+                fitted = rate["coef"] * u ** rate["exp_u"] * (d / 1e-3) ** rate["exp_d"]
+                expect = FEED_FACTOR * truth_value(truth, "straight", ck, "rate_per_s", u, d)
+                assert fitted == pytest.approx(expect, rel=0.15), ck
+    med = entry["wall"]["impact_velocity"]["params"]["median_mps"]
+    assert med["ci95"]["exp_u"][0] <= truth["straight"]["wall"]["params"]["median_mps"][1] <= med["ci95"]["exp_u"][1]
+    assert entry["wall"]["fitted_length_m"] == [1.0, 2.0]
 
 
 def test_post_bend_excess_is_counted_over_the_developed_rate(developed_fit):

@@ -491,3 +491,64 @@ def test_post_bend_wall_impacts_decay_from_the_bend_exit(line, engine):
     # with breakage the fragments born in the straight draw their remaining share: mass still closes
     rb = odba.run_odba(line, StubFlow(line), mf_pb, material(F50=50.0), n_particles=1000, seed=6, engine=engine)
     assert abs(rb.mass_balance_rel_error) < 1e-12
+
+
+def _entry_mf(wait="exponential", entry_m=2.0):
+    """Format 5: entry laws (wall 12/s at median 1 m/s, pp 4/s) over the first ``entry_m`` of a line,
+    the developed straight laws (wall 3/s at 3 m/s, pp 1/s) beyond."""
+    tab = mf_table(cpp=1.5)
+    tab["format_version"] = 5
+    tab["correlations"]["entry"] = {"wall": {**_collision(1.0, 0.5, 12.0), "fitted_length_m": [1.0, 1.2]},
+                                    "particle": _collision(1.5, 0.6, 4.0)}
+    tab["correlations"]["straight"]["developed_from_m"] = entry_m
+    if wait == "weibull":
+        for sk in ("straight", "entry"):
+            for ck in ("wall", "particle"):
+                tab["correlations"][sk][ck] = _weibull_1(tab["correlations"][sk][ck])
+    return parse_machine_functions(tab, "mf.json")
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("wait", ["exponential", "weibull"])
+def test_entry_laws_over_the_entry_length_then_the_developed_ones(engine, wait):
+    """Format 5: the straights before the first bend use the entry laws up to 2 m from the inlet (across a
+    junction of two straights at 1 m), the developed straight laws beyond; at u_p = 10 m/s wall collisions
+    per particle 12 x 0.1 per metre there and 3 x 0.1 beyond, pp 4 x 0.1 and 1 x 0.1, and the mean wall
+    impact velocity of each law. Weibull waits of shape 1 take the residual-clock path at the switch
+    and must give the same counts. The straight after the bend is not an entry straight."""
+    mf5 = _entry_mf(wait)
+    assert mf5.entry_length_m() == 2.0
+    tab = layout_table(straights=(3.0, 4.0))
+    tab["segments"].insert(0, {"kind": "straight", "length_m": 1.0, "inclination_deg": 0.0})
+    lay = parse_layout(tab, "line.toml")
+    cl = lay.centreline()
+    s_exit = cl.s_edges_m[3]
+    st = np.array([0.0, 1.0, 2.0, 4.0, s_exit, s_exit + 2.0])
+    n = 4000
+    r = odba.run_odba(lay, StubFlow(lay), mf5, material(), n_particles=n, seed=9, breakage=False, engine=engine,
+                      stations_m=st)
+    j = [int(np.flatnonzero(np.isclose(r.stations_m, s))[0]) for s in st]
+    w, p = r.collisions_wall_mean[j], r.collisions_particle_mean[j]
+    exp_w = np.array([1.2, 1.2, 0.6, 3.0 * 0.2])
+    exp_p = np.array([0.4, 0.4, 0.2, 1.0 * 0.2])
+    np.testing.assert_allclose(np.diff(w)[[0, 1, 2, 4]], exp_w, atol=4 * np.sqrt(1.2 / n))
+    np.testing.assert_allclose(np.diff(p)[[0, 1, 2, 4]], exp_p, atol=4 * np.sqrt(0.4 / n))
+    v = r.mean_impact_velocity_wall_mps[j]
+    np.testing.assert_allclose(v[1:3], 1.0 * np.exp(0.125), rtol=0.04)
+    np.testing.assert_allclose(v[[3, 5]], 3.0 * np.exp(0.125), rtol=0.04)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_no_entry_laws_after_a_bend_inside_the_entry_length(engine):
+    """A bend 1 m after the inlet ends the entry zone early: the straight after it is a developed one."""
+    mf5 = _entry_mf(entry_m=2.0)
+    lay = parse_layout(layout_table(straights=(1.0, 4.0)), "line.toml")
+    cl = lay.centreline()
+    st = np.array([0.0, 1.0, cl.s_edges_m[2], cl.s_edges_m[2] + 1.0])
+    n = 4000
+    r = odba.run_odba(lay, StubFlow(lay), mf5, material(), n_particles=n, seed=10, breakage=False, engine=engine,
+                      stations_m=st)
+    j = [int(np.flatnonzero(np.isclose(r.stations_m, s))[0]) for s in st]
+    w = np.diff(r.collisions_wall_mean[j])
+    assert w[0] == pytest.approx(1.2, abs=4 * np.sqrt(1.2 / n))
+    assert w[2] == pytest.approx(0.3, abs=4 * np.sqrt(1.2 / n))
