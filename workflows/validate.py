@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(REPO / "docs"))
     ap.add_argument("--bench", default=str(REPO / "bench/results"))
     ap.add_argument("--particles", type=int, default=16000,
-                    help="particles per scheme and seed (2 seeds); Monte Carlo error of the mean deviation ~0.2 %-points")
+                    help="particles per scheme and seed (2 seeds); Monte Carlo error of the mean deviation ~0.2 %%-points")
     ap.add_argument("--seed", type=int, default=10, help="first of the 2 seeds (apart from the calibration seeds 0-2)")
     a = ap.parse_args(argv)
 
@@ -160,6 +160,7 @@ def main(argv=None) -> int:
     yard = {"breakage": regression_yardstick(rows, "pbr_pct"), "pressure_drop": regression_yardstick(rows, "dp_kpa")}
     result = {"format_version": 1, "kind": "validation", "set": "gangue_elbow", "machine_functions": mf_path.name,
               "machine_functions_synthetic": mf.synthetic, "material": mat_path.name,
+              "entry_length_m": mf.entry_length_m(),
               "n_particles": a.particles, "rows": rows,
               "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
               "loo_mean_rel_dev_pbr_pct": cal.get("loo_mean_rel_dev_pbr_pct") if cal else None,
@@ -177,7 +178,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def _breakage_gap(cal: dict | None, rows: list) -> str:
+def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None) -> str:
     """Known-gap text on the cyclone impact and the leave-one-out refits, from calibration.json."""
     vals = (cal or {}).get("values") or {}
     ratio = vals.get("outlet_impact_velocity_ratio")
@@ -188,8 +189,12 @@ def _breakage_gap(cal: dict | None, rows: list) -> str:
     else:
         text += ("; its body impact is left out (`outlet_impact_velocity_ratio` = 0, see the rig's README): ratios up "
                  "to 0.25 change no breakage rate.")
-    text += (" Wall impacts in the straight after the elbow follow the fitted post-bend law (machine functions "
-             "format 2: impacts decaying with the distance from the bend exit); its particle-particle impacts follow "
+    if entry_m:
+        text += (f" The first {entry_m:g} m of the line (in the feed straight before the elbow) follows the entry laws "
+                 "of the machine functions (format 5: the sweep's feed straights), the rest of the straights the "
+                 "developed straight laws.")
+    text += (" Wall impacts in the straight after the elbow follow the fitted post-bend law (impacts decaying with "
+             "the distance from the bend exit, over and above the straight rate); its particle-particle impacts follow "
              "the straight's own pp law (separate post-bend pp laws, format 3, made the calibration worse: see the "
              "rig's README).")
     gentle = [x["dev_pbr_pct"] for x in rows if x.get("alpha_deg") == 150.0 and x.get("dev_pbr_pct") is not None]
@@ -314,7 +319,7 @@ def render_markdown(r: dict, cal: dict | None) -> str:
                  f"predicts unseen schemes to {yp['loo_mean_rel_dev_pct']:.1f} % (fitted: {yp['mean_rel_dev_pct']:.1f} %), so not even "
                  "a linear description fitted to the four factors reaches it from these 12 schemes; the physics model's gap "
                  "to the yardstick is the part that better flow physics could still close." if yp else ""),
-              _breakage_gap(cal, r["rows"]) + " Sizes above 9 mm are outside the "
+              _breakage_gap(cal, r["rows"], r.get("entry_length_m")) + " Sizes above 9 mm are outside the "
               "fitted CFD-DEM range (5-9 mm: larger particles cannot meet the unresolved-coupling cell rule in the "
               "R/D 1 bend of a 50 mm pipe) and are extrapolated.", ""]
     return "\n".join(lines)

@@ -87,3 +87,13 @@ def test_published_schemes_rank_the_factors_as_the_paper():
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
     assert measured_ranges(regression_yardstick(rows, "pbr_pct"))["ranking"][0] == "va_mps"
     assert measured_ranges(regression_yardstick(rows, "dp_kpa"))["ranking"][0] == "pa_mpa"
+
+
+def test_help_explains_the_options(capsys):
+    """`python -m workflows.validate --help` prints the options (a bare % in a help text once broke it)."""
+    from workflows.validate import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    assert "--particles" in capsys.readouterr().out
