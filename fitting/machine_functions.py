@@ -1,7 +1,7 @@
 """Fit machine functions (docs/formats.md section 3) from CFD-DEM collision logs.
 
-Per case, segment kind (straight, bend; bends also per deflection), collision kind (wall,
-particle) and size class ("group"):
+Per case, segment kind (straight, bend, and entry and post_bend below; bends also per
+deflection), collision kind (wall, particle) and size class ("group"):
 
 * impact velocity: normal velocity of the contacts faster than the censor threshold
   (fitting.censoring); lognormal / Weibull / gamma by MLE, best AIC, KS distance reported;
@@ -30,6 +30,12 @@ particle) and size class ("group"):
   contacts form their own groups and the straight pp law comes from the other straights;
   ``axial_speed_mps`` = length / residence per complete passage lets the predictor keep the
   impacts per passage where its 1D particles are faster;
+* developed and entry straights, with ``FitOptions.developed_from_m`` (``fitting fit
+  --developed-from-m X``, format 5): the straight laws come only from straights that start at
+  least X from the inlet and do not follow a bend (a long straight case split at X); the feed
+  straights before give segment kind ``entry`` (particles not yet settled into the developed
+  motion), and the post-bend excess is counted over the developed wall rate of the same gas
+  velocity and size class (cases without bends are fitted first);
 * waiting-time laws: a renewal family is kept only if its long-run rate (1 / mean wait) is the
   count rate of every group within ``RENEWAL_RATE_TOLERANCE``; else Poisson at the count rate
   (short, non-stationary passages: settling from the feed, bouncing after a bend);
@@ -48,9 +54,9 @@ from __future__ import annotations
 
 import sys
 import zlib
-from types import SimpleNamespace
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -63,7 +69,7 @@ from predictor.provenance import PROJECT_VERSION, provenance
 from predictor.validation import InputError
 
 MF_FORMAT_VERSION = 5  # 2: correlations.straight.post_bend; 3: correlations.post_bend.particle; 4: exp_theta2;
-#                        5: correlations.straight.developed_from_m (straight laws from developed straights only)
+#                        5: correlations.straight.developed_from_m and segment kind entry
 
 
 def _has_curvature(node) -> bool:
@@ -256,8 +262,8 @@ def _passages(log: CaseLog, c: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def entry_straights(log: CaseLog, opts: FitOptions) -> list[int]:
-    """Straight segments left out of the straight laws with ``FitOptions.developed_from_m``: those
-    that start closer than that to the inlet and do not follow a bend (feed straights)."""
+    """Straight segments that give the entry laws with ``FitOptions.developed_from_m``: those that
+    start closer than that to the inlet and do not follow a bend (feed straights)."""
     if opts.developed_from_m is None:
         return []
     if log.segment_s_edges_m is None:

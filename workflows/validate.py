@@ -160,7 +160,7 @@ def main(argv=None) -> int:
     yard = {"breakage": regression_yardstick(rows, "pbr_pct"), "pressure_drop": regression_yardstick(rows, "dp_kpa")}
     result = {"format_version": 1, "kind": "validation", "set": "gangue_elbow", "machine_functions": mf_path.name,
               "machine_functions_synthetic": mf.synthetic, "material": mat_path.name,
-              "entry_length_m": mf.entry_length_m(),
+              "entry_length_m": mf.entry_length_m(), "post_bend_particle_length_m": mf.post_bend_particle_length_m(),
               "n_particles": a.particles, "rows": rows,
               "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
               "loo_mean_rel_dev_pbr_pct": cal.get("loo_mean_rel_dev_pbr_pct") if cal else None,
@@ -178,7 +178,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None) -> str:
+def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None, pb_pp_m: float | None = None) -> str:
     """Known-gap text on the cyclone impact and the leave-one-out refits, from calibration.json."""
     vals = (cal or {}).get("values") or {}
     ratio = vals.get("outlet_impact_velocity_ratio")
@@ -194,9 +194,13 @@ def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None) ->
                  "of the machine functions (format 5: the sweep's feed straights), the rest of the straights the "
                  "developed straight laws.")
     text += (" Wall impacts in the straight after the elbow follow the fitted post-bend law (impacts decaying with "
-             "the distance from the bend exit, over and above the straight rate); its particle-particle impacts follow "
-             "the straight's own pp law (separate post-bend pp laws, format 3, made the calibration worse: see the "
-             "rig's README).")
+             "the distance from the bend exit, over and above the straight rate); ")
+    if pb_pp_m:
+        text += (f"its particle-particle impacts over the first {pb_pp_m:g} m follow the post-bend pp laws (segment kind "
+                 "post_bend, 2-10 times the upstream rate in the CFD-DEM; with the developed straight laws they "
+                 "calibrate best, see the rig's README, \"Straight laws\").")
+    else:
+        text += "its particle-particle impacts follow the straight's own pp law (see the rig's README)."
     gentle = [x["dev_pbr_pct"] for x in rows if x.get("alpha_deg") == 150.0 and x.get("dev_pbr_pct") is not None]
     if gentle:
         text += (f" The 150 deg schemes deviate by {min(gentle):+.0f} % to {max(gentle):+.0f} %. The elbow angle's "
@@ -319,7 +323,7 @@ def render_markdown(r: dict, cal: dict | None) -> str:
                  f"predicts unseen schemes to {yp['loo_mean_rel_dev_pct']:.1f} % (fitted: {yp['mean_rel_dev_pct']:.1f} %), so not even "
                  "a linear description fitted to the four factors reaches it from these 12 schemes; the physics model's gap "
                  "to the yardstick is the part that better flow physics could still close." if yp else ""),
-              _breakage_gap(cal, r["rows"], r.get("entry_length_m")) + " Sizes above 9 mm are outside the "
+              _breakage_gap(cal, r["rows"], r.get("entry_length_m"), r.get("post_bend_particle_length_m")) + " Sizes above 9 mm are outside the "
               "fitted CFD-DEM range (5-9 mm: larger particles cannot meet the unresolved-coupling cell rule in the "
               "R/D 1 bend of a 50 mm pipe) and are extrapolated.", ""]
     return "\n".join(lines)

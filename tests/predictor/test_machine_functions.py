@@ -88,23 +88,32 @@ def test_post_bend_extrapolation_is_noted_not_warned(repo, tmp_path):
         warnings.simplefilter("error")
         fc = forecast(lay, mat, mf, n_particles=200, seeds=[0, 1])
     notes = fc.summary["machine_functions"]["extrapolated"]
-    assert len(notes) == 2 and "post-bend law" in notes[0] and "straight wall rate" in notes[1]
+    # the straight laws are developed ones (format 5): no note on the straights' length
+    assert len(notes) == 1 and "post-bend law" in notes[0]
     old = load_machine_functions(repo / "data/machine_functions/demo_synthetic.json")
     assert old.extrapolation_notes([50.0]) == []
 
 
 def test_straights_longer_than_the_fitted_ones_are_noted(repo):
-    """The straight wall rate was measured on the 1 m feed straights of the sweep (fitted_length_m); a
-    longer straight anywhere in the line gets a note naming both lengths, a shorter one none."""
+    """The shipped straight laws come from developed straights (format 5): a straight of any length gets
+    no note. A file whose straight wall rate was measured on the 1 m feed straights of a sweep
+    (fitted_length_m, formats 1-4) notes a longer straight anywhere in the line, naming both lengths."""
     mf = load_machine_functions(repo / "data/machine_functions/gangue_elbow.json")
-    assert mf.straight_fitted_length_m == (1.0, 1.0)
-    assert mf.extrapolation_notes([], [0.5, 1.0]) == []
-    (note,) = mf.extrapolation_notes([], [0.5, 40.0])
+    assert mf.straight_developed_from_m == 1.0 and mf.entry_length_m() == 1.0
+    assert mf.straight_fitted_length_m == (3.0, 3.0)
+    assert mf.extrapolation_notes([], [0.5, 400.0]) == []
+    data = json.loads((repo / "data/machine_functions/gangue_elbow.json").read_text())
+    data["format_version"] = 4
+    del data["correlations"]["straight"]["developed_from_m"]
+    data["correlations"]["straight"]["wall"]["fitted_length_m"] = [1.0, 1.0]
+    feed = parse_machine_functions(data, "feed")
+    assert feed.entry_length_m() is None
+    assert feed.extrapolation_notes([], [0.5, 1.0]) == []
+    (note,) = feed.extrapolation_notes([], [0.5, 40.0])
     assert "40 m" in note and "up to 1 m" in note
     # the shipped cases have rough walls: the note names the roughness and the developed rate; fitted
     # on smooth-walled cases the note says that their bounces die out into sliding contacts
-    assert mf.wall_roughness_deg > 0 and f"wall roughness ({mf.wall_roughness_deg:g} deg)" in note
-    data = json.loads((repo / "data/machine_functions/gangue_elbow.json").read_text())
+    assert feed.wall_roughness_deg > 0 and f"wall roughness ({feed.wall_roughness_deg:g} deg)" in note
     for c in data["cases"]:
         c["wall_roughness_deg"] = 0.0
     smooth = parse_machine_functions(data, "smooth")

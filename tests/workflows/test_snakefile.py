@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from workflows.cases import case_names
+from workflows.cases import case_names, case_tables, fit_arguments
 
 REPO = Path(__file__).resolve().parents[2]
 SNAKEMAKE = REPO / ".venv" / "bin" / "snakemake"
@@ -29,16 +29,40 @@ def dry_run_jobs(workdir: Path, rig: str) -> dict[str, int]:
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\w+)\s+(\d+)\s*$", out, re.M) if m.group(1) != "total"}
 
 
-@pytest.mark.parametrize("rig, n_cases", [("gangue_elbow", 4), ("gangue_elbow_3defl", 6)])
-def test_one_job_per_case_and_one_fit(tmp_path, rig, n_cases):
+@pytest.mark.parametrize("rig, n_bend, n_straight", [("gangue_elbow", 4, 2), ("gangue_elbow_3defl", 6, 0)])
+def test_one_job_per_case_and_one_fit(tmp_path, rig, n_bend, n_straight):
     cfg = yaml.safe_load((REPO / "workflows" / "config" / f"{rig}.yaml").read_text())
-    assert len(case_names(cfg)) == len(cfg["velocities_mps"]) * len(cfg["deflections_deg"]) == n_cases
+    assert len(cfg["velocities_mps"]) * len(cfg["deflections_deg"]) == n_bend
+    n_cases = n_bend + n_straight
+    assert len(case_names(cfg)) == n_cases
     jobs = dry_run_jobs(tmp_path, rig)
     assert jobs["cfd_dem_case"] == n_cases and jobs["case_files"] == n_cases
     assert jobs["fit"] == 1 and jobs["report"] == 1
 
 
 CONFIG = REPO / "workflows" / "config" / "gangue_elbow.yaml"
+
+
+def test_straight_cases_are_split_where_the_fit_takes_them_as_developed(tmp_path):
+    """A straight case is an entry straight of entry_m and a developed one of developed_m, and the fit
+    of the sweep leaves out exactly that entry length (fitting fit --developed-from-m)."""
+    cfg = yaml.safe_load(CONFIG.read_text())
+    sc = cfg["straight_cases"]
+    layout, case = case_tables(cfg, "u35_straight", tmp_path)
+    assert [s_["kind"] for s_ in layout["segments"]] == ["straight", "straight"]
+    assert [s_["length_m"] for s_ in layout["segments"]] == [sc["entry_m"], sc["developed_m"]]
+    assert layout["gas"]["superficial_velocity_mps"] == 35.0
+    assert fit_arguments(cfg) == f"--developed-from-m {sc['entry_m']:g} --post-bend-particle"
+    assert fit_arguments({**cfg, "straight_cases": None, "post_bend_particle": False}) == ""
+    # the bend cases' feed straights give the entry laws with the straight cases' entries: same length
+    assert cfg["straight_before_m"] == sc["entry_m"]
+    with pytest.raises(ValueError, match=f"straight_cases.entry_m = 2.5 m must equal straight_before_m = "
+                                         f"{cfg['straight_before_m']:g} m"):
+        case_names({**cfg, "straight_cases": {**sc, "entry_m": 2.5}})
+    r = subprocess.run([str(SNAKEMAKE), "-s", str(REPO / "workflows" / "Snakefile"), "-d", str(tmp_path),
+                        "--config", "rig=gangue_elbow", "-n", "-p"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"--developed-from-m {sc['entry_m']:g} --post-bend-particle --out" in r.stdout + r.stderr
 
 
 def stand_in_case(tmp_path: Path, case_mtime: float, log_mtime: float) -> list[str]:

@@ -1,7 +1,7 @@
 # CFD-DEM sweep that pins down the gangue elbow rig's machine functions.
 # "Model no more than a scene needs": two gas velocities (the ends of the L16 range), two
 # deflections (90 and 30 deg, the ends of the elbow-angle range 90-150 deg) and two size classes
-# carried in every case (5-7 and 7-9 mm), i.e. 4 cases; the predictor interpolates through the
+# carried in every case (5-7 and 7-9 mm), i.e. 4 bend cases and 2 straight ones; the predictor interpolates through the
 # fitted power laws in u_gas, d and deflection. Short sections (1 m + elbow + 1 m) keep each
 # case small; the predictor extends them to the rig's 3 m. Between the two deflections the
 # CFD-DEM is not a power law (a 60 deg bend misses by -37 to -32 % wall and -36 to -32 % pp
@@ -15,6 +15,8 @@ diameter_m: 0.05
 # tight bend the inner cells are small: 9 mm is the largest size whose particle volume fits 3
 # times into them (the unresolved-coupling rule), so the cases carry 5-9 mm.
 bend_radius_over_D: 1.0
+# the feed straight is as long as the straight cases' entry (straight_cases.entry_m): both give the
+# entry laws (the predictor's first 1 m of a line), which depend on that length
 straight_before_m: 1.0
 straight_after_m: 1.0
 pressure_Pa: 801325.0          # 0.7 MPa gauge line pressure (mid-range of the L16 design), absolute
@@ -24,6 +26,20 @@ mass_fractions: [0.5, 0.5]
 feed_fraction: 0.2             # 20 % of the 1 kg/s feed is inserted: pp rates are scaled by solids fraction
 velocities_mps: [20.0, 35.0]
 deflections_deg: [90.0, 30.0]
+# One long straight per velocity gives the straight laws (fitting fit --developed-from-m): wall
+# impacts of particles inserted as a suspension settle to a developed rate only after about 1 m
+# (bench part straight_development), so the 1 m feed straights of the bend cases gave 0.7 (20 m/s)
+# to a sixth (35 m/s) of the rate a long line sees. The first entry_m of each straight case and the
+# bend cases' feed straights give the entry laws instead (the predictor's first entry_m of a line,
+# before the first bend); the post-bend excess is counted over the developed rate.
+straight_cases:
+  entry_m: 1.0
+  developed_m: 3.0
+# The straights right after an elbow get their own particle-particle laws (fitting fit
+# --post-bend-particle, segment kind post_bend): there the CFD-DEM pp rate is 2-10 times the upstream
+# one. With developed straight laws the default: the two together calibrate best on the published
+# schemes (data/validation/gangue_elbow/README.md, "Straight laws").
+post_bend_particle: true
 mesh:
   cells_across: 2
   cells_radial: 1
