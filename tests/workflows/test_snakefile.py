@@ -105,3 +105,18 @@ def test_cluster_profile_names_existing_rules():
     assert set(prof.get("set-resources", {})) <= rules
     make = (REPO / "Makefile").read_text()
     assert "--keep-going" in make.split("machine-functions: setup", 1)[1].split("\n\n", 1)[0]  # failed cases leave others running
+
+
+def test_sweep_configuration_is_documented():
+    """docs/formats.md section 10: every key of the shipped sweep configurations is in its table, and
+    its example is a valid sweep (four bend cases, two straight cases, the fit arguments)."""
+    text = (REPO / "docs" / "formats.md").read_text()
+    sec = text[text.index("## 10. Sweep configuration"):]
+    example = yaml.safe_load(sec.split("```yaml\n")[1].split("```")[0])
+    assert len(case_names(example)) == 6
+    assert fit_arguments(example) == "--developed-from-m 1 --post-bend-particle"
+    table = sec.split("```yaml")[0]
+    for rig in ("gangue_elbow", "gangue_elbow_3defl"):
+        cfg = yaml.safe_load((REPO / "workflows" / "config" / f"{rig}.yaml").read_text())
+        for key in cfg:
+            assert f"`{key}`" in table, (rig, key)
