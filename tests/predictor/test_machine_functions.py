@@ -88,8 +88,10 @@ def test_post_bend_extrapolation_is_noted_not_warned(repo, tmp_path):
         warnings.simplefilter("error")
         fc = forecast(lay, mat, mf, n_particles=200, seeds=[0, 1])
     notes = fc.summary["machine_functions"]["extrapolated"]
-    # the straight laws are developed ones (format 5): no note on the straights' length
+    # the straight laws are developed ones (format 5): no note on the straights' length; the summary
+    # names the entry length
     assert len(notes) == 1 and "post-bend law" in notes[0]
+    assert fc.summary["machine_functions"]["entry_length_m"] == 1.0
     old = load_machine_functions(repo / "data/machine_functions/demo_synthetic.json")
     assert old.extrapolation_notes([50.0]) == []
 
