@@ -938,6 +938,11 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
                              "leaves no straight segment (a straight that starts at least this far from the "
                              "inlet and does not follow a bend): add a straight case, or lower the value")
         corr["straight"]["developed_from_m"] = float(opts.developed_from_m)
+        entry_l = sorted({x for g in groups if g.segment_kind == "entry" for x in g.lengths_m})
+        if entry_l and entry_l[-1] > 1.01 * entry_l[0]:
+            warn(f"fitting: the entry straights have different lengths ({', '.join(f'{x:g}' for x in entry_l)} m): "
+                 "their impact rates depend on the length (particles settling from the feed), so the entry laws "
+                 "mix them; give the bend cases' feed straights the straight cases' entry length")
 
     ratio_by = {(r["case"], r["deflection_deg"], r["d_lo_m"]): r for r in ratios}
     group_docs = [_group_json(g, opts, ratio_by.get((g.case, g.deflection_deg, g.d_lo_m))

@@ -92,6 +92,15 @@ def test_feed_straights_give_the_entry_laws(developed_fit):
     assert entry["wall"]["fitted_length_m"] == [1.0, 2.0]
 
 
+def test_entry_straights_of_different_lengths_are_warned_about(logs):
+    """Here the bend cases' feed straights are 2 m and the straight cases' entries 1 m: the entry rates
+    depend on that length in real logs, so the fit says so."""
+    paths, _ = logs
+    msgs = []
+    fit_logs(paths, options=FitOptions(n_boot=10, deterministic=True, developed_from_m=ENTRY_M), warn=msgs.append)
+    assert any("entry straights have different lengths (1, 2 m)" in m for m in msgs)
+
+
 def test_post_bend_excess_is_counted_over_the_developed_rate(developed_fit):
     """The bend cases' post-bend straights run at the true rate plus the post-bend impacts; their
     excess over the developed rate (of the straight case at the same velocity) is the truth."""
