@@ -54,9 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--developed-from-m", type=float, default=None, metavar="X_m",
                    help="straight laws (wall and particle) only from developed straights: straight segments that "
                         "start at least X_m metres from the inlet and do not follow a bend (split a long straight "
-                        "case there); feed straights are left out, and the post-bend excess is counted over the "
-                        "developed wall rate at the same gas velocity (needs such a straight case at every gas "
-                        "velocity of the bend cases)")
+                        "case there); the feed straights before X_m give the entry laws (segment kind entry), and "
+                        "the post-bend excess is counted over the developed wall rate at the same gas velocity "
+                        "(needs such a straight case at every gas velocity of the bend cases; format 5)")
     f.add_argument("--deterministic", action="store_true",
                    help="leave the timestamp and command out of the provenance (same inputs + seed -> same bytes)")
     y = sub.add_parser("synth", help="write a synthetic collision log drawn from known machine functions "
