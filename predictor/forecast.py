@@ -61,6 +61,12 @@ def map_threads(fn, items: list, threads: int | None = None) -> list:
         return list(pool.map(fn, items))
 
 
+def gas_velocity_range_messages(mf: MachineFunctions, flow) -> list[str]:
+    """The gas velocity range along the line (1D flow: the gas expands as its pressure falls)
+    outside the fitted range of the machine functions."""
+    return mf.out_of_range(u_gas_mps=[float(np.min(flow.u_g_mps)), float(np.max(flow.u_g_mps))])
+
+
 def machine_function_range_messages(layout: Layout, mf: MachineFunctions, flow=None) -> list[str]:
     """Conditions of this layout outside the fitted range of the machine functions."""
     u = [layout.inlet_gas_velocity_mps()]
@@ -109,6 +115,18 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     t_flow = time.perf_counter()
     flow = flow1d.solve_flow(layout, material, bend_velocity_ratio=vr, solids_friction_factor=solids_friction_factor)
     t_flow = time.perf_counter() - t_flow
+    # the gas expands along the line: its velocity range, not only the inlet's, must be covered
+    along = gas_velocity_range_messages(mf, flow)
+    if along and mf.out_of_range(u_gas_mps=[layout.inlet_gas_velocity_mps()]):
+        msgs = [m for m in msgs if not m.startswith("u_gas_mps")] + along   # the inlet was out already (warned)
+        along = []
+    if along and strict:
+        raise InputError(mf.source, "fitted_range", "; ".join(along),
+                         "--strict refuses conditions outside the fitted range of the machine functions "
+                         "(the gas velocity along the line, from the 1D flow)")
+    for m in along if not quiet else ():
+        warnings.warn(m + " (gas velocity along the line, from the 1D flow)", OutOfRangeWarning, stacklevel=2)
+    msgs = msgs + along
 
     t_mc = time.perf_counter()
     runs = []

@@ -137,3 +137,17 @@ def test_calibrate_bad_start_exit_2_and_nothing_written(repo, tmp_path, capsys):
     assert code == 2
     assert "--start strength_F50_N" in se and "allowed range" in se
     assert not out.exists()
+
+
+def test_gangue_plant_line_example_runs_inside_the_fitted_range(repo, tmp_path, capsys):
+    """examples/gangue_plant_line.toml: a 47 m line of the rig's gangue with the fitted machine functions;
+    its gas expands from 22 m/s but stays inside their fitted 20-35 m/s along the whole line, and the
+    first metre uses their entry laws."""
+    out = tmp_path / "plant"
+    code, so, se = run(["run", str(repo / "examples/gangue_plant_line.toml"), "--out", str(out), "--strict", *ARGS],
+                       capsys)
+    assert code == 0, se
+    s = json.loads((out / "summary.json").read_text())
+    assert s["machine_functions"]["out_of_range"] == [] and s["machine_functions"]["entry_length_m"] == 1.0
+    assert all(c["ok"] for c in s["regime"])
+    assert (out / "report.png").stat().st_size > 0

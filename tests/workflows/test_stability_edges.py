@@ -106,3 +106,21 @@ def test_dem_time_step_above_rayleigh_limit_refused_before_any_solve(tmp_path, r
     assert code == 2
     assert "dem.timestep_s" in err and "Rayleigh" in err
     assert not (tmp_path / "r").exists() and not (tmp_path / "r.failed").exists()
+
+
+def test_gas_expanding_out_of_the_fitted_range_along_the_line(tmp_path, repo, capsys):
+    """The inlet gas velocity (30 m/s) is inside the fitted 20-35 m/s, but the gas expands along a 20 m
+    line as its pressure falls and leaves the range: the 1D flow's velocity range is checked too."""
+    import json
+
+    lay = _layout(tmp_path, repo, **{"superficial_velocity_mps = 25.0": "superficial_velocity_mps = 30.0",
+                                     'plane = "horizontal"\n\n[[segments]]\nkind = "straight"\nlength_m = 1.5':
+                                     'plane = "horizontal"\n\n[[segments]]\nkind = "straight"\nlength_m = 20.0'})
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), "--strict", *FAST], capsys)
+    assert code == 2 and "u_gas_mps" in err and "fitted range" in err and "along the line" in err
+    assert not (tmp_path / "o").exists()
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o1"), *FAST], capsys)
+    assert code == 0
+    (msg,) = json.loads((tmp_path / "o1/summary.json").read_text())["machine_functions"]["out_of_range"]
+    lo, hi = (float(x) for x in re.search(r"spans \[([\d.]+), ([\d.]+)\] m/s", msg).groups())
+    assert lo == 30.0 and hi > 35.0
