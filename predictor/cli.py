@@ -60,14 +60,21 @@ def cmd_run(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from .forecast import machine_function_range_messages
-    from . import regime
+    from .forecast import gas_velocity_range_messages, machine_function_range_messages
+    from . import flow1d, regime
 
     layout, material, mf, _, _ = _inputs(args)
     checks = regime.check_regime(layout, material)
     for c in checks:
         print(("ok    " if c.ok else "FAIL  ") + c.message)
-    for m in machine_function_range_messages(layout, mf):
+    msgs = machine_function_range_messages(layout, mf)
+    if all(c.ok for c in checks) and not any(m.startswith("u_gas_mps") for m in msgs):
+        # the gas expands along the line: its velocity range from the 1D flow (as `run` checks it)
+        vr = mf.velocity_ratio if mf.velocity_ratio_law is not None else None
+        flow = flow1d.solve_flow(layout, material, bend_velocity_ratio=vr,
+                                 solids_friction_factor=material.solids_friction_factor)
+        msgs += [m + " (gas velocity along the line, from the 1D flow)" for m in gas_velocity_range_messages(mf, flow)]
+    for m in msgs:
         print("warn  " + m)
     if not all(c.ok for c in checks):
         print("the layout is outside dilute-phase conveying; see the messages above", file=sys.stderr)

@@ -124,3 +124,6 @@ def test_gas_expanding_out_of_the_fitted_range_along_the_line(tmp_path, repo, ca
     (msg,) = json.loads((tmp_path / "o1/summary.json").read_text())["machine_functions"]["out_of_range"]
     lo, hi = (float(x) for x in re.search(r"spans \[([\d.]+), ([\d.]+)\] m/s", msg).groups())
     assert lo == 30.0 and hi > 35.0
+    # `predictor check` says so too
+    code, out, err = _run(["check", str(lay)], capsys)
+    assert code == 0 and "warn  u_gas_mps" in out and "along the line" in out
