@@ -95,7 +95,8 @@ def format_version_of(corr: dict) -> int:
 FIT_SEGMENT_KINDS = SEGMENT_KINDS + ("post_bend", "entry")
 POST_BEND = 2
 ENTRY = 3
-DEFLECTED = (1, 2)   # segment kinds whose laws depend on a deflection (bend; post_bend: the bend upstream)
+DEFLECTED_KINDS = ("bend", "post_bend")   # laws that depend on a deflection (post_bend: of the bend upstream)
+DEFLECTED = tuple(FIT_SEGMENT_KINDS.index(k) for k in DEFLECTED_KINDS)   # their codes
 RENEWAL_RATE_TOLERANCE = 0.1  # |1 / mean fitted wait / count rate - 1| allowed in every group
 VELOCITY_WINDOW_DIAMETERS = 10.0
 QUANTILE_P = tuple((i - 0.5) / 100.0 for i in range(1, 101))
@@ -758,7 +759,7 @@ def _correlate(groups: list[Group], getter, boots, deflected: bool) -> dict | No
 
 
 def _kind_correlations(groups: list[Group], opts: FitOptions, phi_ref: float) -> dict:
-    deflected = groups[0].segment_kind in ("bend", "post_bend")   # post_bend: the deflection upstream
+    deflected = groups[0].segment_kind in DEFLECTED_KINDS
     fam = min(dist.IMPACT_FAMILIES, key=lambda f: sum(g.imp[f].aic for g in groups))
     params = {}
     for i, name in enumerate(dist.IMPACT_PARAMS[fam]):

@@ -18,6 +18,7 @@ import numpy as np
 
 from fitting.correlations import deflection_factor
 from fitting.distributions import frozen
+from fitting.machine_functions import DEFLECTED_KINDS
 from predictor.validation import InputError
 
 
@@ -60,9 +61,6 @@ def table(doc: dict) -> str:
     return "\n".join(lines)
 
 
-DEFLECTED = ("bend", "post_bend")   # segment kinds whose laws depend on a deflection
-
-
 def sheet(doc: dict, out: str | Path) -> None:
     import matplotlib
 
@@ -84,8 +82,8 @@ def sheet(doc: dict, out: str | Path) -> None:
         pname = sorted(corr["impact_velocity"]["params"])[0] if fam != "lognormal" else "median_mps"
         gs = [g for g in groups if g["segment_kind"] == sk and g["collision_kind"] == ck]
         panels += [(f"{sk} {ck}", pname, corr["impact_velocity"]["params"][pname], gs,
-                    lambda g, fam=fam, pname=pname: g["impact_velocity"]["candidate_params"][fam][pname], sk in DEFLECTED),
-                   (f"{sk} {ck}", "rate_per_s", corr.get("rate_per_s"), gs, lambda g: g["rate_per_s"], sk in DEFLECTED)]
+                    lambda g, fam=fam, pname=pname: g["impact_velocity"]["candidate_params"][fam][pname], sk in DEFLECTED_KINDS),
+                   (f"{sk} {ck}", "rate_per_s", corr.get("rate_per_s"), gs, lambda g: g["rate_per_s"], sk in DEFLECTED_KINDS)]
     pb = doc.get("correlations", {}).get("straight", {}).get("post_bend")
     if isinstance(pb, dict):   # format 2: post-bend wall impacts, by the deflection of the bend upstream
         recs = doc.get("post_bend", [])

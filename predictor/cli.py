@@ -60,20 +60,18 @@ def cmd_run(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from .forecast import gas_velocity_range_messages, machine_function_range_messages
-    from . import flow1d, regime
+    from .forecast import machine_function_range_messages, new_range_messages, solve_line_flow
+    from . import regime
 
     layout, material, mf, _, _ = _inputs(args)
     checks = regime.check_regime(layout, material)
     for c in checks:
         print(("ok    " if c.ok else "FAIL  ") + c.message)
     msgs = machine_function_range_messages(layout, mf)
-    if all(c.ok for c in checks) and not any(m.startswith("u_gas_mps") for m in msgs):
+    if all(c.ok for c in checks):
         # the gas expands along the line: its velocity range from the 1D flow (as `run` checks it)
-        vr = mf.velocity_ratio if mf.velocity_ratio_law is not None else None
-        flow = flow1d.solve_flow(layout, material, bend_velocity_ratio=vr,
-                                 solids_friction_factor=material.solids_friction_factor)
-        msgs += [m + " (gas velocity along the line, from the 1D flow)" for m in gas_velocity_range_messages(mf, flow)]
+        along = new_range_messages(msgs, machine_function_range_messages(layout, mf, solve_line_flow(layout, material, mf)))
+        msgs += [m + " (gas velocity along the line, from the 1D flow)" for m in along]
     for m in msgs:
         print("warn  " + m)
     if not all(c.ok for c in checks):

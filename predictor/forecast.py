@@ -61,10 +61,20 @@ def map_threads(fn, items: list, threads: int | None = None) -> list:
         return list(pool.map(fn, items))
 
 
-def gas_velocity_range_messages(mf: MachineFunctions, flow) -> list[str]:
-    """The gas velocity range along the line (1D flow: the gas expands as its pressure falls)
-    outside the fitted range of the machine functions."""
-    return mf.out_of_range(u_gas_mps=[float(np.min(flow.u_g_mps)), float(np.max(flow.u_g_mps))])
+def solve_line_flow(layout: Layout, material: Material, mf: MachineFunctions, solids_friction_factor=None):
+    """The steady 1D flow of the layout, with the bend velocity ratio of the machine functions."""
+    from . import flow1d
+
+    vr = mf.velocity_ratio if mf.velocity_ratio_law is not None else None
+    sff = material.solids_friction_factor if solids_friction_factor is None else solids_friction_factor
+    return flow1d.solve_flow(layout, material, bend_velocity_ratio=vr, solids_friction_factor=sff)
+
+
+def new_range_messages(before: list[str], along: list[str]) -> list[str]:
+    """Messages of ``along`` (with the 1D flow's gas velocity range) on quantities that ``before``
+    (inlet conditions) had no message for: the gas that expands out of the fitted range."""
+    seen = {m.split()[0] for m in before}
+    return [m for m in along if m.split()[0] not in seen]
 
 
 def machine_function_range_messages(layout: Layout, mf: MachineFunctions, flow=None) -> list[str]:
@@ -96,7 +106,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     GIL, so the result does not depend on the thread count. ``quiet``: no OutOfRangeWarning or
     NoisyForecastWarning (the summary records both anyway); for callers that run forecasts in
     threads, where ``warnings.catch_warnings`` is not safe."""
-    from . import flow1d, odba, regime
+    from . import odba, regime
 
     t0 = time.perf_counter()
     if solids_friction_factor is None:
@@ -111,22 +121,19 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     for m in msgs if not quiet else ():
         warnings.warn(m, OutOfRangeWarning, stacklevel=2)
 
-    vr = mf.velocity_ratio if mf.velocity_ratio_law is not None else None
     t_flow = time.perf_counter()
-    flow = flow1d.solve_flow(layout, material, bend_velocity_ratio=vr, solids_friction_factor=solids_friction_factor)
+    flow = solve_line_flow(layout, material, mf, solids_friction_factor)
     t_flow = time.perf_counter() - t_flow
     # the gas expands along the line: its velocity range, not only the inlet's, must be covered
-    along = gas_velocity_range_messages(mf, flow)
-    if along and mf.out_of_range(u_gas_mps=[layout.inlet_gas_velocity_mps()]):
-        msgs = [m for m in msgs if not m.startswith("u_gas_mps")] + along   # the inlet was out already (warned)
-        along = []
+    msgs_flow = machine_function_range_messages(layout, mf, flow)
+    along = new_range_messages(msgs, msgs_flow)
     if along and strict:
         raise InputError(mf.source, "fitted_range", "; ".join(along),
                          "--strict refuses conditions outside the fitted range of the machine functions "
                          "(the gas velocity along the line, from the 1D flow)")
     for m in along if not quiet else ():
         warnings.warn(m + " (gas velocity along the line, from the 1D flow)", OutOfRangeWarning, stacklevel=2)
-    msgs = msgs + along
+    msgs = msgs_flow
 
     t_mc = time.perf_counter()
     runs = []

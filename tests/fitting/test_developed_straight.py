@@ -17,6 +17,11 @@ FEED_FACTOR = 0.25
 ENTRY_M = 1.0
 
 
+def _at(law, u, d):
+    """A fitted power law at gas velocity u (m/s) and size d (m)."""
+    return law["coef"] * u ** law["exp_u"] * (d / 1e-3) ** law["exp_d"]
+
+
 def _truth():
     truth = default_truth()
     truth["post_bend"] = {"impacts_per_passage": (40.0, -0.5, 0.3, -0.4), "decay_length_m": (0.3, 0.0, 0.0, 0.0)}
@@ -61,7 +66,7 @@ def test_straight_rates_are_the_developed_ones(developed_fit):
         for g in doc["groups"]:
             if g["segment_kind"] == "straight" and g["collision_kind"] == ck:
                 u, d = g["u_gas_mps"], g["d_rep_m"]
-                fitted = rate["coef"] * u ** rate["exp_u"] * (d / 1e-3) ** rate["exp_d"]
+                fitted = _at(rate, u, d)
                 assert fitted == pytest.approx(truth_value(truth, "straight", ck, "rate_per_s", u, d), rel=0.1), ck
         assert rate["ci95"]["exp_u"][0] <= truth["straight"][ck]["rate_per_s"][1] <= rate["ci95"]["exp_u"][1], ck
     # only the developed 2 m straights of the straight cases gave them
@@ -84,7 +89,7 @@ def test_feed_straights_give_the_entry_laws(developed_fit):
         for g in groups:
             if g["collision_kind"] == ck:
                 u, d = g["u_gas_mps"], g["d_rep_m"]
-                fitted = rate["coef"] * u ** rate["exp_u"] * (d / 1e-3) ** rate["exp_d"]
+                fitted = _at(rate, u, d)
                 expect = FEED_FACTOR * truth_value(truth, "straight", ck, "rate_per_s", u, d)
                 assert fitted == pytest.approx(expect, rel=0.15), ck
     med = entry["wall"]["impact_velocity"]["params"]["median_mps"]
@@ -121,7 +126,7 @@ def test_without_the_option_the_feed_straights_lower_the_rate(logs):
     doc = fit_logs(paths, options=FitOptions(n_boot=20, seed=2, deterministic=True), warn=lambda m: None)
     rate = doc["correlations"]["straight"]["wall"]["rate_per_s"]
     u, d = 20.0, 1.5e-3
-    fitted = rate["coef"] * u ** rate["exp_u"] * (d / 1e-3) ** rate["exp_d"]
+    fitted = _at(rate, u, d)
     assert fitted < 0.75 * truth_value(truth, "straight", "wall", "rate_per_s", u, d)
     assert "developed_from_m" not in doc["correlations"]["straight"]
 
