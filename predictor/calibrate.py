@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,8 +57,10 @@ def predict_scheme(rig: str, s: Scheme, material: Material, mf: MachineFunctions
     fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=breakage,
                   override_regime=True, solids_friction_factor=solids_friction_factor, quiet=True)
     r = fc.summary["result"]
+    pickup = [c for c in fc.summary["regime"] if c["name"] == "pickup" and c["limit"] > 0]
     return {"pred_pbr_pct": 100.0 * r["breakage_rate"]["mean"], "pred_dp_kpa": r["pressure_drop_Pa"] / 1e3,
-            "regime_failures": [c["name"] for c in fc.summary["regime"] if not c["ok"]]}
+            "regime_failures": [c["name"] for c in fc.summary["regime"] if not c["ok"]],
+            "u_over_pickup": pickup[0]["value"] / pickup[0]["limit"] if pickup else None}
 
 
 def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_factor: float, rig_params=None,
@@ -253,7 +256,8 @@ def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFu
 def _row(s: Scheme, p: dict) -> dict:
     r = {"scheme": s.scheme, "alpha_deg": s.alpha_deg, "d_lo_mm": s.d_lo_mm, "d_hi_mm": s.d_hi_mm,
          "va_mps": s.va_mps, "pa_mpa": s.pa_mpa, "pbr_pct": s.pbr_pct, "dp_kpa": s.dp_kpa,
-         "pred_pbr_pct": p["pred_pbr_pct"], "pred_dp_kpa": p["pred_dp_kpa"]}
+         "pred_pbr_pct": p["pred_pbr_pct"], "pred_dp_kpa": p["pred_dp_kpa"],
+         "u_over_pickup": p.get("u_over_pickup"), "regime": ";".join(p.get("regime_failures", []))}
     r["dev_pbr_pct"] = None if s.pbr_pct is None else 100.0 * (p["pred_pbr_pct"] - s.pbr_pct) / s.pbr_pct
     r["dev_dp_pct"] = None if s.dp_kpa is None else 100.0 * (p["pred_dp_kpa"] - s.dp_kpa) / s.dp_kpa
     return r
@@ -266,7 +270,7 @@ def _mrd(rows: list[dict], key: str) -> float | None:
 
 def write_predictions_csv(path: Path, rows: list[dict]) -> None:
     cols = ["scheme", "alpha_deg", "d_lo_mm", "d_hi_mm", "va_mps", "pa_mpa", "pbr_pct", "dp_kpa",
-            "pred_pbr_pct", "pred_dp_kpa", "dev_pbr_pct", "dev_dp_pct"]
+            "pred_pbr_pct", "pred_dp_kpa", "dev_pbr_pct", "dev_dp_pct", "u_over_pickup", "regime"]
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
         w.writeheader()
@@ -392,6 +396,13 @@ def validate_cli(args) -> int:
                        schemes)
     with atomic_output_dir(Path(args.out)) as tmp:
         write_predictions_csv(tmp / "predictions.csv", rows)
+    outside = [r for r in rows if r["regime"]]
+    if outside:
+        print("warning: outside the dilute-phase regime the model holds for (predictions there are unreliable, "
+              "column regime of predictions.csv): " + ", ".join(
+                  f"scheme {r['scheme']} ({r['regime']}; gas / pick-up velocity {r['u_over_pickup']:.2f})"
+                  if r["u_over_pickup"] is not None else f"scheme {r['scheme']} ({r['regime']})" for r in outside),
+              file=sys.stderr)
     mrd_b, mrd_p = _mrd(rows, "pbr"), _mrd(rows, "dp")
     if mrd_b is not None:
         print(f"mean relative deviation of breakage rate: {mrd_b:.2f} %")

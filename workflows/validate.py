@@ -52,8 +52,26 @@ def measured_ranges(yardstick: dict | None) -> dict | None:
             "pa_mpa": max(GANGUE_LEVELS["pa_mpa"]) - min(GANGUE_LEVELS["pa_mpa"])}
     b = dict(zip(("alpha_deg", "d_lo_mm", "va_mps", "pa_mpa"), yardstick["coefficients"][1:]))
     ranges = {f: float(abs(b[f]) * span[f]) for f in span}
-    return {"factors": {f: {"range": ranges[f], "sign": float(np.sign(b[f]))} for f in span},
-            "ranking": sorted(ranges, key=lambda k: -ranges[k])}
+    out = {"factors": {f: {"range": ranges[f], "sign": float(np.sign(b[f]))} for f in span},
+           "ranking": sorted(ranges, key=lambda k: -ranges[k])}
+    if yardstick.get("standard_errors") is not None and yardstick.get("dof", 0) > 0:
+        from scipy.stats import t as student_t
+
+        q = float(student_t.ppf(0.975, yardstick["dof"]))
+        se = dict(zip(("alpha_deg", "d_lo_mm", "va_mps", "pa_mpa"), yardstick["standard_errors"][1:]))
+        for f in span:
+            out["factors"][f]["ci95"] = range_interval(b[f] * span[f], q * se[f] * span[f])
+    return out
+
+
+def range_interval(effect: float, half_width: float) -> list[float]:
+    """95 % interval of a range |e| from the interval e +- h of the signed effect e (Student t on the
+    regression's degrees of freedom): [0, max(|e-h|, |e+h|)] when e +- h straddles 0 (the data cannot
+    tell the effect from none), else [min(|e-h|, |e+h|), max(...)]."""
+    lo, hi = effect - half_width, effect + half_width
+    if lo <= 0.0 <= hi:
+        return [0.0, float(max(-lo, hi))]
+    return sorted([float(abs(lo)), float(abs(hi))])
 
 
 def regression_yardstick(rows: list[dict], measured: str) -> dict | None:
@@ -66,11 +84,16 @@ def regression_yardstick(rows: list[dict], measured: str) -> dict | None:
     X = np.array([[1.0, r["alpha_deg"], 0.5 * (r["d_lo_mm"] + r["d_hi_mm"]), r["va_mps"], r["pa_mpa"]] for r in data])
     y = np.array([r[measured] for r in data], float)
     coef = np.linalg.lstsq(X, y, rcond=None)[0]
+    # standard errors of the coefficients: s^2 (X^T X)^-1 with s^2 = RSS / (n - 5) (ordinary least squares)
+    dof = len(y) - X.shape[1]
+    s2 = float(np.sum((y - X @ coef) ** 2) / dof)
+    se = np.sqrt(np.diag(s2 * np.linalg.pinv(X.T @ X)))
     loo = []
     for i in range(len(y)):
         keep = np.arange(len(y)) != i
         loo.append(float(X[i] @ np.linalg.lstsq(X[keep], y[keep], rcond=None)[0]))
     return {"terms": ["1", "alpha_deg", "d_mid_mm", "va_mps", "pa_mpa"], "coefficients": coef.tolist(),
+            "standard_errors": se.tolist(), "dof": dof,
             "mean_rel_dev_pct": float(100.0 * np.mean(np.abs(X @ coef - y) / y)),
             "loo_mean_rel_dev_pct": float(100.0 * np.mean(np.abs(np.array(loo) - y) / y))}
 
@@ -168,6 +191,7 @@ def main(argv=None) -> int:
               "regression_yardstick": yard,
               "range_analysis": {"breakage": ra_b, "pressure_drop": ra_p}, "l16": l16,
               "measured_ranges": {k: measured_ranges(v) for k, v in yard.items()},
+              "pickup_deviation": pickup_deviation(rows),
               "runtime_s": time.perf_counter() - t0,
               "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
                                        "material": mat_path, "machine_functions": mf_path}, seed=a.seed)}
@@ -221,6 +245,63 @@ def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None, pb
     return text
 
 
+def pickup_deviation(rows: list[dict], below: float = 1.2) -> dict | None:
+    """Pressure-drop deviations of the schemes whose gas velocity comes within ``below`` times the
+    pick-up velocity somewhere on the line (the last 20 % above it, Mills' design margin for suspension
+    flow) and of the others: is the misfit where the dilute-phase model reaches its edge?"""
+    data = [x for x in rows if x.get("u_over_pickup") is not None and x.get("dev_dp_pct") is not None]
+    if not data:
+        return None
+    near = [x for x in data if x["u_over_pickup"] < below]
+    far = [x for x in data if x["u_over_pickup"] >= below]
+
+    def mrd(xs):
+        return float(np.mean([abs(x["dev_dp_pct"]) for x in xs])) if xs else None
+    return {"margin": below, "near_schemes": [x["scheme"] for x in near], "near_mean_rel_dev_dp_pct": mrd(near),
+            "far_schemes": [x["scheme"] for x in far], "far_mean_rel_dev_dp_pct": mrd(far)}
+
+
+def _pickup_paragraph(rows: list[dict], pdv: dict | None) -> list[str]:
+    if not pdv:
+        return []
+    text = ("`u / U_pu`: the smallest ratio along the line of the gas velocity to the pick-up velocity of the "
+            "scheme's particles (the predictor's regime check: Kalman et al. 2005 with the rig's sphericity, at the "
+            "calibrated line pressure; in brackets the checks that fail, listed also in the `regime` column of "
+            "`predictor validate`'s predictions.csv).")
+    if pdv["near_schemes"] and pdv["far_schemes"]:
+        text += (f" The pressure drop deviates most where the gas comes within {100 * (pdv['margin'] - 1):.0f} % of pick-up "
+                 f"(Mills' design margin for suspension flow): schemes {', '.join(pdv['near_schemes'])} deviate by "
+                 f"{pdv['near_mean_rel_dev_dp_pct']:.1f} % on average, the other {len(pdv['far_schemes'])} by "
+                 f"{pdv['far_mean_rel_dev_dp_pct']:.1f} %. Near pick-up the particles are no longer fully suspended, "
+                 "the edge of the dilute-phase model. The figures are for reading, not a calibration rule: the pick-up "
+                 "ratio rises with the gas density, i.e. with the unpublished line pressure (beta) that the pressure "
+                 "drops calibrate, so which schemes are near pick-up moves with the calibration itself.")
+    return [text, ""]
+
+
+def _interval_verdict(r: dict, mr: dict, names: dict) -> list[str]:
+    """Which predicted ranges lie inside the data's 95 % intervals, and which measured effects differ from none."""
+    out = []
+    for key, label in (("breakage", "breakage"), ("pressure_drop", "pressure drop")):
+        m = mr.get(key)
+        if not m or "ci95" not in next(iter(m["factors"].values())):
+            continue
+        inside, outside, clear = [], [], []
+        for f, v in m["factors"].items():
+            lo, hi = v["ci95"]
+            pred = r["range_analysis"][key]["factors"][f]["range"]
+            (inside if lo <= pred <= hi else outside).append(f"{names[f]} ({pred:.2f})")
+            if lo > 0:
+                clear.append(names[f])
+        out.append(f"{label.capitalize()}: predicted ranges inside the data's 95 % intervals: "
+                   f"{', '.join(inside) or 'none'}; outside: {', '.join(outside) or 'none'}. Effects the 12 schemes "
+                   f"tell from none at 95 %: {', '.join(clear) or 'none'}.")
+    if out:
+        out += ["(Intervals: Student t on the regression's 7 degrees of freedom; with 12 schemes an order of two "
+                "ranges whose intervals overlap is not established by the data.)", ""]
+    return out
+
+
 def render_markdown(r: dict, cal: dict | None) -> str:
     names = {"alpha_deg": "elbow angle", "d_lo_mm": "particle size", "va_mps": "air velocity", "pa_mpa": "air pressure"}
     lines = ["# Validation", "", "Generated by `make validate` (workflows/validate.py); do not edit by hand.", "",
@@ -229,14 +310,17 @@ def render_markdown(r: dict, cal: dict | None) -> str:
              + (" (**synthetic**: illustrative, not fitted)" if r["machine_functions_synthetic"] else " (fitted from CFD-DEM)")
              + f"; material `{r['material']}`; {r['n_particles']} particles x 2 seeds per scheme.", "",
              "Assumptions (bend radius, air pressure): `data/validation/gangue_elbow/README.md`.", "",
-             "| scheme | alpha (deg) | d (mm) | va (m/s) | Pa (MPa) | P_br meas (%) | P_br pred (%) | dev (%) | dP meas (kPa) | dP pred (kPa) | dev (%) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| scheme | alpha (deg) | d (mm) | va (m/s) | Pa (MPa) | P_br meas (%) | P_br pred (%) | dev (%) | dP meas (kPa) | dP pred (kPa) | dev (%) | u / U_pu |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for x in r["rows"]:
+        up = x.get("u_over_pickup")
         lines.append(f"| {x['scheme']} | {x['alpha_deg']:g} | {x['d_lo_mm']:g}-{x['d_hi_mm']:g} | {x['va_mps']:g} | {x['pa_mpa']:g} | "
                      f"{x['pbr_pct']:.2f} | {x['pred_pbr_pct']:.2f} | {x['dev_pbr_pct']:+.1f} | {x['dp_kpa']:.2f} | "
-                     f"{x['pred_dp_kpa']:.2f} | {x['dev_dp_pct']:+.1f} |")
+                     f"{x['pred_dp_kpa']:.2f} | {x['dev_dp_pct']:+.1f} | "
+                     + ("-" if up is None else f"{up:.2f}" + (f" ({x['regime']})" if x.get("regime") else "")) + " |")
     lines += ["", f"Mean relative deviation: breakage rate **{r['mean_rel_dev_pbr_pct']:.2f} %**, pressure drop "
               f"**{r['mean_rel_dev_dp_pct']:.2f} %** (aims: 5 % on unseen schemes, 10 %).", ""]
+    lines += _pickup_paragraph(r["rows"], r.get("pickup_deviation"))
     if cal:
         vals = cal.get("values") or {**cal.get("params", {}), "solids_friction_factor": cal.get("solids_friction_factor")}
         lines += ["Calibrated values (`make calibrate`): pressure drops first (flow model only), then breakage rates:", "",
@@ -269,13 +353,16 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "Beside it, the same ranges from the measured schemes: the regression yardstick's main effects over "
               "the design's levels (`measured_ranges` in validation.json; 12 of the 16 schemes are published, so "
               "the data's own range analysis needs this regression).", "",
-              "| factor | range of mean P_br (%), predictor | measured (regression) | range of mean dP (kPa), predictor "
-              "| measured (regression) |", "|---|---|---|---|---|"]
+              "| factor | range of mean P_br (%), predictor | measured (regression) [95 % interval] | range of mean dP (kPa), "
+              "predictor | measured (regression) [95 % interval] |", "|---|---|---|---|---|"]
     mr = r.get("measured_ranges") or {}
 
     def meas(k, f):
         m = mr.get(k)
-        return f"{m['factors'][f]['range']:.2f}" if m else "-"
+        if not m:
+            return "-"
+        ci = m["factors"][f].get("ci95")
+        return f"{m['factors'][f]['range']:.2f}" + (f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else "")
     for f in ("alpha_deg", "d_lo_mm", "va_mps", "pa_mpa"):
         lines.append(f"| {names[f]} | {r['range_analysis']['breakage']['factors'][f]['range']:.2f} | {meas('breakage', f)} | "
                      f"{r['range_analysis']['pressure_drop']['factors'][f]['range']:.2f} | {meas('pressure_drop', f)} |")
@@ -283,12 +370,14 @@ def render_markdown(r: dict, cal: dict | None) -> str:
     rp = " > ".join(names[k] for k in r["range_analysis"]["pressure_drop"]["ranking"])
     mb = " > ".join(names[k] for k in mr["breakage"]["ranking"]) if mr.get("breakage") else "-"
     mp = " > ".join(names[k] for k in mr["pressure_drop"]["ranking"]) if mr.get("pressure_drop") else "-"
-    lines += ["", f"Predicted ranking for breakage: {rb}. Measured (regression): {mb}. Paper: air velocity > elbow angle > "
+    lines += ["", *_interval_verdict(r, mr, names),
+              f"Predicted ranking for breakage: {rb}. Measured (regression): {mb}. Paper: air velocity > elbow angle > "
               "particle size, air pressure small.",
               f"Predicted ranking for pressure drop: {rp}. Measured (regression): {mp}. Paper: air pressure largest. "
-              "The predictor does not reproduce it: its elbow effect on the pressure drop is too strong (particles "
-              "slowed in the elbow re-accelerate inside the measured section) and its air-pressure effect too weak "
-              "(only through the gas density, with a calibrated fraction beta of Pa in the line).", "",
+              "The predictor does not reproduce the order; the lines above say which of its ranges the data contradict. "
+              "Its elbow effect on the pressure drop is too strong (particles slowed in the elbow re-accelerate inside "
+              "the measured section) and its air-pressure effect weaker than measured (it acts only through the gas "
+              "density, with a calibrated fraction beta of Pa in the line).", "",
               "## Known gaps", "",
               "- Pressure drop: the air pressure Pa is read as a supply pressure of which a calibrated fraction beta acts "
               "in the line (`line_gauge_fraction_of_pa`); reading it as the line pressure itself (beta = 1) gives a "
@@ -296,7 +385,7 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "reading). The remaining misfit has one pattern: the 13-15 mm schemes at 20-25 m/s come out about 35-40 % "
               "low. There the gas is slower than the particles' terminal velocity (about 28 m/s at 14 mm), so the "
               "particles are not carried in suspension but bounce and slide along the pipe bottom, a regime the dilute "
-              "1D model does not contain. Two candidate terms were tried on the 12 schemes and not adopted, each "
+              "1D model does not contain (column u / U_pu above). Two candidate terms were tried on the 12 schemes and not adopted, each "
               "improving the mean deviation by only about 1 %-point: a Coulomb sliding friction mu_w rho_b g and a "
               "suspension-work term rho_b g w_t / u_p (Siegel's lift work). A third, a pick-up length upstream of the "
               "first transmitter instead of a fixed feed velocity ratio (particles start at 0.05 u_g at the pile, "

@@ -120,6 +120,22 @@ def test_validate_new_scheme_without_measurements(tmp_path, capsys):
     assert rows[0]["dev_pbr_pct"] == ""
 
 
+def test_validate_flags_schemes_below_pickup(tmp_path, capsys):
+    """7-9 mm gangue (2300 kg/m3) in a 50 mm pipe picks up at about 16-17 m/s (Kalman et al. 2005): at 12 m/s the
+    prediction is outside the dilute-phase model and says so in predictions.csv and on stderr; at 35 m/s it is not."""
+    csv = tmp_path / "new.csv"
+    csv.write_text("scheme,alpha_deg,d_lo_mm,d_hi_mm,va_mps,pa_mpa,pbr_pct,dp_kpa\nslow,90,7,9,12,0.6,,\nfast,90,7,9,35,0.6,,\n")
+    code, so, se = run(["validate", "gangue_elbow", str(csv), "--out", str(tmp_path / "v"), "--particles", "300"], capsys)
+    assert code == 0, se
+    import csv as _csv
+
+    with open(tmp_path / "v/predictions.csv") as fh:
+        rows = {r["scheme"]: r for r in _csv.DictReader(fh)}
+    assert "pickup" in rows["slow"]["regime"].split(";") and float(rows["slow"]["u_over_pickup"]) < 1.0
+    assert rows["fast"]["regime"] == "" and float(rows["fast"]["u_over_pickup"]) > 1.5
+    assert "scheme slow" in se and "unreliable" in se and "scheme fast" not in se
+
+
 def test_validate_bad_csv_names_row_and_column(tmp_path, capsys):
     csv = tmp_path / "bad.csv"
     csv.write_text("scheme,alpha_deg,d_lo_mm,d_hi_mm,va_mps,pa_mpa,pbr_pct,dp_kpa\nX1,100,8,10,fast,0.5,,\n")

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from workflows.validate import measured_ranges, regression_yardstick
+from workflows.validate import measured_ranges, pickup_deviation, range_interval, regression_yardstick
 
 SCHEMES = Path(__file__).resolve().parents[2] / "data" / "validation" / "gangue_elbow" / "schemes.csv"  # the 12 published schemes
 
@@ -87,6 +87,61 @@ def test_published_schemes_rank_the_factors_as_the_paper():
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
     assert measured_ranges(regression_yardstick(rows, "pbr_pct"))["ranking"][0] == "va_mps"
     assert measured_ranges(regression_yardstick(rows, "dp_kpa"))["ranking"][0] == "pa_mpa"
+
+
+def _published_design():
+    with SCHEMES.open() as f:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def test_range_intervals_cover_the_true_effect_95_percent_of_the_time():
+    """Ordinary least squares with Gaussian errors: the Student-t 95 % interval of each main effect covers
+    the true one in 95 % of repeated experiments. 2000 synthetic repeats on the published 12-scheme design
+    (binomial s.d. of the coverage 0.5 %-points)."""
+    design = _published_design()
+    true = [1.0, -0.02, 0.3, 0.15, 4.0]        # effects far from zero: |e| >> interval
+    sigma = 0.4
+    rng = np.random.default_rng(7)
+    spans = {"alpha_deg": 60.0, "d_lo_mm": 6.0, "va_mps": 15.0, "pa_mpa": 0.6}
+    hits = {f: 0 for f in spans}
+    n = 2000
+    for _ in range(n):
+        rows = [{**r, "dp_kpa": true[0] + true[1] * r["alpha_deg"] + true[2] * 0.5 * (r["d_lo_mm"] + r["d_hi_mm"])
+                 + true[3] * r["va_mps"] + true[4] * r["pa_mpa"] + sigma * rng.standard_normal()} for r in design]
+        m = measured_ranges(regression_yardstick(rows, "dp_kpa"))
+        for f, b in zip(spans, true[1:]):
+            lo, hi = m["factors"][f]["ci95"]
+            hits[f] += lo <= abs(b) * spans[f] <= hi
+    for f in spans:
+        assert 0.935 <= hits[f] / n <= 0.965, (f, hits[f] / n)
+
+
+def test_range_interval_of_an_effect_that_may_be_zero_starts_at_zero():
+    assert range_interval(0.39, 1.42) == [0.0, pytest.approx(1.81)]
+    assert range_interval(-2.0, 0.5) == [1.5, 2.5]
+    assert range_interval(2.0, 0.0) == [2.0, 2.0]
+
+
+def test_published_pressure_drops_tell_the_air_pressure_but_not_the_elbow_from_no_effect():
+    """The 12 published pressure drops: the air pressure's effect (the paper's largest) is clear of zero at 95 %,
+    the elbow angle's is not, so a model's elbow effect can only be bounded from above by these data."""
+    m = measured_ranges(regression_yardstick(_published_design(), "dp_kpa"))
+    assert m["factors"]["pa_mpa"]["ci95"][0] > 0.0
+    assert m["factors"]["alpha_deg"]["ci95"][0] == 0.0
+    # and breakage: air velocity, elbow angle and size are clear of zero, air pressure is not (the paper's "small")
+    b = measured_ranges(regression_yardstick(_published_design(), "pbr_pct"))
+    assert all(b["factors"][f]["ci95"][0] > 0.0 for f in ("va_mps", "alpha_deg", "d_lo_mm"))
+    assert b["factors"]["pa_mpa"]["ci95"][0] == 0.0
+
+
+def test_pickup_deviation_splits_schemes_at_the_margin():
+    rows = [{"scheme": "a", "u_over_pickup": 0.95, "dev_dp_pct": -40.0}, {"scheme": "b", "u_over_pickup": 1.19, "dev_dp_pct": 20.0},
+            {"scheme": "c", "u_over_pickup": 1.5, "dev_dp_pct": 5.0}, {"scheme": "d", "u_over_pickup": 2.0, "dev_dp_pct": -3.0},
+            {"scheme": "e", "u_over_pickup": None, "dev_dp_pct": 1.0}]
+    p = pickup_deviation(rows)
+    assert p["near_schemes"] == ["a", "b"] and p["near_mean_rel_dev_dp_pct"] == pytest.approx(30.0)
+    assert p["far_schemes"] == ["c", "d"] and p["far_mean_rel_dev_dp_pct"] == pytest.approx(4.0)
+    assert pickup_deviation([{"scheme": "x", "u_over_pickup": None, "dev_dp_pct": 1.0}]) is None
 
 
 def test_help_explains_the_options(capsys):
