@@ -49,15 +49,16 @@ are reported, never asserted. Standalone: ``python -m cfd_dem_cases.bench_dem --
    functions, hence the predictor, see no impact. Collisions per particle: impacts of the
    particles whose whole transit (feed to outlet) lies in the log window, divided by their
    number (particle-particle contacts count for both partners, as in ``fitting``). The
-   predictor runs twice: with the shipped file (format 2) and with the sweep's logs refitted
-   with ``--post-bend-particle`` (format 3, keys ``predictor_post_bend_particle_*``; skipped
-   without ``work/<rig>/runs``).
+   predictor runs twice: with the shipped file and with the sweep's logs refitted with no
+   fitting options (a plain fit: one straight law from all straights, no entry, developed or
+   post-bend particle-particle laws; keys ``predictor_plain_fit_*``; skipped without
+   ``work/<rig>/runs``): what the sweep's ``fit_arguments`` buy.
 
 4. :func:`bench_closure` - the predictor re-run on the layouts of the fitting cases themselves
    (``work/<rig>/cases/*/layout.toml`` at the inserted mass flow), against the statistics of
    their own logs (``work/<rig>/runs``, from ``make machine-functions``): what the fit and the
    1D predictor lose before any generalization to a new layout; with the shipped machine
-   functions and with the same logs fitted with ``--post-bend-particle`` (format 3).
+   functions and with the same logs in a plain fit (no fitting options).
 5. :func:`bench_straight_development` - a 4 m straight without bends (formats.md section 3).
 6. :func:`bench_interpolation` - the sweep's layout at conditions between the fitted ones
    (25 m/s with 90 deg; 25 m/s with 60 deg), CFD-DEM against the predictor.
@@ -566,18 +567,19 @@ def bench_closure(quick: bool = False) -> dict:
 
     out = {"cases": names, "predictor_particles": n_particles, "quick": quick, "machine_functions": "shipped",
            **closure(MACHINE_FUNCTIONS)}
-    # the same logs fitted with the post-bend particle-particle laws (fitting fit --post-bend-particle)
+    # the same logs in a plain fit (no --developed-from-m, no --post-bend-particle)
     tmp = Path(tempfile.mkdtemp(prefix="bench_closure_"))
     try:
-        out["post_bend_particle"] = closure(_post_bend_particle_file(tmp))
+        out["plain_fit"] = closure(_plain_fit_file(tmp))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 
-def _post_bend_particle_file(tmp: Path) -> Path:
-    """The sweep's logs (work/<rig>/runs, from ``make machine-functions``) fitted with
-    ``--post-bend-particle`` (machine functions format 3) into ``tmp``."""
+def _plain_fit_file(tmp: Path) -> Path:
+    """The sweep's logs (work/<rig>/runs, from ``make machine-functions``) fitted with no
+    fitting options into ``tmp``: every straight (feed, after a bend, the straight cases) gives
+    one straight law, the particle-particle contacts after a bend are pooled into it."""
     import yaml
 
     from fitting.machine_functions import FitOptions, fit_logs
@@ -590,8 +592,8 @@ def _post_bend_particle_file(tmp: Path) -> Path:
     missing = [p.parent.name for p in logs if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"no fitting-case logs for {', '.join(missing)} in {runs}: run `make machine-functions` first")
-    doc = fit_logs(logs, options=FitOptions(post_bend_particle=True), warn=lambda m: None)
-    path = tmp / "mf_post_bend_particle.json"
+    doc = fit_logs(logs, options=FitOptions(), warn=lambda m: None)
+    path = tmp / "mf_plain_fit.json"
     write_json_atomic(path, doc)
     return path
 
@@ -840,9 +842,9 @@ def bench_unseen_layout(quick: bool = False) -> dict:
         pred = [_predictor_class_stats(pred_layout, mf_path, lo, hi, n_particles, seeds)
                 for lo, hi in zip(edges[:-1], edges[1:])]
         t_pred = time.perf_counter() - t
-        # the same sweep logs fitted with post-bend particle-particle laws (format 3, opt-in)
+        # the same sweep logs in a plain fit (no fitting options)
         try:
-            mf3 = _post_bend_particle_file(work)
+            mf3 = _plain_fit_file(work)
             pred3 = [_predictor_class_stats(pred_layout, mf3, lo, hi, n_particles, seeds)
                      for lo, hi in zip(edges[:-1], edges[1:])]
             pred3_skipped = None
@@ -873,7 +875,7 @@ def bench_unseen_layout(quick: bool = False) -> dict:
         if p3 is not None:
             for q in ("wall_collisions_per_particle", "particle_collisions_per_particle", "mean_vn_wall_all_mps",
                       "mean_vn_particle_straight_mps"):
-                row[f"predictor_post_bend_particle_{q}"] = p3[q]
+                row[f"predictor_plain_fit_{q}"] = p3[q]
         row["predictor_runtime_s"] = p["runtime_s"]
         row["predictor_out_of_range"] = p["out_of_range"]
         row["predictor_regime_ok"] = p["regime_ok"]
@@ -888,8 +890,8 @@ def bench_unseen_layout(quick: bool = False) -> dict:
             "censor_thresholds_mps": stats["censor_thresholds_mps"],
             "predictor_runtime_s": t_pred, "predictor_warm_up_s": t_warm, "predictor_particles": n_particles, "predictor_seeds": seeds,
             "machine_functions": {"file": str(MACHINE_FUNCTIONS.relative_to(REPO)), "source": mf_source},
-            "post_bend_particle": ("predictor_post_bend_particle_*: the sweep's logs fitted with --post-bend-particle "
-                                   "(machine functions format 3)") if pred3_skipped is None else {"skipped": pred3_skipped},
+            "plain_fit": ("predictor_plain_fit_*: the sweep's logs fitted with no fitting options (one straight "
+                          "law, no entry, developed or post-bend pp laws)") if pred3_skipped is None else {"skipped": pred3_skipped},
             "note": "CFD-DEM counts impacts at or above the fitting censor threshold (fitting.censoring), as the "
                     "machine functions do; collisions per particle over complete feed-to-outlet transits in the "
                     "log window; predictor: one forecast per size class at the inserted mass flow, no breakage"}

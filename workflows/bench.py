@@ -245,10 +245,11 @@ def draw_charts(results: dict, docs: Path) -> None:
         ax.legend(fontsize=7)
         ax.set_title("unseen layout: predictor against CFD-DEM")
         ax = axes[3]
-        f3 = "predictor_post_bend_particle_wall_collisions_per_particle" in cl[0]
-        bars = [("CFD-DEM", "cfd_dem_"), ("predictor", "predictor_")]
+        f3 = "predictor_plain_fit_wall_collisions_per_particle" in cl[0]
+        bars = [("CFD-DEM", "cfd_dem_"), ("predictor, shipped machine functions", "predictor_")]
         if f3:
-            bars.append(("predictor, post-bend pp laws (format 3)", "predictor_post_bend_particle_"))
+            bars.append(("predictor, plain fit of the same logs (no entry, developed or post-bend pp laws)",
+                         "predictor_plain_fit_"))
         w = 0.8 / len(bars)
         labels = [f"{q['label']}\n{kind}" for kind in ("wall", "particle") for q in cl]
         xs = np.arange(len(labels))
@@ -257,8 +258,10 @@ def draw_charts(results: dict, docs: Path) -> None:
             ax.bar(xs + (j - (len(bars) - 1) / 2) * w, vals, w, label=name, color=f"C{j}")
         ax.set_xticks(xs, labels, fontsize=7)
         ax.set_yscale("log")
+        top = max(q[f"{pre}{kind}_collisions_per_particle"] for _, pre in bars for kind in ("wall", "particle") for q in cl)
+        ax.set_ylim(top=5.0 * top)  # room for the legend above the bars
         ax.set_ylabel("collisions per particle, feed to outlet")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper right")
         ax.set_title("unseen layout: collisions per particle per size class")
     else:
         for ax in axes[2:]:

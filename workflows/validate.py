@@ -192,6 +192,7 @@ def main(argv=None) -> int:
               "range_analysis": {"breakage": ra_b, "pressure_drop": ra_p}, "l16": l16,
               "measured_ranges": {k: measured_ranges(v) for k, v in yard.items()},
               "pickup_deviation": pickup_deviation(rows),
+              "pickup_deviation_loo": pickup_deviation(_with_pickup_ratio(loo, rows)) if loo else None,
               "runtime_s": time.perf_counter() - t0,
               "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
                                        "material": mat_path, "machine_functions": mf_path}, seed=a.seed)}
@@ -261,7 +262,14 @@ def pickup_deviation(rows: list[dict], below: float = 1.2) -> dict | None:
             "far_schemes": [x["scheme"] for x in far], "far_mean_rel_dev_dp_pct": mrd(far)}
 
 
-def _pickup_paragraph(rows: list[dict], pdv: dict | None) -> list[str]:
+def _with_pickup_ratio(loo: list[dict], rows: list[dict]) -> list[dict]:
+    """Leave-one-out rows with the all-schemes calibration's pick-up ratio of the same scheme (the split
+    stays the same; the held-out calibrations move beta, hence the ratio, a little)."""
+    ratio = {x["scheme"]: x.get("u_over_pickup") for x in rows}
+    return [{**x, "u_over_pickup": ratio.get(x["scheme"])} for x in loo]
+
+
+def _pickup_paragraph(rows: list[dict], pdv: dict | None, pdv_loo: dict | None = None) -> list[str]:
     if not pdv:
         return []
     text = ("`u / U_pu`: the smallest ratio along the line of the gas velocity to the pick-up velocity of the "
@@ -272,7 +280,10 @@ def _pickup_paragraph(rows: list[dict], pdv: dict | None) -> list[str]:
         text += (f" The pressure drop deviates most where the gas comes within {100 * (pdv['margin'] - 1):.0f} % of pick-up "
                  f"(Mills' design margin for suspension flow): schemes {', '.join(pdv['near_schemes'])} deviate by "
                  f"{pdv['near_mean_rel_dev_dp_pct']:.1f} % on average, the other {len(pdv['far_schemes'])} by "
-                 f"{pdv['far_mean_rel_dev_dp_pct']:.1f} %. Near pick-up the particles are no longer fully suspended, "
+                 f"{pdv['far_mean_rel_dev_dp_pct']:.1f} %"
+                 + (f" (leave-one-out: {pdv_loo['near_mean_rel_dev_dp_pct']:.1f} % and {pdv_loo['far_mean_rel_dev_dp_pct']:.1f} %)"
+                    if pdv_loo and pdv_loo["near_schemes"] == pdv["near_schemes"] else "")
+                 + ". Near pick-up the particles are no longer fully suspended, "
                  "the edge of the dilute-phase model. The figures are for reading, not a calibration rule: the pick-up "
                  "ratio rises with the gas density, i.e. with the unpublished line pressure (beta) that the pressure "
                  "drops calibrate, so which schemes are near pick-up moves with the calibration itself.")
@@ -320,7 +331,7 @@ def render_markdown(r: dict, cal: dict | None) -> str:
                      + ("-" if up is None else f"{up:.2f}" + (f" ({x['regime']})" if x.get("regime") else "")) + " |")
     lines += ["", f"Mean relative deviation: breakage rate **{r['mean_rel_dev_pbr_pct']:.2f} %**, pressure drop "
               f"**{r['mean_rel_dev_dp_pct']:.2f} %** (aims: 5 % on unseen schemes, 10 %).", ""]
-    lines += _pickup_paragraph(r["rows"], r.get("pickup_deviation"))
+    lines += _pickup_paragraph(r["rows"], r.get("pickup_deviation"), r.get("pickup_deviation_loo"))
     if cal:
         vals = cal.get("values") or {**cal.get("params", {}), "solids_friction_factor": cal.get("solids_friction_factor")}
         lines += ["Calibrated values (`make calibrate`): pressure drops first (flow model only), then breakage rates:", "",
