@@ -248,8 +248,8 @@ def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None, pb
 
 def pickup_deviation(rows: list[dict], below: float = 1.2) -> dict | None:
     """Pressure-drop deviations of the schemes whose gas velocity comes within ``below`` times the
-    pick-up velocity somewhere on the line (the last 20 % above it, Mills' design margin for suspension
-    flow) and of the others: is the misfit where the dilute-phase model reaches its edge?"""
+    pick-up velocity somewhere on the line (the last 20 % above it: Mills' design margin above the
+    minimum conveying velocity for suspension flow) and of the others: is the misfit where the dilute-phase model reaches its edge?"""
     data = [x for x in rows if x.get("u_over_pickup") is not None and x.get("dev_dp_pct") is not None]
     if not data:
         return None
@@ -278,7 +278,7 @@ def _pickup_paragraph(rows: list[dict], pdv: dict | None, pdv_loo: dict | None =
             "`predictor validate`'s predictions.csv).")
     if pdv["near_schemes"] and pdv["far_schemes"]:
         text += (f" The pressure drop deviates most where the gas comes within {100 * (pdv['margin'] - 1):.0f} % of pick-up "
-                 f"(Mills' design margin for suspension flow): schemes {', '.join(pdv['near_schemes'])} deviate by "
+                 f"(Mills' design margin of about 20 % above the minimum conveying velocity, here the pick-up velocity): schemes {', '.join(pdv['near_schemes'])} deviate by "
                  f"{pdv['near_mean_rel_dev_dp_pct']:.1f} % on average, the other {len(pdv['far_schemes'])} by "
                  f"{pdv['far_mean_rel_dev_dp_pct']:.1f} %"
                  + (f" (leave-one-out: {pdv_loo['near_mean_rel_dev_dp_pct']:.1f} % and {pdv_loo['far_mean_rel_dev_dp_pct']:.1f} %)"
@@ -292,11 +292,12 @@ def _pickup_paragraph(rows: list[dict], pdv: dict | None, pdv_loo: dict | None =
 
 def _interval_verdict(r: dict, mr: dict, names: dict) -> list[str]:
     """Which predicted ranges lie inside the data's 95 % intervals, and which measured effects differ from none."""
-    out = []
+    out, dof = [], None
     for key, label in (("breakage", "breakage"), ("pressure_drop", "pressure drop")):
         m = mr.get(key)
         if not m or "ci95" not in next(iter(m["factors"].values())):
             continue
+        dof = (r.get("regression_yardstick") or {}).get(key, {}).get("dof")
         inside, outside, clear = [], [], []
         for f, v in m["factors"].items():
             lo, hi = v["ci95"]
@@ -305,11 +306,11 @@ def _interval_verdict(r: dict, mr: dict, names: dict) -> list[str]:
             if lo > 0:
                 clear.append(names[f])
         out.append(f"{label.capitalize()}: predicted ranges inside the data's 95 % intervals: "
-                   f"{', '.join(inside) or 'none'}; outside: {', '.join(outside) or 'none'}. Effects the 12 schemes "
+                   f"{', '.join(inside) or 'none'}; outside: {', '.join(outside) or 'none'}. Effects the measured schemes "
                    f"tell from none at 95 %: {', '.join(clear) or 'none'}.")
     if out:
-        out += ["(Intervals: Student t on the regression's 7 degrees of freedom; with 12 schemes an order of two "
-                "ranges whose intervals overlap is not established by the data.)", ""]
+        out += [f"(Intervals: Student t on the regression's {dof} degrees of freedom; with {dof + 5} schemes an order "
+                "of two ranges whose intervals overlap is not established by the data.)", ""]
     return out
 
 
