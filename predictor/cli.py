@@ -155,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--machine-functions", default=None, help="machine-function JSON (default: the rig's file)")
     v.add_argument("--particles", type=int, default=4000)
     v.add_argument("--seed", type=int, default=0)
-    v.add_argument("--out", required=True, help="output folder (predictions.csv)")
+    v.add_argument("--out", required=True,
+                   help="output folder: predictions.csv with pred_pbr_pct (%%), pred_dp_kpa (kPa), the deviations (%%), "
+                        "u_over_pickup (gas / pick-up velocity, lowest along the line) and regime (failed regime checks)")
     v.set_defaults(func=cmd_validate)
     return p
 

@@ -286,7 +286,8 @@ def _pickup_paragraph(rows: list[dict], pdv: dict | None, pdv_loo: dict | None =
                  + ". Near pick-up the particles are no longer fully suspended, "
                  "the edge of the dilute-phase model. The figures are for reading, not a calibration rule: the pick-up "
                  "ratio rises with the gas density, i.e. with the unpublished line pressure (beta) that the pressure "
-                 "drops calibrate, so which schemes are near pick-up moves with the calibration itself.")
+                 "drops calibrate, so which schemes are near pick-up moves with the calibration itself (one-off fits without them: "
+                 "data/validation/gangue_elbow/README.md, \"Pressure drop near pick-up\").")
     return [text, ""]
 
 
