@@ -379,7 +379,7 @@ RIG_DEFAULTS = {"gangue_elbow": ("data/materials/gangue.toml", "data/machine_fun
 def validate_cli(args) -> int:
     from .machine_functions import load_machine_functions
     from .material import load_material
-    from .provenance import atomic_output_dir
+    from .provenance import atomic_output_dir, provenance, write_json_atomic
 
     schemes = read_schemes(args.schemes)
     root = Path(__file__).resolve().parents[1]
@@ -394,8 +394,16 @@ def validate_cli(args) -> int:
     rows = map_threads(lambda s: _row(s, predict_scheme(args.rig, s, material, mf, n_particles=args.particles,
                                                         seeds=[args.seed, args.seed + 1], solids_friction_factor=sff)),
                        schemes)
+    seeds = [args.seed, args.seed + 1]
     with atomic_output_dir(Path(args.out)) as tmp:
         write_predictions_csv(tmp / "predictions.csv", rows)
+        # the same rows with the provenance of the run (a CSV has no place for it)
+        write_json_atomic(tmp / "predictions.json", {
+            "format_version": 1, "kind": "predictions", "rig": args.rig, "n_particles": args.particles, "seeds": seeds,
+            "solids_friction_factor": sff, "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
+            "rows": rows,
+            "provenance": provenance("predictor validate", inputs={"schemes": Path(args.schemes), "material": mat_path,
+                                                                  "machine_functions": mf_path}, seed=args.seed)})
     outside = [r for r in rows if r["regime"]]
     if outside:
         print("warning: outside the dilute-phase regime the model holds for (predictions there are unreliable, "

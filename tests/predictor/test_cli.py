@@ -118,6 +118,13 @@ def test_validate_new_scheme_without_measurements(tmp_path, capsys):
         rows = list(_csv.DictReader(fh))
     assert rows[0]["scheme"] == "X1" and float(rows[0]["pred_pbr_pct"]) > 0 and float(rows[0]["pred_dp_kpa"]) > 0
     assert rows[0]["dev_pbr_pct"] == ""
+    # the run's provenance beside the CSV: the hash of the schemes file it read
+    import hashlib
+    import json
+
+    doc = json.loads((tmp_path / "v/predictions.json").read_text())
+    assert doc["kind"] == "predictions" and doc["rows"][0]["scheme"] == "X1"
+    assert doc["provenance"]["inputs_sha256"]["schemes"] == hashlib.sha256(csv.read_bytes()).hexdigest()
 
 
 def test_validate_flags_schemes_below_pickup(tmp_path, capsys):
