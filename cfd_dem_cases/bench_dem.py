@@ -643,7 +643,7 @@ def bench_interpolation(quick: bool = False) -> dict:
             for k, (c, lo, hi) in enumerate(zip(st["classes"], edges[:-1], edges[1:])):
                 p = _predictor_class_stats(lay, MACHINE_FUNCTIONS, lo, hi, n_particles, seeds)
                 pred_runtimes[name] = pred_runtimes.get(name, 0.0) + p["runtime_s"]
-                p3 = (_predictor_class_stats(lay, MF_THREE_DEFLECTIONS, lo, hi, n_particles, seeds)
+                p_plain = (_predictor_class_stats(lay, MF_THREE_DEFLECTIONS, lo, hi, n_particles, seeds)
                       if MF_THREE_DEFLECTIONS.is_file() else None)
                 row = {"case": name, "label": c["label"]}
                 for q in ("wall_collisions_per_particle", "particle_collisions_per_particle", "mean_vn_wall_straight_mps",
@@ -651,9 +651,9 @@ def bench_interpolation(quick: bool = False) -> dict:
                     a, b = c[q], p[q]
                     row[f"cfd_dem_{q}"], row[f"predictor_{q}"] = a, b
                     row[f"{q}_rel_dev"] = b / a - 1.0 if a and b is not None else None
-                    if p3 is not None:
-                        row[f"predictor_3defl_{q}"] = p3[q]
-                        row[f"{q}_rel_dev_3defl"] = p3[q] / a - 1.0 if a and p3[q] is not None else None
+                    if p_plain is not None:
+                        row[f"predictor_3defl_{q}"] = p_plain[q]
+                        row[f"{q}_rel_dev_3defl"] = p_plain[q] / a - 1.0 if a and p_plain[q] is not None else None
                 bend_vn = ev["vn_mps"].to_numpy()[(cls == k) & (ev["segment_kind"] == "bend").to_numpy()]
                 thr = st["censor_thresholds_mps"][f"wall_bend_{k}"]
                 counted = bend_vn[bend_vn >= thr]
@@ -844,17 +844,17 @@ def bench_unseen_layout(quick: bool = False) -> dict:
         t_pred = time.perf_counter() - t
         # the same sweep logs in a plain fit (no fitting options)
         try:
-            mf3 = _plain_fit_file(work)
-            pred3 = [_predictor_class_stats(pred_layout, mf3, lo, hi, n_particles, seeds)
+            mf_plain = _plain_fit_file(work)
+            pred_plain = [_predictor_class_stats(pred_layout, mf_plain, lo, hi, n_particles, seeds)
                      for lo, hi in zip(edges[:-1], edges[1:])]
-            pred3_skipped = None
+            plain_skipped = None
         except FileNotFoundError as exc:
-            pred3, pred3_skipped = [None] * len(pred), str(exc)
+            pred_plain, plain_skipped = [None] * len(pred), str(exc)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
     classes = []
-    for c, p, p3 in zip(stats["classes"], pred, pred3):
+    for c, p, p_plain in zip(stats["classes"], pred, pred_plain):
         row = {"label": c["label"]}
         # headline (plotted by workflows/bench.py): wall impacts over the whole line
         n_s, n_b = c["wall_impacts_straight"], c["wall_impacts_bend"]
@@ -872,10 +872,10 @@ def bench_unseen_layout(quick: bool = False) -> dict:
         row["predictor_particle_collisions_per_particle"] = p["particle_collisions_per_particle"]
         row["cfd_dem_transits"] = c["transits"]
         row["cfd_dem_bend_wall_impacts_per_passage"] = c["bend_wall_impacts_per_passage"]
-        if p3 is not None:
+        if p_plain is not None:
             for q in ("wall_collisions_per_particle", "particle_collisions_per_particle", "mean_vn_wall_all_mps",
                       "mean_vn_particle_straight_mps"):
-                row[f"predictor_plain_fit_{q}"] = p3[q]
+                row[f"predictor_plain_fit_{q}"] = p_plain[q]
         row["predictor_runtime_s"] = p["runtime_s"]
         row["predictor_out_of_range"] = p["out_of_range"]
         row["predictor_regime_ok"] = p["regime_ok"]
@@ -891,7 +891,7 @@ def bench_unseen_layout(quick: bool = False) -> dict:
             "predictor_runtime_s": t_pred, "predictor_warm_up_s": t_warm, "predictor_particles": n_particles, "predictor_seeds": seeds,
             "machine_functions": {"file": str(MACHINE_FUNCTIONS.relative_to(REPO)), "source": mf_source},
             "plain_fit": ("predictor_plain_fit_*: the sweep's logs fitted with no fitting options (one straight "
-                          "law, no entry, developed or post-bend pp laws)") if pred3_skipped is None else {"skipped": pred3_skipped},
+                          "law, no entry, developed or post-bend pp laws)") if plain_skipped is None else {"skipped": plain_skipped},
             "note": "CFD-DEM counts impacts at or above the fitting censor threshold (fitting.censoring), as the "
                     "machine functions do; collisions per particle over complete feed-to-outlet transits in the "
                     "log window; predictor: one forecast per size class at the inserted mass flow, no breakage"}

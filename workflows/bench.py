@@ -245,9 +245,9 @@ def draw_charts(results: dict, docs: Path) -> None:
         ax.legend(fontsize=7)
         ax.set_title("unseen layout: predictor against CFD-DEM")
         ax = axes[3]
-        f3 = "predictor_plain_fit_wall_collisions_per_particle" in cl[0]
+        has_plain = "predictor_plain_fit_wall_collisions_per_particle" in cl[0]
         bars = [("CFD-DEM", "cfd_dem_"), ("predictor, shipped machine functions", "predictor_")]
-        if f3:
+        if has_plain:
             bars.append(("predictor, plain fit of the same logs (no entry, developed or post-bend pp laws)",
                          "predictor_plain_fit_"))
         w = 0.8 / len(bars)
