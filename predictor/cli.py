@@ -35,13 +35,14 @@ def _inputs(args):
 
 
 def cmd_run(args) -> int:
-    from .forecast import NoisyForecastWarning, OutOfRangeWarning, forecast, write_forecast
+    from .forecast import NearPickupWarning, NoisyForecastWarning, OutOfRangeWarning, forecast, write_forecast
 
     layout, material, mf, mat_path, mf_path = _inputs(args)
     seeds = list(range(args.seed, args.seed + args.seeds))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", OutOfRangeWarning)
         warnings.simplefilter("always", NoisyForecastWarning)
+        warnings.simplefilter("always", NearPickupWarning)
         fc = forecast(layout, material, mf, n_particles=args.particles, seeds=seeds,
                       breakage=not args.no_breakage, strict=args.strict, override_regime=args.override_regime,
                       progress=not args.quiet, station_spacing_m=args.station_spacing, engine=args.engine,
@@ -68,6 +69,9 @@ def cmd_check(args) -> int:
     for c in checks:
         print(("ok    " if c.ok else "FAIL  ") + c.message)
     msgs = machine_function_range_messages(layout, mf)
+    near_pickup = regime.pickup_design_margin(checks)[1]
+    if near_pickup:
+        msgs = [near_pickup] + msgs
     if all(c.ok for c in checks):
         # the gas expands along the line: its velocity range from the 1D flow (as `run` checks it)
         along = new_range_messages(msgs, machine_function_range_messages(layout, mf, solve_line_flow(layout, material, mf)))

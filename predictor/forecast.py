@@ -26,6 +26,10 @@ class OutOfRangeWarning(UserWarning):
     """A layout asks for conditions outside the range the machine functions were fitted over."""
 
 
+class NearPickupWarning(UserWarning):
+    """The gas velocity passes the pick-up check but with less than the usual 20 % design margin."""
+
+
 class NoisyForecastWarning(UserWarning):
     """The Monte Carlo confidence band is wider than the signal: more particles are needed."""
 
@@ -114,6 +118,9 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     seeds = list(seeds if seeds is not None else [0, 1, 2, 3, 4])
     checks = regime.check_regime(layout, material)
     regime.enforce(checks, override=override_regime)
+    u_over_pickup, near_pickup = regime.pickup_design_margin(checks)
+    if near_pickup and not quiet:
+        warnings.warn(near_pickup, NearPickupWarning, stacklevel=2)
     msgs = machine_function_range_messages(layout, mf)
     if msgs and strict:
         raise InputError(mf.source, "fitted_range", "; ".join(msgs),
@@ -201,6 +208,8 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
                               "out_of_range": msgs, "extrapolated": _extrapolation_notes(layout, mf),
                               "entry_length_m": mf.entry_length_m() if hasattr(mf, "entry_length_m") else None},
         "regime": [{"name": c.name, "ok": bool(c.ok), "value": float(c.value), "limit": float(c.limit), "message": c.message} for c in checks],
+        "pickup_margin": {"u_over_pickup": u_over_pickup, "design_margin": regime.PICKUP_DESIGN_MARGIN,
+                          "message": near_pickup},
         "settings": {"n_particles": n_particles, "seeds": seeds, "breakage": breakage, "engine": engine,
                      "comminution_model": material.comminution.model,
                      "solids_friction_factor": solids_friction_factor},

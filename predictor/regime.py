@@ -51,7 +51,7 @@ from .drag import G_MPS2, archimedes_number, terminal_velocity_mps
 __all__ = ["RegimeCheck", "RegimeError", "RegimeLimits", "check_regime", "enforce",
            "pickup_velocity_mps", "pickup_reynolds", "pickup_pipe_factor", "pickup_sphericity_factor",
            "fit_pickup_sphericity_exponent", "saltation_velocity_mps", "choking_velocity_mps",
-           "PICKUP_SPHERICITY_EXPONENT", "RIG_PICKUP_TABLE"]
+           "PICKUP_SPHERICITY_EXPONENT", "RIG_PICKUP_TABLE", "PICKUP_DESIGN_MARGIN", "pickup_design_margin"]
 
 #: gangue elbow rig (Zhang, Chen & Ji 2025): (sphericity, CFD-DEM pick-up speed m/s), same volume
 RIG_PICKUP_TABLE = ((1.00, 20.1), (0.92, 21.3), (0.83, 26.4), (0.85, 25.8), (0.63, 27.6), (0.66, 26.8), (0.70, 27.1))
@@ -275,6 +275,30 @@ def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimit
     else:
         checks.append(RegimeCheck("choking", True, float("nan"), float("nan"), "choking: no vertical up-flow legs or no solids"))
     return checks
+
+
+#: usual design margin of the conveying velocity over the minimum one (here the pick-up velocity):
+#: about 20 % (Mills, Pneumatic Conveying Design Guide)
+PICKUP_DESIGN_MARGIN = 1.2
+
+
+def pickup_design_margin(checks: list[RegimeCheck], margin: float = PICKUP_DESIGN_MARGIN) -> tuple[float | None, str | None]:
+    """(u / U_pu, message): the lowest ratio of gas to pick-up velocity along the line from the
+    ``pickup`` check, and a message when the line passes that check but with less than ``margin``
+    (Mills: conveying velocity about 20 % above the minimum). There the particles are not fully
+    suspended and the dilute-phase pressure drop is least reliable (the gangue rig's schemes within the
+    margin deviate most: docs/validation.md)."""
+    c = next((c for c in checks if c.name == "pickup"), None)
+    if c is None or not (c.limit > 0.0) or c.value != c.value:
+        return None, None
+    r = c.value / c.limit
+    if not c.ok or r >= margin:
+        return r, None
+    return r, (f"gas velocity only {r:.2f} x the pick-up velocity ({c.value:.2f} against {c.limit:.2f} m/s), "
+               f"below the usual design margin of {margin:g} (Mills): the particles are not fully suspended there, "
+               "so the dilute-phase pressure drop is the least reliable part of this forecast (on the gangue rig "
+               "the schemes within the margin deviate most: docs/validation.md); "
+               f"raise the gas velocity by {100 * (margin / r - 1):.0f} % for the margin")
 
 
 def enforce(checks: list[RegimeCheck], override: bool = False) -> list[RegimeCheck]:

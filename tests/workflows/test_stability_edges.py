@@ -127,3 +127,30 @@ def test_gas_expanding_out_of_the_fitted_range_along_the_line(tmp_path, repo, ca
     # `predictor check` says so too
     code, out, err = _run(["check", str(lay)], capsys)
     assert code == 0 and "warn  u_gas_mps" in out and "along the line" in out
+
+
+def test_gas_within_the_design_margin_above_pickup_warns(tmp_path, repo, capsys):
+    """Between 1 and 1.2 x the pick-up velocity the dilute-phase check passes, so the run goes ahead, but the
+    usual design margin of about 20 % (Mills) is missing: the run says so, names the ratio and what to change,
+    and records it in summary.json. The demo itself (7-9 mm at 25 m/s, about 1.4 x) gets no such warning."""
+    import json
+
+    from predictor import regime
+    from predictor.layout import load_layout
+    from predictor.material import load_material
+
+    base = load_layout(_layout(tmp_path, repo))
+    checks = regime.check_regime(base, load_material(base.material_path))
+    r25, msg = regime.pickup_design_margin(checks)
+    assert r25 > 1.2 and msg is None
+    u = 25.0 * 1.1 / r25  # the ratio scales with the inlet velocity (pick-up depends on the gas density only)
+    lay = _layout(tmp_path, repo, **{"superficial_velocity_mps = 25.0": f"superficial_velocity_mps = {u:.3f}"})
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
+    assert code == 0, err
+    assert "design margin" in err and "pick-up velocity" in err and "raise the gas velocity" in err
+    pm = json.loads((tmp_path / "o/summary.json").read_text())["pickup_margin"]
+    assert 1.0 <= pm["u_over_pickup"] < 1.2 and pm["message"]
+    code, out, err = _run(["check", str(lay)], capsys)
+    assert code == 0 and "design margin" in out
+    code, out, err = _run(["run", str(_layout(tmp_path, repo)), "--out", str(tmp_path / "o2"), *FAST], capsys)
+    assert code == 0 and "design margin" not in err
