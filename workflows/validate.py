@@ -124,10 +124,19 @@ def parity_plot(path: Path, rows: list[dict], loo: list[dict] | None) -> None:
     for ax, key, unit in ((axes[0], "pbr", "breakage rate (%)"), (axes[1], "dp", "pressure drop (kPa)")):
         meas = np.array([r[f"{key}_pct" if key == "pbr" else "dp_kpa"] for r in rows], dtype=float)
         pred = np.array([r[f"pred_{key}_pct" if key == "pbr" else "pred_dp_kpa"] for r in rows], dtype=float)
-        ax.plot(meas, pred, "o", label="calibrated on all 12")
-        if loo and key == "pbr":
-            m2 = np.array([r["pbr_pct"] for r in loo], dtype=float)
-            p2 = np.array([r["pred_pbr_pct"] for r in loo], dtype=float)
+        ratio = np.array([np.nan if r.get("u_over_pickup") is None else r["u_over_pickup"] for r in rows], dtype=float)
+        near = ratio < 1.2
+        ax.plot(meas[~near], pred[~near], "o", label=f"calibrated on all {len(rows)}"
+                + (", gas > 1.2 x pick-up velocity" if near.any() else ""))
+        if near.any():  # within Mills' 20 % design margin above pick-up: the dilute-phase model's edge
+            ax.plot(meas[near], pred[near], "o", mfc="none", color="C0",
+                    label=f"calibrated on all {len(rows)}, gas < 1.2 x pick-up velocity")
+        if key == "dp":
+            for r, x, y in zip(rows, meas, pred):
+                ax.annotate(str(r["scheme"]), (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7)
+        if loo:
+            m2 = np.array([r["pbr_pct" if key == "pbr" else "dp_kpa"] for r in loo], dtype=float)
+            p2 = np.array([r["pred_pbr_pct" if key == "pbr" else "pred_dp_kpa"] for r in loo], dtype=float)
             ax.plot(m2, p2, "x", color="C3", label="leave-one-out")
         lim = [0, 1.15 * np.nanmax(np.r_[meas, pred])]
         ax.plot(lim, lim, "k-", lw=0.8)
