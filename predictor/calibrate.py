@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import math
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -330,6 +331,7 @@ def calibrate_cli(args) -> int:
     from .material import load_material
     from .provenance import atomic_output_dir, provenance, write_json_atomic
 
+    t0 = time.perf_counter()
     schemes = read_schemes(args.schemes)
     material = load_material(args.material)
     mf = load_machine_functions(args.machine_functions)
@@ -359,6 +361,7 @@ def calibrate_cli(args) -> int:
             "mean_rel_dev_dp_pct": cal.mean_rel_dev_dp, "loo_mean_rel_dev_pbr_pct": cal.loo_mean_rel_dev_pbr,
             "loo_mean_rel_dev_dp_pct": cal.loo_mean_rel_dev_dp,
             "residuals": cal.residuals, "loo": cal.loo, "n_particles": args.particles,
+            "runtime_s": time.perf_counter() - t0,
             "eval_particles": cal.eval_particles, "eval_seeds": cal.eval_seeds,
             "provenance": provenance("predictor calibrate", inputs={"schemes": Path(args.schemes),
                                      "material": Path(args.material), "machine_functions": Path(args.machine_functions)},
@@ -381,6 +384,7 @@ def validate_cli(args) -> int:
     from .material import load_material
     from .provenance import atomic_output_dir, provenance, write_json_atomic
 
+    t0 = time.perf_counter()
     schemes = read_schemes(args.schemes)
     root = Path(__file__).resolve().parents[1]
     dm, dmf = RIG_DEFAULTS.get(args.rig, (None, None))
@@ -401,7 +405,7 @@ def validate_cli(args) -> int:
         write_json_atomic(tmp / "predictions.json", {
             "format_version": 1, "kind": "predictions", "rig": args.rig, "n_particles": args.particles, "seeds": seeds,
             "solids_friction_factor": sff, "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
-            "rows": rows,
+            "rows": rows, "runtime_s": time.perf_counter() - t0,
             "provenance": provenance("predictor validate", inputs={"schemes": Path(args.schemes), "material": mat_path,
                                                                   "machine_functions": mf_path}, seed=args.seed)})
     outside = [r for r in rows if r["regime"]]
