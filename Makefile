@@ -43,9 +43,10 @@ bench: setup
 validate: setup
 	$(PY) -m workflows.validate --out docs --bench bench/results
 
-# Calibrate the solids friction, the feed velocity ratio and the line pressure fraction on the 12
-# published pressure drops, then the gangue strength on the 12
-# breakage rates (8000 particles per scheme), with leave-one-out cross-validation (about 10 min);
+# Calibrate the feed velocity ratio and the line pressure fraction on the 12 published pressure
+# drops (the solids friction stays the published Konno-Saito one, solids_friction_factor = 1 in the
+# material: see the rig's README, "Solids friction"), then the gangue strength on the 12
+# breakage rates (8000 particles per scheme), with leave-one-out cross-validation (about 4 min);
 # the calibrated material and rig files replace data/materials/gangue.toml and
 # data/validation/gangue_elbow/rig.toml (git shows the change). Fixed starting values (--start)
 # make a repeated run give the same result.
@@ -54,6 +55,7 @@ calibrate: setup
 	$(VENV)/bin/predictor calibrate gangue_elbow data/validation/gangue_elbow/schemes.csv \
 	  --material data/materials/gangue.toml --machine-functions data/machine_functions/$(RIG).json \
 	  --params strength_F50_N,strength_shape,strength_size_exponent \
+	  --pressure-drop-params feed_velocity_ratio,line_gauge_fraction_of_pa \
 	  --start strength_F50_N=1.45e4,strength_shape=0.47,strength_size_exponent=1.25 --particles 8000 --loo --out $(CAL_DIR)
 	cp $(CAL_DIR)/material_calibrated.toml data/materials/gangue.toml
 	cp $(CAL_DIR)/rig_calibrated.toml data/validation/gangue_elbow/rig.toml

@@ -336,8 +336,12 @@ def calibrate_cli(args) -> int:
     material = load_material(args.material)
     mf = load_machine_functions(args.machine_functions)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
+    dp_names = tuple(n.strip() for n in getattr(args, "pressure_drop_params", ",".join(DP_PARAMS)).split(",") if n.strip())
+    unknown = [n for n in dp_names if n not in DP_PARAMS]
+    if unknown:
+        raise InputError("<command line>", "--pressure-drop-params", unknown[0], "known: " + ", ".join(DP_PARAMS))
     cal = calibrate(args.rig, schemes, material, mf, names, n_particles=args.particles, seed=args.seed,
-                    loo=args.loo, progress=True, start=parse_start(args.start, names))
+                    loo=args.loo, progress=True, start=parse_start(args.start, names), dp_names=dp_names)
     rig_values = {k: v for k, v in cal.values.items() if k in RIG_PARAM_BOUNDS}
     with atomic_output_dir(Path(args.out)) as tmp:
         write_predictions_csv(tmp / "residuals.csv", cal.residuals)

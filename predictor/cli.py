@@ -139,9 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--params", default="strength_F50_N,strength_shape",
                      help="comma-separated parameters to fit on the breakage rates: comminution parameters "
                           "(strength_F50_N [N], strength_shape, strength_size_exponent, ...) and rig parameters "
-                          "(outlet_impact_velocity_ratio); default strength_F50_N,strength_shape. The solids friction "
-                          "multiplier, the feed velocity ratio and the line pressure fraction beta are always fitted "
-                          "first on the measured pressure drops")
+                          "(outlet_impact_velocity_ratio); default strength_F50_N,strength_shape. The pressure-drop "
+                          "values (--pressure-drop-params) are fitted first, on the measured pressure drops")
+    cal.add_argument("--pressure-drop-params", default="solids_friction_factor,feed_velocity_ratio,line_gauge_fraction_of_pa",
+                     help="comma-separated values fitted on the measured pressure drops (flow model only) before the "
+                          "breakage fit: solids_friction_factor (multiplier of the solids wall friction), "
+                          "feed_velocity_ratio, line_gauge_fraction_of_pa; one left out keeps its value from the "
+                          "material or rig file (default: all three)")
     cal.add_argument("--start", default="",
                      help="starting values of the breakage parameters, NAME=VALUE,... (default: the values in the "
                           "material and rig files). A fixed start makes a repeated calibration give the same result "

@@ -348,6 +348,9 @@ def render_markdown(r: dict, cal: dict | None) -> str:
         lines += ["Calibrated values (`make calibrate`): pressure drops first (flow model only), then breakage rates:", "",
                   "| value | calibrated on all 12 |", "|---|---|"]
         lines += [f"| `{k}` | {v:.4g} |" for k, v in vals.items() if v is not None]
+        if "solids_friction_factor" not in vals and cal.get("solids_friction_factor") is not None:
+            lines += [f"| `solids_friction_factor` | {cal['solids_friction_factor']:.4g} (not fitted: the published "
+                      "Konno-Saito friction, which gives the CFD-DEM particle speed; rig README, \"Solids friction\") |"]
         lines += [""]
         if cal.get("loo_mean_rel_dev_pbr_pct") is not None:
             dp_loo = cal.get("loo_mean_rel_dev_dp_pct")
@@ -404,7 +407,7 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "- Pressure drop: the air pressure Pa is read as a supply pressure of which a calibrated fraction beta acts "
               "in the line (`line_gauge_fraction_of_pa`); reading it as the line pressure itself (beta = 1) gives a "
               "gas-phase loss alone above the measured pressure drop at 30-35 m/s (55 % mean deviation with that "
-              "reading). The remaining misfit has one pattern: the 13-15 mm schemes at 20-25 m/s come out about 35-40 % "
+              "reading). The remaining misfit has one pattern: the 13-15 mm schemes at 20-25 m/s come out about 45-50 % "
               "low. There the gas is slower than the particles' terminal velocity (about 28 m/s at 14 mm), so the "
               "particles are not carried in suspension but bounce and slide along the pipe bottom, a regime the dilute "
               "1D model does not contain (column u / U_pu above). Two candidate terms were tried on the 12 schemes and not adopted, each "
@@ -419,15 +422,13 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "the rig's README, \"Elbow position\"); a solids friction "
               "k f_KS + mu g (u_t/v)^n per unit solids mass with n = 0, 1, 2 or 4 and mu as a fourth fitted value gave "
               "14.3-14.9 %; a robust loss (soft L1, scale 5 %) in place of least squares, closer to the mean absolute "
-              "deviation that is reported, gave 13.9 % with leave-one-out 20.4 %, as before. With the calibrated values "
-              "the particles enter the measured section faster than their friction-limited velocity and slow down "
-              "along the first straight (scheme 2: 13.8 to 10.5 m/s; these one-off variants were run with the "
-              "smooth-wall machine functions, friction multiplier 4.18), although the rig's README reads the feed as "
-              "particles still accelerating; giving the feed velocity instead as a fraction (0-1) of that "
-              "friction-limited velocity (a 40 m straight's end velocity) keeps them accelerating and gives a "
-              "friction multiplier of 1.56 instead of 4.18, a feed at 0.68 of that velocity, 14.7 % and leave-one-out "
-              "19.5 %, with the same elbow effect (1.98 kPa): not adopted for 1 %-point, since it would move the "
-              "breakage calibration. In all of them schemes "
+              "deviation that is reported, gave 13.9 % with leave-one-out 20.4 %, as before. These one-off variants ran with "
+              "a fitted solids friction multiplier (4.18, smooth-wall machine functions), with which the particles "
+              "entered the measured section faster than their friction-limited velocity and slowed down; giving the "
+              "feed instead as a fraction of that velocity gave 14.7 % (leave-one-out 19.5 %). The shipped calibration "
+              "keeps the published solids friction (multiplier 1, which gives the CFD-DEM particle speed: rig README, "
+              "\"Solids friction\"), with which the particles accelerate along the first straight, as the rig's README "
+              "reads the feed. ""In all of them schemes "
               "12 and 16 stay 27-46 % low and scheme 11 4-29 % high. Schemes 11 and "
               "16 (both at 20 m/s; 11-13 against 13-15 mm, 0.6 against 0.8 MPa) differ by 66 % in measured pressure "
               "drop, more than any smooth dependence on size and pressure gives; the regression yardstick misses "

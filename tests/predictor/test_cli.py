@@ -174,3 +174,13 @@ def test_gangue_plant_line_example_runs_inside_the_fitted_range(repo, tmp_path, 
     assert s["machine_functions"]["out_of_range"] == [] and s["machine_functions"]["entry_length_m"] == 1.0
     assert all(c["ok"] for c in s["regime"])
     assert (out / "report.png").stat().st_size > 0
+
+
+def test_calibrate_unknown_pressure_drop_value_exit_2_and_nothing_written(repo, tmp_path, capsys):
+    out = tmp_path / "cal"
+    code, so, se = run(["calibrate", "gangue_elbow", str(repo / "data/validation/gangue_elbow/schemes.csv"),
+                        "--material", str(repo / "data/materials/gangue.toml"),
+                        "--machine-functions", str(repo / "data/machine_functions/gangue_elbow.json"),
+                        "--pressure-drop-params", "feed_velocity_ratio,pipe_roughness", "--out", str(out)], capsys)
+    assert code == 2 and "--pressure-drop-params" in se and "pipe_roughness" in se
+    assert not out.exists()

@@ -37,7 +37,7 @@ def test_gas_slower_than_pickup(tmp_path, repo, capsys):
 
 
 def test_loading_too_dense_for_dilute_phase(tmp_path, repo, capsys):
-    lay = _layout(tmp_path, repo, **{"mass_flow_kgps = 1.0": "mass_flow_kgps = 12.0"})
+    lay = _layout(tmp_path, repo, **{"mass_flow_kgps = 1.0": "mass_flow_kgps = 20.0"})
     code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
     assert code == 2 and "solids loading ratio" in err and "dilute" in err
     # overriding the check does not buy a number: the 1D flow itself runs out of pressure
@@ -109,13 +109,13 @@ def test_dem_time_step_above_rayleigh_limit_refused_before_any_solve(tmp_path, r
 
 
 def test_gas_expanding_out_of_the_fitted_range_along_the_line(tmp_path, repo, capsys):
-    """The inlet gas velocity (30 m/s) is inside the fitted 20-35 m/s, but the gas expands along a 20 m
+    """The inlet gas velocity (30 m/s) is inside the fitted 20-35 m/s, but the gas expands along a 40 m
     line as its pressure falls and leaves the range: the 1D flow's velocity range is checked too."""
     import json
 
     lay = _layout(tmp_path, repo, **{"superficial_velocity_mps = 25.0": "superficial_velocity_mps = 30.0",
                                      'plane = "horizontal"\n\n[[segments]]\nkind = "straight"\nlength_m = 1.5':
-                                     'plane = "horizontal"\n\n[[segments]]\nkind = "straight"\nlength_m = 20.0'})
+                                     'plane = "horizontal"\n\n[[segments]]\nkind = "straight"\nlength_m = 40.0'})
     code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), "--strict", *FAST], capsys)
     assert code == 2 and "u_gas_mps" in err and "fitted range" in err and "along the line" in err
     assert not (tmp_path / "o").exists()
