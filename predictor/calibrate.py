@@ -58,10 +58,9 @@ def predict_scheme(rig: str, s: Scheme, material: Material, mf: MachineFunctions
     fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=breakage,
                   override_regime=True, solids_friction_factor=solids_friction_factor, quiet=True)
     r = fc.summary["result"]
-    pickup = [c for c in fc.summary["regime"] if c["name"] == "pickup" and c["limit"] > 0]
     return {"pred_pbr_pct": 100.0 * r["breakage_rate"]["mean"], "pred_dp_kpa": r["pressure_drop_Pa"] / 1e3,
             "regime_failures": [c["name"] for c in fc.summary["regime"] if not c["ok"]],
-            "u_over_pickup": pickup[0]["value"] / pickup[0]["limit"] if pickup else None}
+            "u_over_pickup": fc.summary["pickup_margin"]["u_over_pickup"]}
 
 
 def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_factor: float, rig_params=None,
@@ -336,7 +335,7 @@ def calibrate_cli(args) -> int:
     material = load_material(args.material)
     mf = load_machine_functions(args.machine_functions)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
-    dp_names = tuple(n.strip() for n in getattr(args, "pressure_drop_params", ",".join(DP_PARAMS)).split(",") if n.strip())
+    dp_names = tuple(n.strip() for n in args.pressure_drop_params.split(",") if n.strip())
     unknown = [n for n in dp_names if n not in DP_PARAMS]
     if unknown:
         raise InputError("<command line>", "--pressure-drop-params", unknown[0], "known: " + ", ".join(DP_PARAMS))

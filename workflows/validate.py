@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from predictor.regime import PICKUP_DESIGN_MARGIN
+
 REPO = Path(__file__).resolve().parents[1]
 
 # Standard L16(4^5) orthogonal array (levels 0-3), first four columns: every pair of factors
@@ -125,12 +127,12 @@ def parity_plot(path: Path, rows: list[dict], loo: list[dict] | None) -> None:
         meas = np.array([r[f"{key}_pct" if key == "pbr" else "dp_kpa"] for r in rows], dtype=float)
         pred = np.array([r[f"pred_{key}_pct" if key == "pbr" else "pred_dp_kpa"] for r in rows], dtype=float)
         ratio = np.array([np.nan if r.get("u_over_pickup") is None else r["u_over_pickup"] for r in rows], dtype=float)
-        near = ratio < 1.2
+        near = ratio < PICKUP_DESIGN_MARGIN
         ax.plot(meas[~near], pred[~near], "o", label=f"calibrated on all {len(rows)}"
-                + (", gas > 1.2 x pick-up velocity" if near.any() else ""))
+                + (f", gas > {PICKUP_DESIGN_MARGIN:g} x pick-up velocity" if near.any() else ""))
         if near.any():  # within Mills' 20 % design margin above pick-up: the dilute-phase model's edge
             ax.plot(meas[near], pred[near], "o", mfc="none", color="C0",
-                    label=f"calibrated on all {len(rows)}, gas < 1.2 x pick-up velocity")
+                    label=f"calibrated on all {len(rows)}, gas < {PICKUP_DESIGN_MARGIN:g} x pick-up velocity")
         if key == "dp":
             for r, x, y in zip(rows, meas, pred):
                 ax.annotate(str(r["scheme"]), (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7)
@@ -255,7 +257,7 @@ def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None, pb
     return text
 
 
-def pickup_deviation(rows: list[dict], below: float = 1.2) -> dict | None:
+def pickup_deviation(rows: list[dict], below: float = PICKUP_DESIGN_MARGIN) -> dict | None:
     """Pressure-drop deviations of the schemes whose gas velocity comes within ``below`` times the
     pick-up velocity somewhere on the line (the last 20 % above it: Mills' design margin above the
     minimum conveying velocity for suspension flow) and of the others: is the misfit where the dilute-phase model reaches its edge?"""
