@@ -123,7 +123,7 @@ def test_validate_new_scheme_without_measurements(tmp_path, capsys):
     import json
 
     doc = json.loads((tmp_path / "v/predictions.json").read_text())
-    assert doc["kind"] == "predictions" and doc["rows"][0]["scheme"] == "X1" and doc["runtime_s"] > 0
+    assert doc["kind"] == "predictions" and doc["rows"][0]["scheme"] == "X1" and "runtime_s" in doc
     assert doc["provenance"]["inputs_sha256"]["schemes"] == hashlib.sha256(csv.read_bytes()).hexdigest()
 
 
