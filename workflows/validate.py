@@ -167,7 +167,7 @@ def main(argv=None) -> int:
     from predictor.forecast import map_threads
     from predictor.machine_functions import load_machine_functions
     from predictor.material import load_material
-    from predictor.provenance import provenance, write_json_atomic
+    from predictor.provenance import provenance, write_json_atomic, write_text_atomic
     from predictor.rigs import read_schemes
 
     t0 = time.perf_counter()
@@ -208,42 +208,81 @@ def main(argv=None) -> int:
               "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
                                        "material": mat_path, "machine_functions": mf_path}, seed=a.seed)}
     write_json_atomic(Path(a.bench) / "validation.json", result)
-    (out / "validation.md").write_text(render_markdown(result, cal))
+    write_text_atomic(out / "validation.md", render_markdown(result, cal))
     print(f"breakage MRD {result['mean_rel_dev_pbr_pct']:.2f} %, pressure drop MRD {result['mean_rel_dev_dp_pct']:.2f} %; "
           f"wrote {out / 'validation.md'}")
     return 0
 
 
-def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None, pb_pp_m: float | None = None) -> str:
-    """Known-gap text on the cyclone impact and the leave-one-out refits, from calibration.json."""
+def _pressure_drop_gap(rows: list, yp: dict | None) -> list[str]:
+    """Known-gap lines on the pressure drop: where it misses, what was tried, why 10 % is out of reach."""
+    low = sorted((x["dev_dp_pct"], int(x["scheme"])) for x in rows
+                 if x.get("dev_dp_pct") is not None and x.get("d_lo_mm", 0) >= 13.0 and x.get("va_mps", 99) <= 25.0)
+    worst = (f" (here schemes {', '.join(str(s_) for _, s_ in sorted(low, key=lambda t: t[1]))}: "
+             f"{min(d for d, _ in low):+.0f} % to {max(d for d, _ in low):+.0f} %)" if low else "")
+    out = [
+        "- Pressure drop: the one aim not met. What is known:",
+        "  - Reading of the air pressure: Pa is taken as a supply pressure of which a calibrated fraction beta acts in "
+        "the line (`line_gauge_fraction_of_pa`). Read as the line pressure itself (beta = 1), the gas-phase loss alone "
+        "exceeds the measured pressure drop at 30-35 m/s (55 % mean deviation).",
+        "  - Where it misses: the 13-15 mm schemes at 20-25 m/s come out 40-50 % low" + worst + ". There the gas is "
+        "slower than the particles' terminal velocity (about 28 m/s at 14 mm) and within 20 % of pick-up (column "
+        "u / U_pu): the particles bounce and slide along the pipe bottom instead of flying in suspension, a regime "
+        "the dilute 1D model does not contain.",
+        "  - Tried and not adopted (each refitting the pressure-drop values; mean deviation in brackets): a Coulomb "
+        "sliding friction mu_w rho_b g and Siegel's suspension work rho_b g w_t / u_p (each about 1 %-point better); "
+        "a pick-up length upstream of the first transmitter instead of a fixed feed velocity ratio (17-20 %); the "
+        "unpublished elbow position from 0.5 to 2.8 m (14.0-16.4 %; from 2.5 m the air pressure ranks first, as in "
+        "the paper, but the breakage leave-one-out rises to 4.6-5.7 %: rig README, \"Elbow position\"); a solids "
+        "friction k f_KS + mu g (u_t/v)^n with n = 0-4 and mu fitted (14.3-14.9 %); a robust soft-L1 loss (13.9 %, "
+        "leave-one-out 20.4 %); the feed as a fraction of the friction-limited velocity (14.7 %, leave-one-out "
+        "19.5 %). These ran with the earlier fitted friction multiplier; the shipped calibration keeps the published "
+        "Konno-Saito friction, which gives the CFD-DEM particle speed (rig README, \"Solids friction\"). In all of "
+        "them schemes 12 and 16 stay 27-46 % low and scheme 11 4-29 % high.",
+        "  - Why the data cannot give 10 %: schemes 11 and 16 (both 20 m/s; 11-13 against 13-15 mm, 0.6 against "
+        "0.8 MPa) differ by 66 % in measured pressure drop, more than any smooth dependence on size and pressure "
+        "gives; the regression yardstick misses scheme 11 by +33 % even fitted on all 12."
+        + (f" It predicts unseen schemes to {yp['loo_mean_rel_dev_pct']:.1f} % (fitted: {yp['mean_rel_dev_pct']:.1f} %): "
+           "not even a linear description of the four factors reaches 10 % from these 12 schemes. The physics "
+           "model's gap to the yardstick is the part better flow physics could still close." if yp else ""),
+        "  - What would settle it: the rig's transmitter and elbow positions, its bend radius, or more schemes near "
+        "pick-up; a model of non-suspended (strand or sliding-bed) flow with a measured switch-over.",
+    ]
+    return out
+
+
+def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None, pb_pp_m: float | None = None) -> list[str]:
+    """Known-gap lines on the breakage model: cyclone, straight laws, unpublished choices, refits, sizes."""
     vals = (cal or {}).get("values") or {}
     ratio = vals.get("outlet_impact_velocity_ratio")
-    text = "- Breakage: the line ends in a cyclone"
+    out = ["- Breakage: the aim is met; what the figure rests on:"]
     if ratio:
-        text += (f"; the calibrated impact on its body is {ratio:.2f} of the outlet particle speed (a glancing hit, as "
-                 "in a tangential inlet).")
+        out.append(f"  - Cyclone: the calibrated impact on its body is {ratio:.2f} of the outlet particle speed (a "
+                   "glancing hit, as in a tangential inlet).")
     else:
-        text += ("; its body impact is left out (`outlet_impact_velocity_ratio` = 0, see the rig's README): ratios up "
-                 "to 0.25 change no breakage rate.")
+        out.append("  - Cyclone: the line ends in one; its body impact is left out (`outlet_impact_velocity_ratio` = 0, "
+                   "see the rig's README): ratios up to 0.25 change no breakage rate.")
+    laws = ""
     if entry_m:
-        text += (f" The first {entry_m:g} m of the line (in the feed straight before the elbow) follows the entry laws "
+        laws += (f"The first {entry_m:g} m of the line (in the feed straight before the elbow) follows the entry laws "
                  "of the machine functions (format 5: the sweep's feed straights), the rest of the straights the "
-                 "developed straight laws.")
-    text += (" Wall impacts in the straight after the elbow follow the fitted post-bend law (impacts decaying with "
+                 "developed straight laws. ")
+    laws += ("Wall impacts in the straight after the elbow follow the fitted post-bend law (impacts decaying with "
              "the distance from the bend exit, over and above the straight rate); ")
     if pb_pp_m:
-        text += (f"its particle-particle impacts over the first {pb_pp_m:g} m follow the post-bend pp laws (segment kind "
+        laws += (f"its particle-particle impacts over the first {pb_pp_m:g} m follow the post-bend pp laws (segment kind "
                  "post_bend, 2-10 times the upstream rate in the CFD-DEM; with the developed straight laws they "
                  "calibrate best, see the rig's README, \"Straight laws\").")
     else:
-        text += "its particle-particle impacts follow the straight's own pp law (see the rig's README)."
+        laws += "its particle-particle impacts follow the straight's own pp law (see the rig's README)."
+    out.append("  - Straight laws: " + laws)
     gentle = [x["dev_pbr_pct"] for x in rows if x.get("alpha_deg") == 150.0 and x.get("dev_pbr_pct") is not None]
     if gentle:
-        text += (f" The 150 deg schemes deviate by {min(gentle):+.0f} % to {max(gentle):+.0f} %. The elbow angle's "
-                 "effect rests on the bend radius, which is not published; R/D 1 was chosen over 1.5 on these 12 "
-                 "schemes (reasons and figures: data/validation/gangue_elbow/README.md), so the leave-one-out figure "
-                 "does not include that choice, nor the choice of the CFD-DEM wall roughness of 4 deg (an effective value for the "
-                 "irregular gangue, chosen from 0, 4, 8 and 12 deg on these schemes; same README, \"Wall roughness\").")
+        out.append(f"  - Choices made on these 12 schemes, outside the leave-one-out figure: the bend radius, not "
+                   "published (R/D 1 chosen over 1.5; the elbow angle's effect rests on it, and the 150 deg schemes "
+                   f"deviate by {min(gentle):+.0f} % to {max(gentle):+.0f} %), and the CFD-DEM wall roughness of 4 deg "
+                   "(an effective value for the irregular gangue, chosen from 0, 4, 8 and 12 deg). Reasons and figures: "
+                   "data/validation/gangue_elbow/README.md, \"Wall roughness\".")
     loo = (cal or {}).get("loo") or []
     moves = []
     for name, label in (("strength_F50_N", "the strength F50"), ("outlet_impact_velocity_ratio", "the cyclone ratio")):
@@ -252,9 +291,11 @@ def _breakage_gap(cal: dict | None, rows: list, entry_m: float | None = None, pb
             if rel:
                 moves.append(f"{label} by {min(rel):+.0f} % to {max(rel):+.0f} %")
     if moves:
-        text += (" Leave-one-out refits start from the all-12 values (one start instead of two, to keep `make calibrate` "
-                 f"short); they moved {' and '.join(moves)}, so they are real refits.")
-    return text
+        out.append("  - Leave-one-out refits start from the all-12 values (one start instead of two, to keep `make "
+                   f"calibrate` short); they moved {' and '.join(moves)}, so they are real refits.")
+    out.append("  - Sizes above 9 mm are outside the fitted CFD-DEM range (5-9 mm: larger particles cannot meet the "
+               "unresolved-coupling cell rule in the R/D 1 bend of a 50 mm pipe) and are extrapolated.")
+    return out
 
 
 def pickup_deviation(rows: list[dict], below: float = PICKUP_DESIGN_MARGIN) -> dict | None:
@@ -311,8 +352,8 @@ def _interval_verdict(r: dict, mr: dict, names: dict) -> list[str]:
             continue
         dof = (r.get("regression_yardstick") or {}).get(key, {}).get("dof")
         inside, outside, clear = [], [], []
-        for f, v in m["factors"].items():
-            lo, hi = v["ci95"]
+        for f in names:                    # the design's factor order, not the file's key order
+            lo, hi = m["factors"][f]["ci95"]
             pred = r["range_analysis"][key]["factors"][f]["range"]
             (inside if lo <= pred <= hi else outside).append(f"{names[f]} ({pred:.2f})")
             if lo > 0:
@@ -406,42 +447,8 @@ def render_markdown(r: dict, cal: dict | None) -> str:
               "the measured section) and its air-pressure effect weaker than measured (it acts only through the gas "
               "density, with a calibrated fraction beta of Pa in the line).", "",
               "## Known gaps", "",
-              "- Pressure drop: the air pressure Pa is read as a supply pressure of which a calibrated fraction beta acts "
-              "in the line (`line_gauge_fraction_of_pa`); reading it as the line pressure itself (beta = 1) gives a "
-              "gas-phase loss alone above the measured pressure drop at 30-35 m/s (55 % mean deviation with that "
-              "reading). The remaining misfit has one pattern: the 13-15 mm schemes at 20-25 m/s come out about 45-50 % "
-              "low. There the gas is slower than the particles' terminal velocity (about 28 m/s at 14 mm), so the "
-              "particles are not carried in suspension but bounce and slide along the pipe bottom, a regime the dilute "
-              "1D model does not contain (column u / U_pu above). Two candidate terms were tried on the 12 schemes and not adopted, each "
-              "improving the mean deviation by only about 1 %-point: a Coulomb sliding friction mu_w rho_b g and a "
-              "suspension-work term rho_b g w_t / u_p (Siegel's lift work). A third, a pick-up length upstream of the "
-              "first transmitter instead of a fixed feed velocity ratio (particles start at 0.05 u_g at the pile, "
-              "0.5-3 m upstream, so large particles arrive slower and accelerate more inside the measured section), "
-              "gave 17-20 % after refitting beta and the friction multiplier, worse than the fixed ratio. Two more "
-              "variations in one-off runs, each refitting the pressure-drop values: the elbow's (unpublished) position "
-              "from 0.5 m to 2.8 m after the upstream transmitter gave 14.0-16.4 % (from 2.5 m on the air pressure "
-              "comes first in the pressure drop, as in the paper, but the breakage leave-one-out rises to 4.6-5.7 %: "
-              "the rig's README, \"Elbow position\"); a solids friction "
-              "k f_KS + mu g (u_t/v)^n per unit solids mass with n = 0, 1, 2 or 4 and mu as a fourth fitted value gave "
-              "14.3-14.9 %; a robust loss (soft L1, scale 5 %) in place of least squares, closer to the mean absolute "
-              "deviation that is reported, gave 13.9 % with leave-one-out 20.4 %, as before. These one-off variants ran with "
-              "a fitted solids friction multiplier (4.18, smooth-wall machine functions), with which the particles "
-              "entered the measured section faster than their friction-limited velocity and slowed down; giving the "
-              "feed instead as a fraction of that velocity gave 14.7 % (leave-one-out 19.5 %). The shipped calibration "
-              "keeps the published solids friction (multiplier 1, which gives the CFD-DEM particle speed: rig README, "
-              "\"Solids friction\"), with which the particles accelerate along the first straight, as the rig's README "
-              "reads the feed. ""In all of them schemes "
-              "12 and 16 stay 27-46 % low and scheme 11 4-29 % high. Schemes 11 and "
-              "16 (both at 20 m/s; 11-13 against 13-15 mm, 0.6 against 0.8 MPa) differ by 66 % in measured pressure "
-              "drop, more than any smooth dependence on size and pressure gives; the regression yardstick misses "
-              "scheme 11 by +33 % even fitted on all 12."
-              + (f" The 10 % aim on unseen schemes lies below the scatter of the data: the regression yardstick above "
-                 f"predicts unseen schemes to {yp['loo_mean_rel_dev_pct']:.1f} % (fitted: {yp['mean_rel_dev_pct']:.1f} %), so not even "
-                 "a linear description fitted to the four factors reaches it from these 12 schemes; the physics model's gap "
-                 "to the yardstick is the part that better flow physics could still close." if yp else ""),
-              _breakage_gap(cal, r["rows"], r.get("entry_length_m"), r.get("post_bend_particle_length_m")) + " Sizes above 9 mm are outside the "
-              "fitted CFD-DEM range (5-9 mm: larger particles cannot meet the unresolved-coupling cell rule in the "
-              "R/D 1 bend of a 50 mm pipe) and are extrapolated.", ""]
+              *_pressure_drop_gap(r["rows"], yp),
+              *_breakage_gap(cal, r["rows"], r.get("entry_length_m"), r.get("post_bend_particle_length_m")), ""]
     return "\n".join(lines)
 
 

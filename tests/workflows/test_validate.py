@@ -152,3 +152,25 @@ def test_help_explains_the_options(capsys):
         main(["--help"])
     assert exc.value.code == 0
     assert "--particles" in capsys.readouterr().out
+
+
+def test_validation_page_does_not_depend_on_the_key_order_of_its_json():
+    """docs/validation.md is rendered from validation.json's data; a JSON file written with sorted keys
+    (or read back by another tool) must give the same page, byte for byte."""
+    import json
+
+    from workflows.validate import range_analysis, render_markdown
+
+    rows = [dict(r, pbr_pct=float(r["pbr_pct"]), dp_kpa=float(r["dp_kpa"]), pred_pbr_pct=float(r["pbr_pct"]),
+                 pred_dp_kpa=float(r["dp_kpa"]), dev_pbr_pct=0.0, dev_dp_pct=0.0, u_over_pickup=1.5, regime="",
+                 **{k: float(r[k]) for k in ("alpha_deg", "d_lo_mm", "d_hi_mm", "va_mps", "pa_mpa")})
+            for r in csv.DictReader(SCHEMES.read_text().splitlines())]
+    yard = {"breakage": regression_yardstick(rows, "pbr_pct"), "pressure_drop": regression_yardstick(rows, "dp_kpa")}
+    ranges = {"breakage": range_analysis(rows, "pred_pbr_pct"), "pressure_drop": range_analysis(rows, "pred_dp_kpa")}
+    r = {"machine_functions": "mf.json", "machine_functions_synthetic": False, "material": "m.toml", "n_particles": 10,
+         "rows": rows, "mean_rel_dev_pbr_pct": 0.0, "mean_rel_dev_dp_pct": 0.0, "regression_yardstick": yard,
+         "range_analysis": ranges, "measured_ranges": {k: measured_ranges(v) for k, v in yard.items()},
+         "pickup_deviation": pickup_deviation(rows)}
+    page = render_markdown(r, None)
+    assert render_markdown(json.loads(json.dumps(r, sort_keys=True)), None) == page
+    assert "- Pressure drop: the one aim not met" in page and "  - Why the data cannot give 10 %" in page
