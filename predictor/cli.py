@@ -61,24 +61,27 @@ def cmd_run(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from .forecast import machine_function_range_messages, new_range_messages, solve_line_flow
+    from .forecast import line_regime, machine_function_range_messages, new_range_messages
     from . import regime
 
     layout, material, mf, _, _ = _inputs(args)
-    checks = regime.check_regime(layout, material)
+    # the checks run on the solved 1D flow, as `run` does (its pressure sets the gas velocity)
+    checks, flow, flow_error = line_regime(layout, material, mf)
     for c in checks:
         print(("ok    " if c.ok else "FAIL  ") + c.message)
+    if flow_error is not None:
+        print(f"FAIL  1D flow: {flow_error} (checks above on a gas-only pressure profile)")
     msgs = machine_function_range_messages(layout, mf)
     near_pickup = regime.pickup_design_margin(checks)[1]
     if near_pickup:
         msgs = [near_pickup] + msgs
-    if all(c.ok for c in checks):
+    if flow is not None and all(c.ok for c in checks):
         # the gas expands along the line: its velocity range from the 1D flow (as `run` checks it)
-        along = new_range_messages(msgs, machine_function_range_messages(layout, mf, solve_line_flow(layout, material, mf)))
+        along = new_range_messages(msgs, machine_function_range_messages(layout, mf, flow))
         msgs += [m + " (gas velocity along the line, from the 1D flow)" for m in along]
     for m in msgs:
         print("warn  " + m)
-    if not all(c.ok for c in checks):
+    if flow_error is not None or not all(c.ok for c in checks):
         print("the layout is outside dilute-phase conveying; see the messages above", file=sys.stderr)
         return EXIT_INPUT_ERROR
     return 0

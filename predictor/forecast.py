@@ -74,6 +74,24 @@ def solve_line_flow(layout: Layout, material: Material, mf: MachineFunctions, so
     return flow1d.solve_flow(layout, material, bend_velocity_ratio=vr, solids_friction_factor=sff)
 
 
+def line_regime(layout: Layout, material: Material, mf: MachineFunctions, solids_friction_factor=None):
+    """Regime checks on the solved 1D flow, and that flow: ``(checks, flow, flow_error)``.
+
+    The checks need the line's real pressure (hence gas density and velocity) profile: with the
+    outlet pressure given, a gas-only estimate puts the inlet pressure too low and the inlet gas
+    velocity too high (2x on a 1 km line). If the 1D flow cannot be solved as dilute phase, the
+    checks fall back to the gas-only profile (usually they then name the cause: pick-up,
+    saltation, choking) and ``flow`` is None, ``flow_error`` the solver's FlowError."""
+    from . import regime
+    from .flow1d import FlowError
+
+    try:
+        flow = solve_line_flow(layout, material, mf, solids_friction_factor)
+    except FlowError as e:
+        return regime.check_regime(layout, material), None, e
+    return regime.check_regime(layout, material, flow), flow, None
+
+
 def new_range_messages(before: list[str], along: list[str]) -> list[str]:
     """Messages of ``along`` (with the 1D flow's gas velocity range) on quantities that ``before``
     (inlet conditions) had no message for: the gas that expands out of the fitted range."""
@@ -116,8 +134,12 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     if solids_friction_factor is None:
         solids_friction_factor = material.solids_friction_factor
     seeds = list(seeds if seeds is not None else [0, 1, 2, 3, 4])
-    checks = regime.check_regime(layout, material)
+    t_flow = time.perf_counter()
+    checks, flow, flow_error = line_regime(layout, material, mf, solids_friction_factor)
+    t_flow = time.perf_counter() - t_flow
     regime.enforce(checks, override=override_regime)
+    if flow_error is not None:
+        raise flow_error
     u_over_pickup, near_pickup = regime.pickup_design_margin(checks)
     if near_pickup and not quiet:
         warnings.warn(near_pickup, NearPickupWarning, stacklevel=2)
@@ -128,9 +150,6 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     for m in msgs if not quiet else ():
         warnings.warn(m, OutOfRangeWarning, stacklevel=2)
 
-    t_flow = time.perf_counter()
-    flow = solve_line_flow(layout, material, mf, solids_friction_factor)
-    t_flow = time.perf_counter() - t_flow
     # the gas expands along the line: its velocity range, not only the inlet's, must be covered
     msgs_flow = machine_function_range_messages(layout, mf, flow)
     along = new_range_messages(msgs, msgs_flow)

@@ -194,7 +194,9 @@ def _worst_station(u_mps: np.ndarray, required_mps: np.ndarray) -> tuple[tuple, 
 
 def check_regime(layout, material, flow=None, limits: RegimeLimits = RegimeLimits()) -> list[RegimeCheck]:
     """All regime checks for ``layout`` (with ``flow`` if already solved; otherwise a gas-only
-    solve gives the pressure profile, which slightly underestimates the inlet pressure)."""
+    solve gives the pressure profile, which underestimates the inlet pressure when the outlet
+    pressure is given: by the solids' share of the loss, 2x in the gas velocity on a dense 1 km
+    line. ``predictor run`` and ``check`` pass the solved flow: :func:`predictor.forecast.line_regime`)."""
     s, seg, rho, ug, slr, m_g = _gas_profile(layout, material, flow)
     from .flow1d import centreline_of
 

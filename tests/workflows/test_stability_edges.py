@@ -36,6 +36,37 @@ def test_gas_slower_than_pickup(tmp_path, repo, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_pickup_checked_on_the_solved_flow_when_the_outlet_pressure_is_given(tmp_path, repo, capsys):
+    """With the outlet pressure given, the inlet pressure follows from the whole line's loss. On the 1 km line
+    with 2 kg/s of solids in 0.3 kg/s of air the solids more than triple the gas-only loss, so the inlet gas is
+    denser and slower than a gas-only estimate says. The pick-up check must use the solved flow: the velocity it
+    names is the 1D flow's inlet velocity, below pick-up, and the run is refused."""
+    from predictor.forecast import solve_line_flow
+    from predictor.layout import load_layout
+    from predictor.machine_functions import load_machine_functions
+    from predictor.material import load_material
+    from predictor.regime import check_regime
+
+    text = (repo / "examples/long_line_1km.toml").read_text().replace('"../data/', f'"{repo}/data/')
+    for old, new in (("mass_flow_kgps = 0.7 ", "mass_flow_kgps = 0.3 "), ("pressure_Pa = 201325.0", "pressure_Pa = 101325.0"),
+                     ("[solids]\nmass_flow_kgps = 1.0", "[solids]\nmass_flow_kgps = 2.0")):
+        assert old in text, old
+        text = text.replace(old, new)
+    lay = tmp_path / "long.toml"
+    lay.write_text(text)
+    layout = load_layout(lay)
+    material = load_material(layout.material_path)
+    flow = solve_line_flow(layout, material, load_machine_functions(layout.machine_functions_path))
+    gas_only = next(c for c in check_regime(layout, material) if c.name == "pickup")
+    assert gas_only.ok and flow.u_g_mps[0] < 0.6 * gas_only.value   # the solids' share of the loss
+    code, out, err = _run(["check", str(lay)], capsys)
+    assert code == 2
+    v = float(re.search(r"FAIL  pick-up: gas velocity ([\d.]+) m/s at s = 0.00 m", out).group(1))
+    assert abs(v - flow.u_g_mps[0]) < 0.01
+    code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
+    assert code == 2 and "pick-up" in err and not (tmp_path / "o").exists()
+
+
 def test_loading_too_dense_for_dilute_phase(tmp_path, repo, capsys):
     lay = _layout(tmp_path, repo, **{"mass_flow_kgps = 1.0": "mass_flow_kgps = 20.0"})
     code, out, err = _run(["run", str(lay), "--out", str(tmp_path / "o"), *FAST], capsys)
