@@ -116,6 +116,19 @@ def _extrapolation_notes(layout: Layout, mf: MachineFunctions) -> list[str]:
     return mf.extrapolation_notes(after, other) if hasattr(mf, "extrapolation_notes") else []
 
 
+def _t95(n: int) -> float:
+    from scipy import stats
+
+    return float(stats.t.ppf(0.975, n - 1)) if n > 1 else float("nan")
+
+
+def seed_band(values) -> dict:
+    """Mean over seeds and the half-width of its 95 % interval, t_0.975,n-1 s / sqrt(n) (Student t; 2.78 for 5 seeds)."""
+    v = np.asarray(values, dtype=float)
+    half = _t95(len(v)) * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else float("nan")
+    return {"mean": float(v.mean()), "ci95": float(half), "per_seed": [float(x) for x in v]}
+
+
 def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_particles: int = 10000,
              seeds: list[int] | None = None, breakage: bool = True, strict: bool = False,
              override_regime: bool = False, progress: bool = False, solids_friction_factor: float | None = None,
@@ -176,10 +189,8 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     runs = map_threads(one, list(enumerate(seeds)), n_threads)
     t_mc = time.perf_counter() - t_mc
 
-    def band(values):
-        v = np.asarray(values, dtype=float)
-        half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else float("nan")
-        return {"mean": float(v.mean()), "ci95": float(half), "per_seed": [float(x) for x in v]}
+    band = seed_band
+    t95 = _t95(len(seeds))
 
     edges = runs[0].psd_edges_m
     out_psd = np.array([r.outlet_mass_fractions for r in runs])
@@ -190,7 +201,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
         "pressure_drop_Pa": float(flow.pressure_drop_Pa),
         "outlet_psd": {"edges_m": [float(x) for x in edges],
                        "mass_fractions_mean": [float(x) for x in out_psd.mean(axis=0)],
-                       "mass_fractions_ci95": [float(x) for x in (1.96 * out_psd.std(axis=0, ddof=1) / np.sqrt(len(runs))
+                       "mass_fractions_ci95": [float(x) for x in (t95 * out_psd.std(axis=0, ddof=1) / np.sqrt(len(runs))
                                                                   if len(runs) > 1 else np.full(out_psd.shape[1], np.nan))]},
         "solids_loading_ratio": float(flow.solids_loading_ratio),
         "inlet_pressure_Pa": float(flow.P_Pa[0]),

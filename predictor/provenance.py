@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 import platform
 import shutil
@@ -98,8 +99,20 @@ def write_text_atomic(path: str | Path, text: str) -> None:
         raise
 
 
+def _strict(x):
+    """NaN and infinities as null: strict JSON (RFC 8259), readable by any JSON parser."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _strict(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_strict(v) for v in x]
+    return x
+
+
 def write_json_atomic(path: str | Path, data: dict) -> None:
-    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+    """Strict JSON (NaN and infinities written as null), keys sorted, written atomically."""
+    write_text_atomic(path, json.dumps(_strict(data), indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
 @contextlib.contextmanager

@@ -44,6 +44,21 @@ def test_synthetic_machine_functions_carry_a_banner(repo, tmp_path, capsys):
     assert "illustrative" in se
 
 
+def test_summary_is_strict_json_with_one_seed(repo, tmp_path, capsys):
+    """One seed has no confidence band, and the demo line no vertical leg (no choking limit): those values are
+    null, not NaN, so any JSON parser (RFC 8259) reads the summary."""
+    out = tmp_path / "one"
+    code, so, se = run(["run", str(repo / "examples/demo_elbow.toml"), "--out", str(out),
+                        "--particles", "300", "--seeds", "1", "--quiet"], capsys)
+    assert code == 0, se
+
+    def refuse(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    s = json.loads((out / "summary.json").read_text(), parse_constant=refuse)
+    assert s["result"]["breakage_rate"]["ci95"] is None and s["result"]["resolved"] is None
+
+
 def test_same_seed_same_bytes(repo, tmp_path, capsys):
     """Two runs, one seed after the other in one thread and side by side in three: same bytes."""
     outs = []
