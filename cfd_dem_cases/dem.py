@@ -544,6 +544,17 @@ def case_time_step(case, settings: DemSettings | None = None) -> tuple[float, di
     return dt, limits, timestep.check_time_step(dt, limits, src, "dem.timestep_s")
 
 
+def _input_files(case, gas_field_npz) -> dict[str, Path]:
+    """The files a particle run depends on, for the provenance hashes: the gas field, the case and
+    layout TOMLs and the material TOML (restitution, friction and stiffness for LIGGGHTS)."""
+    files = {"gas_field.npz": Path(gas_field_npz)}
+    for key, attr in (("case.toml", "path"), ("layout.toml", "layout_path"), ("material.toml", "material_path")):
+        p = getattr(case, attr, None)
+        if p is not None and Path(p).is_file():
+            files[key] = Path(p)
+    return files
+
+
 def run_particles(case, gas_field_npz: Path, wall_stls: list[Path], out_dir: Path, *,
                   progress: bool = True, settings: DemSettings | None = None) -> dict:
     """Particle stage; with ``case.dem.two_way_coupling`` a frozen-field (Picard) iteration:
@@ -778,7 +789,7 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
     status = collision_log.read_status(work / "raw" / "attr")
     meta = {"case": case.to_dict() if hasattr(case, "to_dict") else {"name": getattr(case, "name", "")},
             "layout": _layout_dict(layout), "u_gas_mps": u_gas,
-            "provenance": provenance("cfd-dem", {"gas_field.npz": Path(gas_field_npz)}, seed=s.seed)}
+            "provenance": provenance("cfd-dem", _input_files(case, gas_field_npz), seed=s.seed)}
     t_end = float(status.get("t_s", 0.0))
     pipe_vol = math.pi * R * R * cl.length_m
     _, res_rows, _ = collision_log.read_raw(work / "raw" / "attr")
@@ -902,7 +913,7 @@ def _unlogged_summary(res: dict, s: DemSettings, out_dir: Path, dt: float, n_ste
     """Summary of a run without ``fix attrition/log`` (``log_collisions = False``, benchmarks):
     no collision or residence log is written; particle-steps are the trapezoidal sum of the
     thermo atom counts (sampled every n_steps / 1000 steps), the loop time is LIGGGHTS' own."""
-    from predictor.provenance import write_json_atomic
+    from predictor.provenance import provenance, write_json_atomic
 
     rows = thermo_atom_counts(res["log"])
     ps = float(np.sum(0.5 * (rows[1:, 1] + rows[:-1, 1]) * np.diff(rows[:, 0]))) if len(rows) > 1 else 0.0
@@ -916,7 +927,8 @@ def _unlogged_summary(res: dict, s: DemSettings, out_dir: Path, dt: float, n_ste
         "dt_s": dt, "steps": n_steps, "drag_every_steps": drag_every if s.gas_drag else None,
         "feed_kgps": feed_kgps, "settings": asdict(s), "liggghts_returncode": res["returncode"],
     }
-    write_json_atomic(Path(out_dir) / "dem_meta.json", {"format_version": 1, "summary": summary})
+    write_json_atomic(Path(out_dir) / "dem_meta.json", {"format_version": 1, "summary": summary,
+                                                        "provenance": provenance("cfd-dem", seed=s.seed)})
     if res["returncode"] != 0:
         raise DemRunError(f"LIGGGHTS particle run failed in {Path(out_dir) / 'liggghts'}: "
                           f"{res['error'] or res['stderr'].strip()[-500:]}")

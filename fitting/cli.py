@@ -60,14 +60,21 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--deterministic", action="store_true",
                    help="leave the timestamp and command out of the provenance (same inputs + seed -> same bytes)")
     y = sub.add_parser("synth", help="write a synthetic collision log drawn from known machine functions "
-                                     "(fitting.synthetic.default_truth), for testing the pipeline")
+                                     "(fitting.synthetic.default_truth), for testing the pipeline",
+                       description="Write a synthetic collision log (collisions.parquet + residence.parquet, "
+                                   "docs/formats.md section 6) drawn from known machine functions "
+                                   "(fitting.synthetic.default_truth): a fit of it must recover them. Velocities in "
+                                   "m/s, angles in deg, sizes in m.")
     y.add_argument("out_dir", type=Path, metavar="DIR", help="folder for collisions.parquet + residence.parquet")
     y.add_argument("--u-gas-mps", type=float, default=20.0, help="gas velocity, m/s (default 20)")
     y.add_argument("--deflection-deg", type=float, default=90.0, help="bend deflection, deg (default 90)")
     y.add_argument("--particles-per-class", type=int, default=2000, help="particles per size class (default 2000)")
-    y.add_argument("--seed", type=int, default=1)
-    r = sub.add_parser("report", help="plot histograms + fitted pdf and Q-Q plots, print a table")
-    r.add_argument("mf", type=Path, metavar="MF.json")
+    y.add_argument("--seed", type=int, default=1, help="random seed of the draws (default 1)")
+    r = sub.add_parser("report", help="plot histograms + fitted pdf and Q-Q plots, print a table",
+                       description="Plot, for every group of a fitted machine-functions file, the impact-velocity "
+                                   "histogram (m/s) with the fitted pdf and a Q-Q plot, and print a table of the "
+                                   "fitted laws.")
+    r.add_argument("mf", type=Path, metavar="MF.json", help="machine-functions JSON written by `fitting fit`")
     r.add_argument("--out", required=True, type=Path, help="PNG sheet to write")
     return p
 

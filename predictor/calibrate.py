@@ -4,9 +4,12 @@
   predicted breakage rate from each measured scheme, over log-parameters, with common random
   numbers (the same seeds for every evaluation) so the objective is smooth enough to
   difference.
-- Pressure drop: the solids friction multiplier and the rig parameters that only the pressure
-  drop sees (feed velocity ratio, line pressure fraction beta), fitted the same way on the
-  measured pressure drops (flow model only, no Monte Carlo), before the breakage fit.
+- Pressure drop: the rig parameters that only the pressure drop sees (feed velocity ratio, line
+  pressure fraction beta), fitted the same way on the measured pressure drops (flow model only,
+  no Monte Carlo), before the breakage fit. The solids friction multiplier can join them
+  (``--pressure-drop-params``), but by default stays at the material's value: the published
+  Konno-Saito friction (1), which gives the CFD-DEM particle speed the machine functions'
+  per-second rates need (data/validation/gangue_elbow/README.md, "Solids friction").
 - Rig parameters that act on breakage only (the cyclone impact ratio) can join the breakage fit.
 - Leave-one-out: every scheme predicted by a calibration that did not see it, the honest
   figure of merit.
@@ -38,7 +41,8 @@ SOLIDS_FRICTION_BOUNDS = (0.1, 10.0)
 # - outlet_impact_velocity_ratio: normal impact speed on the cyclone body / outlet particle speed.
 RIG_PARAM_BOUNDS = {"feed_velocity_ratio": (0.02, 0.8), "line_gauge_fraction_of_pa": (0.0, 1.0),
                     "outlet_impact_velocity_ratio": (0.05, 1.0)}
-DP_PARAMS = ("solids_friction_factor", "feed_velocity_ratio", "line_gauge_fraction_of_pa")
+DP_PARAMS = ("solids_friction_factor", "feed_velocity_ratio", "line_gauge_fraction_of_pa")  # may be fitted
+DP_PARAMS_DEFAULT = ("feed_velocity_ratio", "line_gauge_fraction_of_pa")                 # fitted by default
 PARAM_BOUNDS = {
     "strength_F50_N": (1e-2, 1e6), "strength_shape": (0.3, 30.0), "strength_size_exponent": (0.5, 3.5),
     "equivalence_prefactor": (1e-3, 10.0), "fatigue_coefficient": (1e-6, 1.0), "t10_max": (0.01, 1.0),
@@ -147,7 +151,7 @@ def fit_breakage(rig: str, schemes: list[Scheme], material: Material, mf: Machin
 
 
 def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions | None = None,
-                      names: tuple[str, ...] = DP_PARAMS, rig_params=None) -> dict:
+                      names: tuple[str, ...] = DP_PARAMS_DEFAULT, rig_params=None) -> dict:
     """Fit the solids friction multiplier and rig parameters (feed velocity ratio, line pressure
     fraction beta) to the measured pressure drops: least squares on the relative deviations,
     flow model only. Returns {} when no pressure drop is measured."""
@@ -199,7 +203,7 @@ def _current(material: Material, name: str) -> float:
 
 def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
               n_particles: int = 2000, seed: int = 0, loo: bool = False, progress: bool = False,
-              dp_names: tuple[str, ...] = DP_PARAMS, eval_particles: int | None = None,
+              dp_names: tuple[str, ...] = DP_PARAMS_DEFAULT, eval_particles: int | None = None,
               start: dict | None = None) -> Calibration:
     """Pressure-drop parameters first (flow model only), then the breakage parameters ``names``
     in the calibrated flow; with ``loo`` every scheme is also predicted by a calibration without it.
@@ -367,8 +371,8 @@ def calibrate_cli(args) -> int:
             "runtime_s": time.perf_counter() - t0,
             "eval_particles": cal.eval_particles, "eval_seeds": cal.eval_seeds,
             "provenance": provenance("predictor calibrate", inputs={"schemes": Path(args.schemes),
-                                     "material": Path(args.material), "machine_functions": Path(args.machine_functions)},
-                                     seed=args.seed)})
+                                     "material": Path(args.material), "machine_functions": Path(args.machine_functions),
+                                     **_rig_input(args.rig)}, seed=args.seed)})
     print("calibrated " + ", ".join(f"{k} = {v:.4g}" for k, v in cal.values.items()))
     print(f"mean relative deviation: breakage {cal.mean_rel_dev_pbr:.2f} %, pressure drop "
           f"{cal.mean_rel_dev_dp if cal.mean_rel_dev_dp is not None else float('nan'):.2f} %")
@@ -377,6 +381,13 @@ def calibrate_cli(args) -> int:
               f"{cal.loo_mean_rel_dev_dp if cal.loo_mean_rel_dev_dp is not None else float('nan'):.2f} %")
     print(f"wrote {args.out}/calibration.json, residuals.csv, material_calibrated.toml")
     return 0
+
+
+def _rig_input(rig: str) -> dict:
+    """The rig file (feed velocity ratio, line pressure fraction, elbow position) as a provenance input."""
+    from .rigs import rig_toml
+
+    return {"rig": rig_toml(rig)} if rig_toml(rig).is_file() else {}
 
 
 RIG_DEFAULTS = {"gangue_elbow": ("data/materials/gangue.toml", "data/machine_functions/gangue_elbow.json")}
@@ -410,7 +421,8 @@ def validate_cli(args) -> int:
             "solids_friction_factor": sff, "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
             "rows": rows, "runtime_s": time.perf_counter() - t0,
             "provenance": provenance("predictor validate", inputs={"schemes": Path(args.schemes), "material": mat_path,
-                                                                  "machine_functions": mf_path}, seed=args.seed)})
+                                                                  "machine_functions": mf_path, **_rig_input(args.rig)},
+                                     seed=args.seed)})
     outside = [r for r in rows if r["regime"]]
     if outside:
         print("warning: outside the dilute-phase regime the model holds for (predictions there are unreliable, "

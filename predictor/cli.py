@@ -16,6 +16,11 @@ from .validation import EXIT_INPUT_ERROR, InputError
 
 EPILOG = """units: lengths and diameters in m, velocities in m/s, pressures in Pa (absolute),
 mass flows in kg/s, temperatures in K, angles in degrees. File formats: docs/formats.md."""
+RIG_EPILOG = """units: the schemes CSV keeps the rig paper's columns and units: alpha_deg (elbow angle
+between the legs, deg; deflection = 180 - alpha), d_lo_mm / d_hi_mm (feed size class, mm), va_mps
+(air velocity, m/s), pa_mpa (the rig's air pressure, MPa gauge, read as in the rig's README),
+pbr_pct (breakage rate, %), dp_kpa (pressure drop, kPa). Outputs use the same units (pred_pbr_pct,
+pred_dp_kpa, deviations in %). File formats: docs/formats.md."""
 
 
 def _inputs(args):
@@ -56,6 +61,8 @@ def cmd_run(args) -> int:
           f"runtime {fc.summary['cost']['runtime_s']:.2f} s")
     if mf.synthetic:
         print("note: machine functions are synthetic: this forecast is illustrative", file=sys.stderr)
+    for note in fc.summary["machine_functions"].get("extrapolated") or []:   # softer than a range warning
+        print(f"note: {note}", file=sys.stderr)
     print(f"wrote {args.out}/summary.json, stations.parquet, report.png")
     return 0
 
@@ -110,7 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--material", help="material TOML (default: the layout's 'material')")
         sp.add_argument("--machine-functions", help="machine-function JSON (default: the layout's 'machine_functions')")
 
-    r = sub.add_parser("run", help="forecast the size distribution along the line", epilog=EPILOG)
+    r = sub.add_parser("run", help="forecast the size distribution along the line", epilog=EPILOG,
+                       description="Forecast breakage and the size distribution along the line (1D flow + ODBA).")
     common(r)
     r.add_argument("--out", required=True, help="output folder (summary.json, stations.parquet, report.png)")
     r.add_argument("--particles", type=int, default=10000, help="representative particles per seed (default 10000)")
@@ -130,11 +138,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 
-    c = sub.add_parser("check", help="run only the regime checks (pick-up, saltation, loading, choking)", epilog=EPILOG)
+    c = sub.add_parser("check", help="run only the regime checks (pick-up, saltation, loading, choking)", epilog=EPILOG,
+                       description="Regime checks on the solved 1D flow (pick-up, saltation, solids loading, choking) "
+                                   "and the machine functions' fitted range; exit 2 when a check fails.")
     common(c)
     c.set_defaults(func=cmd_check)
 
-    cal = sub.add_parser("calibrate", help="fit comminution parameters to measured breakage rates", epilog=EPILOG)
+    cal = sub.add_parser("calibrate", help="fit comminution parameters to measured breakage rates", epilog=RIG_EPILOG,
+                         description="Fit the rig's pressure-drop values on the measured pressure drops, then the "
+                                     "comminution parameters on the measured breakage rates (least squares on the "
+                                     "relative deviations); optionally leave-one-out cross-validation.")
     cal.add_argument("rig", help="rig name that turns CSV rows into layouts (gangue_elbow)")
     cal.add_argument("schemes", help="CSV of schemes with measured breakage rates (and pressure drops)")
     cal.add_argument("--material", required=True, help="material TOML with starting values")
@@ -144,28 +157,34 @@ def build_parser() -> argparse.ArgumentParser:
                           "(strength_F50_N [N], strength_shape, strength_size_exponent, ...) and rig parameters "
                           "(outlet_impact_velocity_ratio); default strength_F50_N,strength_shape. The pressure-drop "
                           "values (--pressure-drop-params) are fitted first, on the measured pressure drops")
-    cal.add_argument("--pressure-drop-params", default="solids_friction_factor,feed_velocity_ratio,line_gauge_fraction_of_pa",
+    cal.add_argument("--pressure-drop-params", default="feed_velocity_ratio,line_gauge_fraction_of_pa",
                      help="comma-separated values fitted on the measured pressure drops (flow model only) before the "
-                          "breakage fit: solids_friction_factor (multiplier of the solids wall friction), "
-                          "feed_velocity_ratio, line_gauge_fraction_of_pa; one left out keeps its value from the "
-                          "material or rig file (default: all three)")
+                          "breakage fit: feed_velocity_ratio (particle / gas velocity at the upstream transmitter), "
+                          "line_gauge_fraction_of_pa (line gauge pressure / air pressure), solids_friction_factor "
+                          "(multiplier of the published solids wall friction); one left out keeps its value from "
+                          "the material or rig file (default: feed_velocity_ratio,line_gauge_fraction_of_pa; the "
+                          "friction stays the published one, which gives the CFD-DEM particle speed)")
     cal.add_argument("--start", default="",
                      help="starting values of the breakage parameters, NAME=VALUE,... (default: the values in the "
                           "material and rig files). A fixed start makes a repeated calibration give the same result "
                           "(the Makefile passes one), where starting from the last calibrated file would not")
     cal.add_argument("--particles", type=int, default=2000, help="representative particles per scheme (default 2000)")
-    cal.add_argument("--seed", type=int, default=0)
+    cal.add_argument("--seed", type=int, default=0,
+                     help="first of the common random-number seeds of every evaluation (default 0)")
     cal.add_argument("--loo", action="store_true", help="also run leave-one-out cross-validation")
     cal.add_argument("--out", required=True, help="output folder (calibration.json, material TOML, residuals.csv)")
     cal.set_defaults(func=cmd_calibrate)
 
-    v = sub.add_parser("validate", help="predict every scheme of a rig CSV and compare with measurements", epilog=EPILOG)
+    v = sub.add_parser("validate", help="predict every scheme of a rig CSV and compare with measurements", epilog=RIG_EPILOG,
+                       description="Predict the breakage rate and pressure drop of every row of a schemes CSV "
+                                   "(measured columns may be empty) and, where measured, their deviations.")
     v.add_argument("rig", help="rig name (gangue_elbow)")
     v.add_argument("schemes", help="CSV with the columns of gangue_elbow_calibration.csv (measured columns may be empty)")
     v.add_argument("--material", default=None, help="material TOML (default: the rig's calibrated material)")
     v.add_argument("--machine-functions", default=None, help="machine-function JSON (default: the rig's file)")
-    v.add_argument("--particles", type=int, default=4000)
-    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--particles", type=int, default=4000,
+                   help="representative particles per scheme and seed (default 4000; 2 seeds)")
+    v.add_argument("--seed", type=int, default=0, help="first of the 2 seeds, seed and seed + 1 (default 0)")
     v.add_argument("--out", required=True,
                    help="output folder: predictions.csv with pred_pbr_pct (%%), pred_dp_kpa (kPa), the deviations (%%), "
                         "u_over_pickup (gas / pick-up velocity, lowest along the line) and regime (failed regime checks)")

@@ -79,8 +79,13 @@ def _line_gauge_fraction(f) -> float:
     return f.number("line_gauge_fraction_of_pa", lo=0.0, hi=1.0, default=1.0)
 
 
+def rig_toml(rig: str = "gangue_elbow") -> Path:
+    """The rig file the validation and calibration runs read (for their provenance hashes)."""
+    return RIG_DIR / rig / "rig.toml"
+
+
 def gangue_rig() -> ElbowRig:
-    return load_rig(RIG_DIR / "gangue_elbow" / "rig.toml")
+    return load_rig(rig_toml("gangue_elbow"))
 
 
 @dataclass(frozen=True)

@@ -206,7 +206,8 @@ def main(argv=None) -> int:
               "pickup_deviation_loo": pickup_deviation(_with_pickup_ratio(loo, rows)) if loo else None,
               "runtime_s": time.perf_counter() - t0,
               "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
-                                       "material": mat_path, "machine_functions": mf_path}, seed=a.seed)}
+                                       "material": mat_path, "machine_functions": mf_path,
+                                       "rig": val / "rig.toml"}, seed=a.seed)}
     write_json_atomic(Path(a.bench) / "validation.json", result)
     write_text_atomic(out / "validation.md", render_markdown(result, cal))
     print(f"breakage MRD {result['mean_rel_dev_pbr_pct']:.2f} %, pressure drop MRD {result['mean_rel_dev_dp_pct']:.2f} %; "

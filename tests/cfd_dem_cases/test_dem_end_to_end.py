@@ -45,3 +45,10 @@ def test_cli_gas_then_two_way_particle_run(tmp_path):
     cl = load_case(case_file).centreline
     _, _, r = cl.project(w[["x_m", "y_m", "z_m"]].to_numpy())
     assert (np.abs(r - 0.025) < 1.5e-3).all()                       # on the gas stage's STL walls
+    # provenance: the hashes of every file the particle run read (the material sets the contact law)
+    import hashlib
+
+    case = load_case(case_file)
+    hashes = json.loads((out / "dem_meta.json").read_text())["provenance"]["inputs_sha256"]
+    for key, path in (("case.toml", case_file), ("layout.toml", case.layout_path), ("material.toml", case.material_path)):
+        assert hashes[key] == hashlib.sha256(Path(path).read_bytes()).hexdigest()

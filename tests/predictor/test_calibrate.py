@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import pytest
 
-from predictor.calibrate import RIG_PARAM_BOUNDS, _rig_with, fit_breakage, fit_pressure_drop, predict_dp_kpa, predict_scheme
+from predictor.calibrate import DP_PARAMS, RIG_PARAM_BOUNDS, _rig_with, fit_breakage, fit_pressure_drop, predict_dp_kpa, predict_scheme
 from predictor.machine_functions import load_machine_functions
 from predictor.material import load_material
 from predictor.rigs import gangue_rig, read_schemes
@@ -33,7 +33,7 @@ def test_pressure_drop_parameters_recovered(rig_inputs):
     planted = {"solids_friction_factor": 2.0, "feed_velocity_ratio": 0.35, "line_gauge_fraction_of_pa": 0.3}
     rp = replace(gangue_rig(), feed_velocity_ratio=0.35, line_gauge_fraction_of_pa=0.3)
     synth = [replace(s, dp_kpa=predict_dp_kpa("gangue_elbow", s, material, 2.0, rp, mf)) for s in schemes]
-    got = fit_pressure_drop("gangue_elbow", synth, material, mf)
+    got = fit_pressure_drop("gangue_elbow", synth, material, mf, names=DP_PARAMS)   # all three, friction too
     for k, v in planted.items():
         assert got[k] == pytest.approx(v, rel=0.02), k
 
@@ -112,7 +112,8 @@ def test_start_values_are_validated():
 def test_pressure_drop_fit_does_not_depend_on_the_current_values(rig_inputs):
     """Fixed starts: a repeated calibration (whose inputs are the last one's outputs) gives the same values."""
     schemes, material, mf = rig_inputs
-    a = fit_pressure_drop("gangue_elbow", schemes[:6], material, mf)
+    a = fit_pressure_drop("gangue_elbow", schemes[:6], material, mf, names=DP_PARAMS)
     b = fit_pressure_drop("gangue_elbow", schemes[:6], replace(material, solids_friction_factor=0.3), mf,
+                          names=DP_PARAMS,
                           rig_params=replace(gangue_rig(), feed_velocity_ratio=0.1, line_gauge_fraction_of_pa=0.9))
     assert a == b

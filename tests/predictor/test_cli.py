@@ -140,6 +140,8 @@ def test_validate_new_scheme_without_measurements(tmp_path, capsys):
     doc = json.loads((tmp_path / "v/predictions.json").read_text())
     assert doc["kind"] == "predictions" and doc["rows"][0]["scheme"] == "X1" and "runtime_s" in doc
     assert doc["provenance"]["inputs_sha256"]["schemes"] == hashlib.sha256(csv.read_bytes()).hexdigest()
+    from predictor.rigs import rig_toml                            # the rig file that sets feed and line pressure
+    assert doc["provenance"]["inputs_sha256"]["rig"] == hashlib.sha256(rig_toml("gangue_elbow").read_bytes()).hexdigest()
 
 
 def test_validate_flags_schemes_below_pickup(tmp_path, capsys):
