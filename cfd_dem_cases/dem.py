@@ -739,7 +739,7 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
     dump_every = max(1, int(round(s.dump_interval_s / dt)))
     skin = s.skin_fraction * d_max
     # neighbour bins: LIGGGHTS' default (half the cutoff) gives millions of empty bins in a
-    # long line and the mesh neighbour lists scan them all; D/5 is ~17x faster (measured)
+    # long line and the mesh neighbour lists scan them all; D/5 is 17-20x faster (measured)
     binsize = max(d_max + skin, D / 5)
 
     deck = [deck_header(box_lo, box_hi, skin, dt, binsize_m=binsize), material_block_from(mat, s.softening)]

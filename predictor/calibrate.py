@@ -152,9 +152,9 @@ def fit_breakage(rig: str, schemes: list[Scheme], material: Material, mf: Machin
 
 def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions | None = None,
                       names: tuple[str, ...] = DP_PARAMS_DEFAULT, rig_params=None) -> dict:
-    """Fit the solids friction multiplier and rig parameters (feed velocity ratio, line pressure
-    fraction beta) to the measured pressure drops: least squares on the relative deviations,
-    flow model only. Returns {} when no pressure drop is measured."""
+    """Fit the rig parameters (feed velocity ratio, line pressure fraction beta) and, if named,
+    the solids friction multiplier to the measured pressure drops: least squares on the relative
+    deviations, flow model only. Returns {} when no pressure drop is measured."""
     from scipy.optimize import least_squares
 
     meas = [s for s in schemes if s.dp_kpa is not None]

@@ -21,8 +21,9 @@ Assumptions (paper's list plus ours, [S] = our choice):
    f_s = cos^2(theta) f_KS + sin^2(theta) f_Yang  ([S] blend), with
    Konno & Saito (1969) f_KS = 0.0285 sqrt(g D) / u_i (horizontal) and
    Yang (1978) f_Yang = 0.00315 (1-eps)/eps^3 [(1-eps) u_t / |v - u_i|]^-0.979 (vertical),
-   u_t from the explicit Kunii-Levenspiel form. k = ``solids_friction_factor`` (default 1),
-   the calibration knob. Both correlations are unconfirmed [R] (model_reference.md 3.1).
+   u_t from the explicit Kunii-Levenspiel form. k = ``solids_friction_factor`` (default 1, the
+   published value; ``predictor calibrate`` can fit it). Both correlations are unconfirmed [R]
+   (model_reference.md 3.1).
 7. Feed: the particles enter at u_i = max(``inlet_particle_velocity_ratio`` * v, the velocity
    that keeps the inlet solids fraction <= ``max_inlet_solids_fraction``) and accelerate.
 8. Bends (paper's assumption 7): the gas loses dP = 1/2 rho_g u_g^2 K (u_g superficial at the

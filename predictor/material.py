@@ -82,7 +82,7 @@ class Material:
     wall: Wall
     dem: DemContact
     comminution: Comminution
-    solids_friction_factor: float = 1.0  # multiplier on the solids wall-friction correlation (calibrated)
+    solids_friction_factor: float = 1.0  # multiplier on the published solids wall friction (1: as published)
     source: str = "<material>"
 
     def with_comminution(self, **changes) -> "Material":

@@ -12,7 +12,7 @@ Gangue elbow rig (Zhang, Chen & Ji, Processes 13 (2025) 1408; ../shared/referenc
   only a line pressure acts on the flow (through the gas density, hence drag and the gas-phase
   losses), and the paper finds Pa the strongest factor for the pressure drop; where between
   tank and line the pressure falls is not published, so beta is calibrated on the measured
-  pressure drops (with the feed velocity ratio and the solids friction multiplier).
+  pressure drops (with the feed velocity ratio; the solids friction stays the published one).
 - 1 kg/s of gangue, one narrow size class per scheme (d_lo-d_hi mm).
 """
 from __future__ import annotations

@@ -4,7 +4,7 @@
 # carried in every case (5-7 and 7-9 mm), i.e. 4 bend cases and 2 straight ones; the predictor interpolates through the
 # fitted power laws in u_gas, d and deflection. Short sections (1 m + elbow + 1 m) keep each
 # case small; the predictor extends them to the rig's 3 m. Between the two deflections the
-# CFD-DEM is not a power law (a 60 deg bend misses by -37 to -32 % wall and -36 to -32 % pp
+# CFD-DEM is not a power law (a 60 deg bend misses by -38 to -33 % wall and -37 to -34 % pp
 # collisions, bench part interpolation); gangue_elbow_3defl.yaml adds 60 deg (smooth walls), but
 # calibrated worse on the published schemes (data/validation/gangue_elbow/README.md), so this
 # stays the default.
@@ -59,8 +59,8 @@ dem:
     # Virtual-wall roughness, s.d. of the wall tilt at each wall impact (Sommerfeld & Huber 1999):
     # an effective value for the irregular gangue (sphericity 0.85) that the DEM's spheres lack.
     # Smooth walls (0) let the straights' bounces die out into sliding contacts and calibrate worse
-    # on the published schemes (4.1-5.4 % against 2.9-3.7 % with 4-12 deg, two DEM seeds; reasons
-    # and figures: data/validation/gangue_elbow/README.md, "Wall roughness").
+    # on the published schemes (4.1-5.4 % against 2.9-3.7 % with 4-12 deg, two DEM seeds, with the earlier
+    # fitted solids friction; reasons and figures: data/validation/gangue_elbow/README.md, "Wall roughness").
     wall_roughness_deg: 4.0
 gas:
   # coarse unresolved meshes: the U residual stalls near 1e-2 (oscillating cross-flow); stop on a stationary pressure drop (p, U residuals < 0.1)
