@@ -215,6 +215,9 @@ def parse_case(table: dict, source: str, base_dir: Path) -> Case:
     gf = f.sub("gas", required=False) or Fields({}, source, "gas")
     gas = GasNumerics(**_dataclass_from(GasNumerics, gf, _GAS_SPEC))
     gf.reject_unknown()
+    if gas.min_iterations > gas.max_iterations:
+        raise gf.error("min_iterations", gas.min_iterations,
+                       f"must not exceed max_iterations ({gas.max_iterations}): the stopping test could never pass")
 
     df = f.sub("dem", required=False) or Fields({}, source, "dem")
     duration = df.number("duration_s", lo=0.0, hi=1e4, lo_open=True, default=DemNumerics.duration_s, unit="s")
@@ -240,6 +243,9 @@ def parse_case(table: dict, source: str, base_dir: Path) -> Case:
 
     case = Case(Path(source), name, layout_path, layout, material_path, feed, mesh, gas, dem)
     check_case_geometry(case)
+    from .dem import DemSettings
+
+    DemSettings.from_case(case)     # dem.extra checked here, so `cfd-dem mesh` and `gas` refuse a typo too
     return case
 
 

@@ -131,6 +131,9 @@ def cmd_run(args) -> int:
                 src = Path(args.gas)
                 if not (src / "gas_field.npz").is_file():
                     raise InputError("<command line>", "--gas", str(src), "must be a 'cfd-dem gas' output folder with gas_field.npz")
+                from .dem import load_gas_npz
+
+                load_gas_npz(src / "gas_field.npz")          # checked where the user put it, before copying
                 shutil.copytree(src, tmp, dirs_exist_ok=True)
             else:
                 _gas_into(case, tmp, not args.no_progress)
@@ -153,6 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     from .mesh import FoamError
 
     try:
+        if getattr(args, "out", None) is not None:
+            from predictor.validation import check_output_path
+
+            check_output_path(args.out, "dir")
         return {"mesh": cmd_mesh, "gas": cmd_gas, "run": cmd_run}[args.command](args)
     except InputError as exc:
         print(f"cfd-dem: error: {exc}", file=sys.stderr)

@@ -19,7 +19,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from predictor.validation import InputError
+from predictor.validation import InputError, is_supported_version
 
 FORMAT_VERSION = 1
 EVENT_FIELDS = ("t_s", "kind_code", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index",
@@ -184,7 +184,7 @@ def read_collision_log(path: str | Path, require_complete: bool = False) -> tupl
     if raw is None:
         raise InputError(str(path), "metadata.attrition", None, "missing: not a collision log of this toolchain")
     meta = json.loads(raw)
-    if meta.get("format_version") != FORMAT_VERSION:
+    if not is_supported_version(meta.get("format_version"), (FORMAT_VERSION,)):
         raise InputError(str(path), "metadata.attrition.format_version", meta.get("format_version"),
                          f"supported versions: {FORMAT_VERSION}")
     if require_complete and not meta.get("complete"):

@@ -36,6 +36,7 @@ import shutil
 import subprocess
 import sys
 import time
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -425,9 +426,18 @@ def load_gas_npz(path: Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise InputError(str(path), "<file>", str(path), "gas field file does not exist (run `cfd-dem gas` first)")
-    with np.load(path, allow_pickle=False) as z:
-        d = {k: z[k] for k in z.files}
-    ver = int(d.get("format_version", -1))
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(str(path), "<file>", str(path),
+                         f"is not a readable gas field NPZ ({exc.__class__.__name__}); rerun `cfd-dem gas`") from None
+    if not isinstance(d, dict):
+        raise InputError(str(path), "<file>", str(path), "is a single array, not a gas field NPZ; rerun `cfd-dem gas`")
+    try:
+        ver = int(d.get("format_version", -1))
+    except (TypeError, ValueError):
+        ver = -1
     if ver != GAS_FIELD_FORMAT_VERSION:
         raise InputError(str(path), "format_version", ver, f"supported versions: {GAS_FIELD_FORMAT_VERSION}")
     for key in ("cell_centres_m", "U_mps", "k_m2ps2", "epsilon_m2ps3", "p_Pa", "rho_kgpm3", "mu_Pas"):

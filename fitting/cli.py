@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -24,7 +25,8 @@ def _classes(text: str) -> list[float]:
         edges = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise InputError("<command line>", "--classes", text, "comma-separated size-class edges in m") from None
-    if len(edges) < 2 or any(e <= 0 for e in edges) or any(b <= a for a, b in zip(edges, edges[1:])):
+    if len(edges) < 2 or not all(math.isfinite(e) and e > 0 for e in edges) \
+            or any(not b > a for a, b in zip(edges, edges[1:])):
         raise InputError("<command line>", "--classes", text, "at least 2 increasing positive edges in m")
     return edges
 
@@ -82,6 +84,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        from predictor.validation import check_output_path
+
+        if args.command in ("fit", "report"):
+            check_output_path(args.out, "file")
+        else:
+            check_output_path(args.out_dir, "dir")
+        if getattr(args, "seed", 0) < 0:
+            raise InputError("<command line>", "--seed", args.seed, "must be an integer >= 0")
         if args.command == "fit":
             from fitting.machine_functions import FitOptions, fit_logs
 
@@ -109,18 +119,21 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "synth":
             from fitting.synthetic import SyntheticCase, write_case
 
-            if not args.u_gas_mps > 0:
-                raise InputError("<command line>", "--u-gas-mps", args.u_gas_mps, "must be > 0 m/s")
+            if not 0 < args.u_gas_mps <= 300:
+                raise InputError("<command line>", "--u-gas-mps", args.u_gas_mps, "must be in (0, 300] m/s")
             if not 0 < args.deflection_deg <= 180:
                 raise InputError("<command line>", "--deflection-deg", args.deflection_deg, "must be in (0, 180] deg")
             if args.particles_per_class < 2:
                 raise InputError("<command line>", "--particles-per-class", args.particles_per_class, "must be >= 2")
+            from predictor.provenance import atomic_output_dir
+
             name = args.out_dir.name or "synthetic"
-            log = write_case(args.out_dir, SyntheticCase(name=name, u_gas_mps=args.u_gas_mps,
-                                                         deflection_deg=args.deflection_deg,
-                                                         particles_per_class=args.particles_per_class),
-                             seed=args.seed)
-            print(f"fitting: wrote synthetic log {log} (provenance.synthetic = true)")
+            with atomic_output_dir(args.out_dir) as tmp:       # nothing half-written if a draw fails
+                log = write_case(tmp, SyntheticCase(name=name, u_gas_mps=args.u_gas_mps,
+                                                    deflection_deg=args.deflection_deg,
+                                                    particles_per_class=args.particles_per_class),
+                                 seed=args.seed)
+            print(f"fitting: wrote synthetic log {args.out_dir / log.name} (provenance.synthetic = true)")
         elif args.command == "report":
             from fitting.report import load_mf, sheet, table
 

@@ -15,7 +15,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from predictor.validation import InputError
+from predictor.validation import InputError, is_supported_version
 
 LOG_FORMAT_VERSIONS = (1,)
 SEGMENT_KINDS = ("straight", "bend")
@@ -148,13 +148,50 @@ def _wall_roughness_deg(meta: dict) -> float:
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else 0.0
 
 
+def _first_bad(mask: np.ndarray) -> int:
+    return int(np.flatnonzero(mask)[0])
+
+
+def _check_segment_index(seg: np.ndarray, n_seg: int | None, file: str, col: str) -> None:
+    """Segment indices must be whole numbers of the layout's segments (0 .. n_seg - 1)."""
+    seg = np.asarray(seg)
+    bad = seg < 0
+    if n_seg is not None:
+        bad |= seg >= n_seg
+    if np.issubdtype(seg.dtype, np.floating):
+        bad |= ~np.isfinite(seg) | (seg != np.round(seg))
+    if np.any(bad):
+        i = _first_bad(bad)
+        allowed = f"a segment of the layout, 0 to {n_seg - 1}" if n_seg is not None else "an integer >= 0"
+        raise InputError(file, f"{col}[{i}]", float(seg[i]), f"must be {allowed}")
+
+
+def _check_residence(res: dict, n_seg: int | None, file: str) -> None:
+    """Passages: positive finite diameters, finite entry times, exits after entries (NaN: still inside)."""
+    d = np.asarray(res["d_m"], dtype=float)
+    if np.any(~np.isfinite(d) | (d <= 0)):
+        i = _first_bad(~np.isfinite(d) | (d <= 0))
+        raise InputError(file, f"d_m[{i}]", float(d[i]), "must be a finite diameter > 0 m")
+    t_in = np.asarray(res["t_enter_s"], dtype=float)
+    if np.any(~np.isfinite(t_in)):
+        i = _first_bad(~np.isfinite(t_in))
+        raise InputError(file, f"t_enter_s[{i}]", float(t_in[i]), "must be finite (s)")
+    t_out = res["t_exit_s"]
+    bad = np.isinf(t_out) | (np.isfinite(t_out) & (t_out < t_in))
+    if np.any(bad):
+        i = _first_bad(bad)
+        raise InputError(file, f"t_exit_s[{i}]", float(t_out[i]),
+                         f"must be >= t_enter_s = {t_in[i]:g} s (or NaN: the particle had not left the segment)")
+    _check_segment_index(res["segment_index"], n_seg, file, "segment_index")
+
+
 def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
     """Read ``collisions.parquet`` and the ``residence.parquet`` beside it, validating metadata
     (format_version, complete, units, u_gas_mps, solids_fraction_mean) and columns."""
     path = Path(path)
     file = str(path)
     meta, schema = _read_meta(path)
-    if meta.get("format_version") not in LOG_FORMAT_VERSIONS:
+    if not is_supported_version(meta.get("format_version"), LOG_FORMAT_VERSIONS):
         raise InputError(file, "metadata.format_version", meta.get("format_version"),
                          "supported versions: " + ", ".join(map(str, LOG_FORMAT_VERSIONS)))
     if meta.get("complete") is not True:
@@ -236,6 +273,8 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
                 ev[c] = _codes(col, SEGMENT_KINDS, file, "segment_kind")
             else:
                 ev[c] = np.array(col.to_numpy(zero_copy_only=False))
+                if not (np.issubdtype(ev[c].dtype, np.number) and not np.issubdtype(ev[c].dtype, np.bool_)):
+                    raise InputError(file, c, str(col.type), "must be a numeric column (float64 or int64)")
             del col
             pa.default_memory_pool().release_unused()
     except (OSError, pa.ArrowInvalid) as exc:
@@ -250,6 +289,8 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
     if np.any(ev["d_i_m"] <= 0):
         i = int(np.flatnonzero(ev["d_i_m"] <= 0)[0])
         raise InputError(file, f"d_i_m[{i}]", float(ev["d_i_m"][i]), "must be > 0 m")
+    n_seg = len(s_edges) - 1 if s_edges is not None else None
+    _check_segment_index(ev["segment_index"], n_seg, file, "segment_index")
     bend_segs = np.unique(ev["segment_index"][ev["segment_kind"] == 1])
     for s in bend_segs:
         if int(s) not in deflection:
@@ -269,8 +310,12 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
     except (OSError, pa.ArrowInvalid) as exc:
         raise InputError(str(rpath), "<file>", str(rpath), f"is not a readable Parquet file ({exc})") from None
     res = {c: rtab.column(c).to_numpy(zero_copy_only=False) for c in RESIDENCE_COLUMNS if c != "segment_kind"}
+    for c, v in res.items():
+        if not (np.issubdtype(np.asarray(v).dtype, np.number) and not np.issubdtype(np.asarray(v).dtype, np.bool_)):
+            raise InputError(str(rpath), c, str(rtab.column(c).type), "must be a numeric column (float64 or int64)")
     res["segment_kind"] = _codes(rtab.column("segment_kind"), SEGMENT_KINDS, str(rpath), "segment_kind")
     res["t_exit_s"] = np.asarray(res["t_exit_s"], dtype=float)
+    _check_residence(res, n_seg, str(rpath))
     for c in optional:
         res[c] = np.asarray(rtab.column(c).to_numpy(zero_copy_only=False), dtype=float)
     del rtab

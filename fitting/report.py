@@ -19,7 +19,7 @@ import numpy as np
 from fitting.correlations import deflection_factor
 from fitting.distributions import frozen
 from fitting.machine_functions import DEFLECTED_KINDS
-from predictor.validation import InputError
+from predictor.validation import InputError, is_supported_version
 
 
 def load_mf(path: str | Path) -> dict:
@@ -33,7 +33,7 @@ def load_mf(path: str | Path) -> dict:
     if not isinstance(doc, dict) or doc.get("kind") != "machine_functions":
         raise InputError(str(path), "kind", doc.get("kind") if isinstance(doc, dict) else None,
                          "must be 'machine_functions'")
-    if doc.get("format_version") not in (1, 2, 3, 4, 5):
+    if not is_supported_version(doc.get("format_version"), (1, 2, 3, 4, 5)):
         raise InputError(str(path), "format_version", doc.get("format_version"), "supported versions: 1, 2, 3, 4, 5")
     if not isinstance(doc.get("groups"), list):
         raise InputError(str(path), "groups", None, "missing list of groups")

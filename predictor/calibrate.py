@@ -193,12 +193,36 @@ def fit_pressure_drop(rig: str, schemes: list[Scheme], material: Material, mf: M
     return unpack(best.x)
 
 
+def _active_tables(material: Material) -> tuple:
+    """The comminution tables the material's model uses: its strength model and the breakage function."""
+    c = material.comminution
+    strength = {"kalman": c.kalman, "vogel_peukert": c.vogel_peukert}.get(c.model)
+    return () if strength is None else (strength, c.breakage)
+
+
 def _current(material: Material, name: str) -> float:
     c = material.comminution
-    for obj in (c.kalman, c.vogel_peukert, c.breakage):
+    for obj in _active_tables(material):
         if obj is not None and hasattr(obj, name):
             return float(getattr(obj, name))
     raise InputError(material.source, name, None, f"not a parameter of comminution model {c.model!r}")
+
+
+def check_params_act(material: Material, names: list[str], dp_names: tuple[str, ...]) -> None:
+    """Every breakage parameter to fit must act in the material's comminution model (a parameter of an
+    unused table, or of model "none", would come back unchanged as 'calibrated'); something must be fitted."""
+    if not names and not dp_names:
+        raise InputError("<command line>", "--params", "", "nothing to calibrate: give --params and/or --pressure-drop-params")
+    model = material.comminution.model
+    for n in names:
+        if n in RIG_PARAM_BOUNDS:
+            continue
+        if n not in PARAM_BOUNDS:
+            raise InputError("<command line>", "--params", n, "known parameters: " + ", ".join({**PARAM_BOUNDS, **RIG_PARAM_BOUNDS}))
+        if not any(obj is not None and hasattr(obj, n) for obj in _active_tables(material)):
+            raise InputError(material.source, "comminution.model", model,
+                             f"--params {n} does not act in this model; it needs model 'kalman' or 'vogel_peukert' "
+                             "with the table that holds it")
 
 
 def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
@@ -343,6 +367,9 @@ def calibrate_cli(args) -> int:
     unknown = [n for n in dp_names if n not in DP_PARAMS]
     if unknown:
         raise InputError("<command line>", "--pressure-drop-params", unknown[0], "known: " + ", ".join(DP_PARAMS))
+    check_params_act(material, names, dp_names)
+    if names and not any(s.pbr_pct is not None for s in schemes):
+        raise InputError(str(args.schemes), "pbr_pct", None, "calibrating --params needs at least one measured breakage rate")
     cal = calibrate(args.rig, schemes, material, mf, names, n_particles=args.particles, seed=args.seed,
                     loo=args.loo, progress=True, start=parse_start(args.start, names), dp_names=dp_names)
     rig_values = {k: v for k, v in cal.values.items() if k in RIG_PARAM_BOUNDS}

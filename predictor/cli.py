@@ -89,7 +89,10 @@ def cmd_check(args) -> int:
     for m in msgs:
         print("warn  " + m)
     if flow_error is not None or not all(c.ok for c in checks):
-        print("the layout is outside dilute-phase conveying; see the messages above", file=sys.stderr)
+        failed = [c.name for c in checks if not c.ok]
+        fields = "; ".join(f"{n}: {regime.CHECK_FIELDS.get(n, '?')}" for n in failed)
+        print(f"error: {args.layout}: outside dilute-phase conveying (the FAIL lines above; fields that move "
+              f"them: {fields or 'see the 1D flow message'})", file=sys.stderr)
         return EXIT_INPUT_ERROR
     return 0
 
@@ -198,6 +201,10 @@ _ARG_RANGES = {"particles": (1, "an integer >= 1"), "seeds": (1, "an integer >= 
 
 
 def _check_args(args) -> None:
+    from .validation import check_output_path
+
+    if getattr(args, "out", None) is not None:
+        check_output_path(args.out, "dir")
     for name, (lo, allowed) in _ARG_RANGES.items():
         v = getattr(args, name, None)
         if v is not None and not v >= lo:
@@ -216,7 +223,8 @@ def main(argv: list[str] | None = None) -> int:
         from . import regime
 
         if isinstance(exc, regime.RegimeError):
-            print(f"error: {exc}", file=sys.stderr)
+            where = f"{args.layout}: " if getattr(args, "layout", None) else ""
+            print(f"error: {where}{exc}", file=sys.stderr)
             return EXIT_INPUT_ERROR
         raise
 

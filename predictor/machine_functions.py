@@ -279,6 +279,11 @@ def _distribution(f: Fields, families: dict) -> DistributionLaw:
     return DistributionLaw(family, params)
 
 
+# fields of a collision law (correlations.<segment kind>.<wall|particle>) that `fitting fit` writes for
+# the reader (fit quality, sample size, censoring, the per-second rate behind the waiting time)
+COLLISION_LAW_DIAGNOSTICS = {"r2", "n_samples", "censor_threshold_mps", "rate_per_s"}
+
+
 def parse_machine_functions(data: dict, source: str = "<machine functions>") -> MachineFunctions:
     f = Fields(data, source)
     check_format_version(f, (1, 2, 3, 4, 5))
@@ -289,6 +294,8 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     if not isinstance(prov, dict):
         raise f.error("provenance", prov, "must be a table")
     edges = f.numbers("size_classes_m", lo=1e-8, hi=1.0, min_len=2, unit="m")
+    if any(not b > a for a, b in zip(edges, edges[1:])):
+        raise f.error("size_classes_m", edges, "must increase (size-class edges in m, smallest first)")
     fr = f.sub("fitted_range")
     fitted = {}
     for key, lo, hi in (("u_gas_mps", 0.0, 400.0), ("d_m", 0.0, 1.0), ("deflection_deg", 0.0, 180.0)):
@@ -324,8 +331,9 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
                 lengths[(sk, ck)] = tuple(c.numbers("fitted_length_m", lo=0.0, hi=1e6, min_len=2, unit="m")[:2])
             if sk == "bend" and ck == "wall" and c.has("collisions_per_passage"):
                 cpp = _power_law(c.sub("collisions_per_passage"))
-            for k in list(c.table):
-                c.used.add(k)
+            for k in COLLISION_LAW_DIAGNOSTICS & set(c.table):
+                c.used.add(k)                    # written by `fitting fit`, read by people, not here
+            c.reject_unknown()                   # a misspelled law must not be silently dropped
         if sk == "bend" and s.has("velocity_ratio"):
             vr = _power_law(s.sub("velocity_ratio"))
         if sk == "straight" and s.has("developed_from_m"):
@@ -335,8 +343,9 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
             post_bend = (_power_law(pb.sub("impacts_per_passage")), _power_law(pb.sub("decay_length_m")))
             if pb.has("fitted_length_m"):
                 pb_len = tuple(pb.numbers("fitted_length_m", lo=0.0, hi=1e4, min_len=2, unit="m")[:2])
-            for k in list(pb.table):
-                pb.used.add(k)  # n_records
+            if pb.has("n_records"):
+                pb.used.add("n_records")
+            pb.reject_unknown()
         s.reject_unknown()
     corr.reject_unknown()
     if not laws:

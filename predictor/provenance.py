@@ -118,14 +118,23 @@ def write_json_atomic(path: str | Path, data: dict) -> None:
 @contextlib.contextmanager
 def atomic_output_dir(out: str | Path) -> Iterator[Path]:
     """Yield a temporary folder beside ``out``; on success it replaces ``out``, on any
-    exception it is removed and ``out`` is left as it was."""
-    out = Path(out)
+    exception it is removed and ``out`` is left as it was (with any parent folders this made)."""
+    from .validation import check_output_path
+
+    out = check_output_path(out, "dir")
+    made = [p for p in reversed(out.parents) if not p.exists()]      # outermost first
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".partial"))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)                                   # mkdtemp makes it 0700
     try:
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        for p in reversed(made):                                     # innermost first; only if still empty
+            with contextlib.suppress(OSError):
+                p.rmdir()
         raise
     if out.exists():
         old = out.with_name(f".{out.name}.old")

@@ -303,10 +303,21 @@ def pickup_design_margin(checks: list[RegimeCheck], margin: float = PICKUP_DESIG
                f"raise the gas velocity by {100 * (margin / r - 1):.0f} % for the margin")
 
 
+# the layout fields (docs/formats.md section 1) that move each check
+CHECK_FIELDS = {
+    "pickup": "gas.superficial_velocity_mps or gas.mass_flow_kgps, gas.pressure_Pa, solids.psd",
+    "saltation": "gas.superficial_velocity_mps or gas.mass_flow_kgps, solids.mass_flow_kgps, solids.psd",
+    "solids_loading_ratio": "solids.mass_flow_kgps, gas.superficial_velocity_mps or gas.mass_flow_kgps",
+    "choking": "gas.superficial_velocity_mps or gas.mass_flow_kgps (in the vertical legs), solids.mass_flow_kgps",
+}
+
+
 def enforce(checks: list[RegimeCheck], override: bool = False) -> list[RegimeCheck]:
-    """Raise RegimeError listing every failed check (with what to change) unless override; returns the failed checks."""
+    """Raise RegimeError listing every failed check (the layout fields that move it, what to change)
+    unless override; returns the failed checks."""
     failed = [c for c in checks if not c.ok]
     if failed and not override:
-        raise RegimeError("outside the dilute-phase regime: " + " | ".join(c.message for c in failed)
-                          + " (override only if the dilute-phase model is known to hold)", failed)
+        raise RegimeError("outside the dilute-phase regime the model holds for (--override-regime only if it is "
+                          "known to hold):" + "".join(f"\n  - fields {CHECK_FIELDS.get(c.name, '?')}: {c.message}"
+                                                     for c in failed), failed)
     return failed

@@ -127,9 +127,13 @@ def read_schemes(path: str | Path) -> list[Scheme]:
     path = Path(path)
     try:
         with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            n_columns = len(reader.fieldnames or [])
     except FileNotFoundError:
         raise InputError(str(path), "<file>", str(path), "file does not exist") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(str(path), "<file>", str(path), f"cannot be read as a UTF-8 CSV ({exc.__class__.__name__})") from None
     if not rows:
         raise InputError(str(path), "<rows>", 0, "needs at least one scheme row")
     missing = [c for c in GANGUE_COLUMNS if c not in rows[0]]
@@ -137,8 +141,17 @@ def read_schemes(path: str | Path) -> list[Scheme]:
         raise InputError(str(path), missing[0], None, "missing column; needs " + ", ".join(GANGUE_COLUMNS))
     limits = {"alpha_deg": (0.0, 179.0), "d_lo_mm": (0.01, 24.0), "d_hi_mm": (0.01, 24.0),
               "va_mps": (1.0, 100.0), "pa_mpa": (0.0, 5.0), "pbr_pct": (0.0, 100.0), "dp_kpa": (0.0, 1000.0)}
-    out = []
+    out, seen = [], {}
     for i, row in enumerate(rows):
+        if None in row:                       # csv.DictReader puts values beyond the header under None
+            raise InputError(str(path), f"row {i + 2}", ",".join(row[None]),
+                             f"has more values than the header's {n_columns} columns")
+        name = str(row.get("scheme") or "").strip()
+        if not name:
+            raise InputError(str(path), f"row {i + 2}.scheme", name, "must name the scheme (not empty)")
+        if name in seen:
+            raise InputError(str(path), f"row {i + 2}.scheme", name, f"must be unique (also in row {seen[name]})")
+        seen[name] = i + 2
         vals = {}
         for col, (lo, hi) in limits.items():
             raw = (row.get(col) or "").strip()
@@ -154,7 +167,7 @@ def read_schemes(path: str | Path) -> list[Scheme]:
             vals[col] = v
         if vals["d_hi_mm"] <= vals["d_lo_mm"]:
             raise InputError(str(path), f"row {i + 2}.d_hi_mm", vals["d_hi_mm"], "must exceed d_lo_mm")
-        out.append(Scheme(str(row["scheme"]).strip(), **vals))
+        out.append(Scheme(name, **vals))
     return out
 
 

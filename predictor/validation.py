@@ -24,9 +24,15 @@ class InputError(Exception):
 
     def __str__(self) -> str:
         value = self.value
-        if isinstance(value, float):
-            value = f"{value:g}"
-        return f"{self.file}: field '{self.field}' = {value!r}: {self.allowed}"
+        if isinstance(value, bool) or value is None:
+            text = repr(value)
+        elif isinstance(value, (int, float)):
+            text = f"{value:g}"               # a number unquoted: a wrong type and a wrong value look different
+        else:
+            text = repr(value)
+            if len(text) > 120:               # a whole misspelled table: its start is enough
+                text = text[:100] + " ... (" + f"{len(text)} characters)"
+        return f"{self.file}: field '{self.field}' = {text}: {self.allowed}"
 
 
 class Fields:
@@ -57,22 +63,22 @@ class Fields:
         self.used.add(key)
         if key not in self.table:
             if required:
-                raise self.error(key, None, "missing table")
+                raise self.error(key, None, "missing table (see docs/formats.md)")
             return None
         return Fields(self.table[key], self.file, self.name(key))
 
-    def raw(self, key: str, default: Any = ..., ) -> Any:
+    def raw(self, key: str, default: Any = ..., expected: str = "") -> Any:
         self.used.add(key)
         if key not in self.table:
             if default is ...:
-                raise self.error(key, None, "missing required field")
+                raise self.error(key, None, "missing required field" + (f": {expected}" if expected else ""))
             return default
         return self.table[key]
 
     def number(self, key: str, lo: float | None = None, hi: float | None = None,
                default: Any = ..., lo_open: bool = False, hi_open: bool = False,
                unit: str = "") -> float:
-        value = self.raw(key, default)
+        value = self.raw(key, default, f"a number{_range_text(lo, hi, lo_open, hi_open, unit)}")
         if value is None and default is None:
             return None  # type: ignore[return-value]
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -83,7 +89,7 @@ class Fields:
         return value
 
     def integer(self, key: str, lo: int | None = None, hi: int | None = None, default: Any = ...) -> int:
-        value = self.raw(key, default)
+        value = self.raw(key, default, f"an integer{_range_text(lo, hi, False, False, '')}")
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, value, f"must be an integer{_range_text(lo, hi, False, False, '')}")
         if not _in_range(value, lo, hi, False, False):
@@ -92,13 +98,13 @@ class Fields:
 
     def choice(self, key: str, options: Iterable[str], default: Any = ...) -> str:
         options = tuple(options)
-        value = self.raw(key, default)
+        value = self.raw(key, default, "one of " + ", ".join(repr(o) for o in options))
         if value not in options:
             raise self.error(key, value, "must be one of " + ", ".join(repr(o) for o in options))
         return value
 
     def string(self, key: str, default: Any = ...) -> str:
-        value = self.raw(key, default)
+        value = self.raw(key, default, "a string")
         if value is None and default is None:
             return None  # type: ignore[return-value]
         if not isinstance(value, str):
@@ -107,7 +113,7 @@ class Fields:
 
     def numbers(self, key: str, lo: float | None = None, hi: float | None = None,
                 min_len: int = 1, default: Any = ..., unit: str = "") -> list[float]:
-        value = self.raw(key, default)
+        value = self.raw(key, default, f"a list of at least {min_len} numbers{_range_text(lo, hi, False, False, unit)}")
         if not isinstance(value, list) or len(value) < min_len:
             raise self.error(key, value, f"must be a list of at least {min_len} numbers")
         out = []
@@ -161,9 +167,33 @@ def read_toml(path: str | Path) -> dict:
         raise InputError(str(path), "<file>", str(path), f"cannot be read ({exc.__class__.__name__})") from None
 
 
+def is_supported_version(version: Any, supported: Iterable[int]) -> bool:
+    """An integer among ``supported`` (not a bool: ``True == 1`` in Python, nor a float such as 1.0)."""
+    return not isinstance(version, bool) and isinstance(version, int) and version in tuple(supported)
+
+
 def check_format_version(fields: Fields, supported: Iterable[int] = (1,)) -> int:
     supported = tuple(supported)
     version = fields.raw("format_version", None)
-    if version not in supported:
+    if not is_supported_version(version, supported):
         raise fields.error("format_version", version, "supported versions: " + ", ".join(map(str, supported)))
     return version
+
+
+def check_output_path(out: str | Path, kind: str = "dir") -> Path:
+    """``--out`` must be creatable before any work starts: ``kind`` "dir" (a folder, new or replaced as
+    a whole) or "file". An existing file where a folder is meant (or the reverse), or a file among the
+    parents, is an :class:`InputError` on the command line, never a traceback or a replaced file."""
+    out = Path(out)
+    for parent in out.parents:              # nearest existing ancestor must be a folder
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError("<command line>", "--out", str(out), f"{parent} is a file, not a folder")
+            break
+    if kind == "dir" and out.exists() and not out.is_dir():
+        raise InputError("<command line>", "--out", str(out),
+                         "is an existing file; give a folder (new, or an existing one, which is replaced)")
+    if kind == "file" and out.is_dir():
+        raise InputError("<command line>", "--out", str(out), "is an existing folder; give a file name")
+    return out
+

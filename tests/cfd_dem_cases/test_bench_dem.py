@@ -67,10 +67,10 @@ def test_switches_validate(case, tmp_path):
         c = parse_case({"format_version": 1, "name": "x", "layout": str(REPO / "cfd_dem_cases/cases/layouts/smoke.toml"),
                         "dem": {"extra": {name: False}}}, str(tmp_path / "case.toml"), tmp_path)
         assert getattr(dem.DemSettings.from_case(c), name) is False
-        bad = parse_case({"format_version": 1, "name": "x", "layout": str(REPO / "cfd_dem_cases/cases/layouts/smoke.toml"),
-                          "dem": {"extra": {name: "no"}}}, str(tmp_path / "case.toml"), tmp_path)
-        with pytest.raises(InputError):
-            dem.DemSettings.from_case(bad)
+        with pytest.raises(InputError) as e:       # refused when the case is read: mesh and gas too
+            parse_case({"format_version": 1, "name": "x", "layout": str(REPO / "cfd_dem_cases/cases/layouts/smoke.toml"),
+                        "dem": {"extra": {name: "no"}}}, str(tmp_path / "case.toml"), tmp_path)
+        assert e.value.field == f"dem.extra.{name}"
 
 
 def test_thermo_atom_counts_reads_only_thermo_rows(tmp_path):

@@ -69,6 +69,11 @@ def test_defaults(tmp_path):
     ('format_version = 1\nlayout = "layout.toml"\n[dem]\nmax_particles = -5\n', "dem.max_particles"),
     ('format_version = 1\nlayout = "layout.toml"\n[dem]\ntwo_way_coupling = 1\n', "dem.two_way_coupling"),
     ('format_version = 1\nlayout = "layout.toml"\nlayout_x = [\n', "<syntax>"),
+    ('format_version = 1\nlayout = "layout.toml"\n[gas]\nmin_iterations = 500\nmax_iterations = 100\n', "gas.min_iterations"),
+    # dem.extra is checked when the case is read, so `cfd-dem mesh` and `gas` refuse it before any work
+    ('format_version = 1\nlayout = "layout.toml"\n[dem.extra]\nwall_roughnes_deg = 4.0\n', "dem.extra.wall_roughnes_deg"),
+    ('format_version = 1\nlayout = "layout.toml"\n[dem.extra]\nsoftening = 0.5\n', "dem.softening"),
+    ('format_version = 1\nlayout = "layout.toml"\n[dem.extra]\nwall_roughness_deg = 40.0\n', "dem.wall_roughness_deg"),
 ])
 def test_bad_case_files(tmp_path, body, field):
     p = write_case(tmp_path, body)

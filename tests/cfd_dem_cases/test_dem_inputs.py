@@ -36,6 +36,9 @@ def test_gas_field_version_and_binary_layout(tmp_path):
         dem.load_gas_npz(tmp_path / "bad.npz")
     with pytest.raises(InputError, match="does not exist"):
         dem.load_gas_npz(tmp_path / "missing.npz")
+    (tmp_path / "junk.npz").write_text("junk")                  # a corrupt file: a message, not a traceback
+    with pytest.raises(InputError, match="not a readable gas field NPZ"):
+        dem.load_gas_npz(tmp_path / "junk.npz")
 
 
 def test_psd_templates_keep_class_mass_fractions():

@@ -193,3 +193,68 @@ def test_same_log_twice_refused_and_same_names_disambiguated(small_log, tmp_path
     assert main(["fit", str(small_log), str(other / "collisions.parquet"), "--out", str(out), "--bootstrap", "20"]) == 0
     cases = json.loads(out.read_text())["provenance"]["cases"]
     assert len(set(cases)) == 2 and all(c.startswith("small[") for c in cases)
+
+
+def _with_residence(small_log, d, edit):
+    """A copy of the log whose residence table has one column changed by ``edit(name, numpy) -> numpy``."""
+    import pyarrow as pa
+
+    d.mkdir()
+    (d / "collisions.parquet").write_bytes(small_log.read_bytes())
+    rtab = pq.read_table(small_log.parent / "residence.parquet")
+    for name in rtab.column_names:
+        new = edit(name, rtab.column(name).to_numpy(zero_copy_only=False).copy())
+        if new is not None:
+            rtab = rtab.set_column(rtab.schema.get_field_index(name), name, pa.array(new))
+    pq.write_table(rtab.replace_schema_metadata(rtab.schema.metadata), d / "residence.parquet")
+    return d / "collisions.parquet"
+
+
+def test_residence_table_is_checked(small_log, tmp_path, capsys):
+    """Passages feed every rate: a negative size, an exit before the entry or a segment the layout lacks
+    is refused, naming residence.parquet and the row."""
+    def neg_d(name, v):
+        if name == "d_m":
+            v[3] = -0.001
+            return v
+
+    def exit_first(name, v):
+        if name == "t_exit_s":
+            v[0] = -1.0
+            return v
+
+    def seg99(name, v):
+        if name == "segment_index":
+            v[2] = 99
+            return v
+    for sub, edit, field in (("d", neg_d, "d_m[3]"), ("t", exit_first, "t_exit_s[0]"), ("s", seg99, "segment_index[2]")):
+        err = _run_bad(capsys, tmp_path, [_with_residence(small_log, tmp_path / sub, edit)])
+        assert "residence.parquet" in err and field in err
+
+
+def test_column_of_the_wrong_type(small_log, tmp_path, capsys):
+    import pyarrow as pa
+
+    tab = pq.read_table(small_log)
+    d = tmp_path / "str"
+    d.mkdir()
+    vn = [str(x) for x in tab.column("vn_mps").to_pylist()]
+    pq.write_table(tab.set_column(tab.schema.get_field_index("vn_mps"), "vn_mps", pa.array(vn))
+                   .replace_schema_metadata(tab.schema.metadata), d / "collisions.parquet")
+    (d / "residence.parquet").write_bytes((small_log.parent / "residence.parquet").read_bytes())
+    err = _run_bad(capsys, tmp_path, [d / "collisions.parquet"])
+    assert "vn_mps" in err and "numeric column" in err
+
+
+def test_command_line_edges(small_log, tmp_path, capsys):
+    """A negative seed, an infinite gas velocity, an --out that is a folder (fit) or a file (synth):
+    exit 2 and one message, nothing written."""
+    assert "--seed" in _run_bad(capsys, tmp_path, [small_log, "--seed", "-1"])
+    assert main(["synth", str(tmp_path / "s"), "--u-gas-mps", "inf"]) == 2
+    assert "--u-gas-mps" in capsys.readouterr().err and not (tmp_path / "s").exists()
+    (tmp_path / "isdir").mkdir()
+    assert main(["fit", str(small_log), "--out", str(tmp_path / "isdir"), "--bootstrap", "20"]) == 2
+    assert "existing folder" in capsys.readouterr().err
+    (tmp_path / "f").write_text("precious")
+    assert main(["synth", str(tmp_path / "f")]) == 2
+    assert "existing file" in capsys.readouterr().err and (tmp_path / "f").read_text() == "precious"

@@ -117,3 +117,19 @@ def test_pressure_drop_fit_does_not_depend_on_the_current_values(rig_inputs):
                           names=DP_PARAMS,
                           rig_params=replace(gangue_rig(), feed_velocity_ratio=0.1, line_gauge_fraction_of_pa=0.9))
     assert a == b
+
+
+def test_parameters_that_cannot_act_are_refused(rig_inputs):
+    """A strength parameter of a model the material does not use (or of model "none") would come back
+    unchanged and be reported as calibrated; nothing to fit at all is refused too."""
+    from predictor.calibrate import check_params_act
+
+    schemes, material, mf = rig_inputs
+    check_params_act(material, ["strength_F50_N"], ())                      # the shipped kalman material
+    none = replace(material, comminution=replace(material.comminution, model="none"))
+    with pytest.raises(InputError) as e:
+        check_params_act(none, ["strength_F50_N"], ())
+    assert e.value.field == "comminution.model" and "does not act" in str(e.value)
+    with pytest.raises(InputError, match="nothing to calibrate"):
+        check_params_act(material, [], ())
+    check_params_act(none, [], ("feed_velocity_ratio",))                  # pressure drops only: fine

@@ -166,3 +166,25 @@ def test_deflection_curvature_in_power_laws():
     assert format_version_of({"bend": {"wall": {"x": {"coef": 1.0, "exp_theta2": 0.1}}}}) == 4
     assert format_version_of({"bend": {"wall": {"x": {"coef": 1.0}}}}) == 2
     assert format_version_of({"post_bend": {}, "bend": {}}) == 3
+
+
+def test_misspelled_law_and_unordered_classes_are_refused(repo):
+    """A typo in a law's name (collision_per_passage) must not silently drop the law (it moved the demo's
+    breakage rate by 0.6 %-points), nor a typo in the post-bend table drop its fitted length; size classes
+    must increase."""
+    doc = json.loads((repo / "data/machine_functions/gangue_elbow.json").read_text())
+    bad = json.loads(json.dumps(doc))
+    wall = bad["correlations"]["bend"]["wall"]
+    wall["collision_per_passage"] = wall.pop("collisions_per_passage")
+    with pytest.raises(InputError) as e:
+        parse_machine_functions(bad, "mf.json")
+    assert e.value.field == "correlations.bend.wall.collision_per_passage" and "unknown field" in str(e.value)
+    bad = json.loads(json.dumps(doc))
+    pb = bad["correlations"]["straight"]["post_bend"]
+    pb["fitted_lenght_m"] = pb.pop("fitted_length_m")
+    with pytest.raises(InputError, match="fitted_lenght_m"):
+        parse_machine_functions(bad, "mf.json")
+    bad = json.loads(json.dumps(doc))
+    bad["size_classes_m"] = sorted(bad["size_classes_m"], reverse=True)
+    with pytest.raises(InputError, match="must increase"):
+        parse_machine_functions(bad, "mf.json")

@@ -88,3 +88,27 @@ def test_demo_is_scheme_5_of_the_shipped_rig():
     assert demo.solids.feed_velocity_ratio == pytest.approx(ref.solids.feed_velocity_ratio, rel=1e-3)
     assert demo.outlet.impact_velocity_ratio == pytest.approx(ref.outlet.impact_velocity_ratio, rel=1e-3)
     assert [s.kind for s in demo.segments] == [s.kind for s in ref.segments]
+
+
+HEADER = "scheme,alpha_deg,d_lo_mm,d_hi_mm,va_mps,pa_mpa,pbr_pct,dp_kpa\n"
+
+
+@pytest.mark.parametrize("body, field, words", [
+    ("2,90,9,11,25,0.6,13.67,4.68,1,2\n", "row 2", "more values than the header's 8 columns"),
+    ("2,90,9,11,25,0.6,13.67,4.68\n2,90,9,11,25,0.6,13.67,4.68\n", "row 3.scheme", "unique"),
+    (",90,9,11,25,0.6,13.67,4.68\n", "row 2.scheme", "not empty"),
+])
+def test_schemes_csv_rows_must_be_whole_and_named_once(tmp_path, body, field, words):
+    p = tmp_path / "s.csv"
+    p.write_text(HEADER + body)
+    with pytest.raises(InputError) as e:
+        read_schemes(p)
+    assert e.value.field == field and words in str(e.value) and str(p) in str(e.value)
+
+
+def test_schemes_file_that_is_not_text_or_a_folder(tmp_path):
+    p = tmp_path / "s.csv"
+    p.write_bytes(b"\xff\xfe\x00binary")
+    for path in (p, tmp_path):
+        with pytest.raises(InputError, match="cannot be read as a UTF-8 CSV"):
+            read_schemes(path)

@@ -34,6 +34,10 @@ def test_gas_slower_than_pickup(tmp_path, repo, capsys):
     assert code == 2
     assert re.search(r"pick-?up", err, re.I) and "m/s" in err
     assert not (tmp_path / "o").exists()
+    # the message names the layout file and the fields that move the failed checks
+    assert str(lay) in err and "gas.superficial_velocity_mps" in err
+    code, out, err = _run(["check", str(lay)], capsys)
+    assert code == 2 and "FAIL  pick-up" in out and str(lay) in err and "gas.superficial_velocity_mps" in err
 
 
 def test_pickup_checked_on_the_solved_flow_when_the_outlet_pressure_is_given(tmp_path, repo, capsys):
