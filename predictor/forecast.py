@@ -113,7 +113,9 @@ def _extrapolation_notes(layout: Layout, mf: MachineFunctions) -> list[str]:
     segs = layout.segments
     after = [s.length_m for prev, s in zip(segs[:-1], segs[1:]) if isinstance(prev, Bend) and not isinstance(s, Bend)]
     other = [s.length_m for i, s in enumerate(segs) if not isinstance(s, Bend) and not (i and isinstance(segs[i - 1], Bend))]
-    return mf.extrapolation_notes(after, other) if hasattr(mf, "extrapolation_notes") else []
+    notes = mf.extrapolation_notes(after, other) if hasattr(mf, "extrapolation_notes") else []
+    bends = [s.deflection_deg for s in segs if isinstance(s, Bend)]
+    return notes + (mf.deflection_notes(bends) if hasattr(mf, "deflection_notes") else [])
 
 
 def _t95(n: int) -> float:

@@ -233,6 +233,28 @@ class MachineFunctions:
                                  "fitting cases do not model (docs/formats.md section 3)")
         return notes
 
+    def fitted_deflections_deg(self) -> list[float]:
+        """The bend deflections of the CFD-DEM cases behind the bend laws (empty for files without groups)."""
+        return sorted({float(g["deflection_deg"]) for g in self.groups
+                       if isinstance(g, dict) and g.get("segment_kind") == "bend"
+                       and isinstance(g.get("deflection_deg"), (int, float))})
+
+    def deflection_notes(self, deflections_deg, tolerance_deg: float = 2.0) -> list[str]:
+        """Informational notes (not range violations): bends inside the fitted deflection range but away
+        from every fitted deflection, whose laws are interpolated in deflection."""
+        fitted = self.fitted_deflections_deg()
+        if len(fitted) < 2:
+            return []
+        between = sorted({float(t) for t in deflections_deg
+                          if fitted[0] < t < fitted[-1] and min(abs(t - f) for f in fitted) > tolerance_deg})
+        if not between:
+            return []
+        return [f"bends of {', '.join(f'{t:g}' for t in between)} deg lie between the fitted deflections "
+                f"({', '.join(f'{f:g}' for f in fitted)} deg) of {self.source}: their bend and post-bend laws are "
+                "interpolated through power laws in deflection, which the CFD-DEM need not follow (gangue sweep, "
+                "bench part interpolation: at 60 deg, between 30 and 90 deg, the wall and particle-particle "
+                "collisions came out about a third below a CFD-DEM case at 60 deg)"]
+
     def out_of_range(self, u_gas_mps=None, d_m=None, deflection_deg=None) -> list[str]:
         """Messages for each requested condition outside the fitted range (empty if covered)."""
         msgs = []

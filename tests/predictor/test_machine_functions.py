@@ -90,8 +90,10 @@ def test_post_bend_extrapolation_is_noted_not_warned(repo, tmp_path):
         fc = forecast(lay, mat, mf, n_particles=200, seeds=[0, 1])
     notes = fc.summary["machine_functions"]["extrapolated"]
     # the straight laws are developed ones (format 5): no note on the straights' length; the summary
-    # names the entry length
-    assert len(notes) == 1 and "post-bend law" in notes[0]
+    # names the entry length. The demo's 60 deg bend lies between the sweep's 30 and 90 deg: noted too
+    assert len(notes) == 2 and "post-bend law" in notes[0]
+    assert "bends of 60 deg lie between the fitted deflections (30, 90 deg)" in notes[1]
+    assert mf.deflection_notes([90.0, 30.0, 31.0, 120.0]) == []   # at a fitted deflection, or outside (a range warning)
     assert fc.summary["machine_functions"]["entry_length_m"] == 1.0
     old = load_machine_functions(repo / "data/machine_functions/demo_synthetic.json")
     assert old.extrapolation_notes([50.0]) == []
