@@ -88,6 +88,9 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.command in ("fit", "report"):
             check_output_path(args.out, "file")
+            want = ".json" if args.command == "fit" else ".png"
+            if args.out.suffix.lower() != want:
+                raise InputError("<command line>", "--out", str(args.out), f"must be a {want} file")
         else:
             check_output_path(args.out_dir, "dir")
         if getattr(args, "seed", 0) < 0:

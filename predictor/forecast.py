@@ -131,6 +131,18 @@ def seed_band(values) -> dict:
     return {"mean": float(v.mean()), "ci95": float(half), "per_seed": [float(x) for x in v]}
 
 
+def check_inputs_together(layout: Layout, material: Material, mf: MachineFunctions) -> None:
+    """Checks that need two input files at once (each valid on its own): a smallest fragment no smaller
+    than the feed makes every particle unbreakable. (Feed sizes outside the machine functions' size
+    classes are an extrapolation of their power laws in d: warned, refused with --strict.)"""
+    d_lo = float(layout.solids.psd.edges_m[0])
+    d_min = material.comminution.breakage.min_fragment_d_m
+    if d_lo > 0.0 and d_min >= d_lo:
+        raise InputError(material.source, "comminution.breakage.min_fragment_d_m", d_min,
+                         f"must be below the smallest feed size of {layout.source} ({d_lo:g} m): particles below it "
+                         "are never broken, so the forecast would show no breakage")
+
+
 def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_particles: int = 10000,
              seeds: list[int] | None = None, breakage: bool = True, strict: bool = False,
              override_regime: bool = False, progress: bool = False, solids_friction_factor: float | None = None,
@@ -149,6 +161,7 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     if solids_friction_factor is None:
         solids_friction_factor = material.solids_friction_factor
     seeds = list(seeds if seeds is not None else [0, 1, 2, 3, 4])
+    check_inputs_together(layout, material, mf)
     t_flow = time.perf_counter()
     checks, flow, flow_error = line_regime(layout, material, mf, solids_friction_factor)
     t_flow = time.perf_counter() - t_flow

@@ -327,6 +327,9 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
                 raise fr.error(key, v, "must be [low, high] with low <= high")
             fitted[key] = (v[0], v[1])
     fr.reject_unknown()
+    if "d_m" in fitted and (fitted["d_m"][0] < edges[0] * (1 - 1e-9) or fitted["d_m"][1] > edges[-1] * (1 + 1e-9)):
+        raise fr.error("d_m", list(fitted["d_m"]),
+                       f"must lie within the size classes [{edges[0]:g}, {edges[-1]:g}] m (size_classes_m)")
     ref_alpha = f.number("reference_solids_fraction", lo=0.0, hi=0.6, lo_open=True)
     corr = f.sub("correlations")
     laws = {}

@@ -167,6 +167,10 @@ def read_schemes(path: str | Path) -> list[Scheme]:
             vals[col] = v
         if vals["d_hi_mm"] <= vals["d_lo_mm"]:
             raise InputError(str(path), f"row {i + 2}.d_hi_mm", vals["d_hi_mm"], "must exceed d_lo_mm")
+        if vals["dp_kpa"] is not None and vals["dp_kpa"] >= 1000.0 * vals["pa_mpa"]:
+            raise InputError(str(path), f"row {i + 2}.dp_kpa", vals["dp_kpa"],
+                             f"must be below the air pressure pa_mpa = {vals['pa_mpa']:g} MPa (= {1000 * vals['pa_mpa']:g} kPa): "
+                             "the line cannot lose more pressure than its supply gives")
         out.append(Scheme(name, **vals))
     return out
 

@@ -255,6 +255,8 @@ def test_command_line_edges(small_log, tmp_path, capsys):
     (tmp_path / "isdir").mkdir()
     assert main(["fit", str(small_log), "--out", str(tmp_path / "isdir"), "--bootstrap", "20"]) == 2
     assert "existing folder" in capsys.readouterr().err
+    assert main(["report", str(tmp_path / "x.json"), "--out", str(tmp_path / "r.xyz")]) == 2
+    assert "must be a .png file" in capsys.readouterr().err
     (tmp_path / "f").write_text("precious")
     assert main(["synth", str(tmp_path / "f")]) == 2
     assert "existing file" in capsys.readouterr().err and (tmp_path / "f").read_text() == "precious"

@@ -201,3 +201,29 @@ def test_calibrate_unknown_pressure_drop_value_exit_2_and_nothing_written(repo, 
                         "--pressure-drop-params", "feed_velocity_ratio,pipe_roughness", "--out", str(out)], capsys)
     assert code == 2 and "--pressure-drop-params" in se and "pipe_roughness" in se
     assert not out.exists()
+
+
+def test_inputs_that_contradict_each_other(repo, tmp_path, capsys):
+    """Each file valid on its own, together impossible: a smallest fragment above the feed size (every
+    particle unbreakable, 0 % breakage) and machine functions fitted for other sizes. Exit 2, nothing written."""
+    import json as _json
+
+    mat = (repo / "data/materials/gangue.toml").read_text()
+    assert "min_fragment_d_m = 5.0e-5" in mat
+    mat = mat.replace("min_fragment_d_m = 5.0e-5", "min_fragment_d_m = 0.05", 1)   # 5 cm against 7-9 mm
+    (tmp_path / "m.toml").write_text(mat)
+    code, so, se = run(["run", str(repo / "examples/demo_elbow.toml"), "--material", str(tmp_path / "m.toml"),
+                        "--out", str(tmp_path / "o"), *ARGS], capsys)
+    assert code == 2 and "comminution.breakage.min_fragment_d_m" in se and "never broken" in se
+    doc = _json.loads((repo / "data/machine_functions/gangue_elbow.json").read_text())
+    doc["size_classes_m"] = [5e-4, 7e-4, 9e-4]                      # fitted for 0.5-0.9 mm, feed 7-9 mm
+    doc["fitted_range"]["d_m"] = [5e-4, 9e-4]
+    (tmp_path / "mf.json").write_text(_json.dumps(doc))
+    code, so, se = run(["run", str(repo / "examples/demo_elbow.toml"), "--machine-functions", str(tmp_path / "mf.json"),
+                        "--out", str(tmp_path / "o"), "--strict", *ARGS], capsys)
+    assert code == 2 and "d_m" in se and "fitted range" in se      # an extrapolation in size: refused with --strict
+    doc["fitted_range"]["d_m"] = [0.005, 0.009]                      # inconsistent within the file itself
+    (tmp_path / "mf.json").write_text(_json.dumps(doc))
+    code, so, se = run(["check", str(repo / "examples/demo_elbow.toml"), "--machine-functions", str(tmp_path / "mf.json")], capsys)
+    assert code == 2 and "fitted_range.d_m" in se
+    assert not (tmp_path / "o").exists()

@@ -97,6 +97,7 @@ HEADER = "scheme,alpha_deg,d_lo_mm,d_hi_mm,va_mps,pa_mpa,pbr_pct,dp_kpa\n"
     ("2,90,9,11,25,0.6,13.67,4.68,1,2\n", "row 2", "more values than the header's 8 columns"),
     ("2,90,9,11,25,0.6,13.67,4.68\n2,90,9,11,25,0.6,13.67,4.68\n", "row 3.scheme", "unique"),
     (",90,9,11,25,0.6,13.67,4.68\n", "row 2.scheme", "not empty"),
+    ("2,90,9,11,25,0.0,13.67,4.68\n", "row 2.dp_kpa", "cannot lose more pressure than its supply"),
 ])
 def test_schemes_csv_rows_must_be_whole_and_named_once(tmp_path, body, field, words):
     p = tmp_path / "s.csv"
