@@ -7,7 +7,7 @@ Everything is validated here; bad input raises :class:`predictor.validation.Inpu
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -216,8 +216,10 @@ def parse_case(table: dict, source: str, base_dir: Path) -> Case:
     gas = GasNumerics(**_dataclass_from(GasNumerics, gf, _GAS_SPEC))
     gf.reject_unknown()
     if gas.min_iterations > gas.max_iterations:
-        raise gf.error("min_iterations", gas.min_iterations,
-                       f"must not exceed max_iterations ({gas.max_iterations}): the stopping test could never pass")
+        if gf.has("min_iterations"):
+            raise gf.error("min_iterations", gas.min_iterations,
+                           f"must not exceed max_iterations ({gas.max_iterations}): the stopping test could never pass")
+        gas = replace(gas, min_iterations=gas.max_iterations)   # the default floor of 80 under a short budget
 
     df = f.sub("dem", required=False) or Fields({}, source, "dem")
     duration = df.number("duration_s", lo=0.0, hi=1e4, lo_open=True, default=DemNumerics.duration_s, unit="s")

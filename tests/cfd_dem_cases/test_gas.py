@@ -129,7 +129,7 @@ def test_two_way_sources_give_force_over_area(foam_case, tmp_path):
 @pytest.mark.slow
 def test_not_converged_is_an_error(foam_case, tmp_path, capsys):
     p = foam_case(straight(0.3), mesh="cells_across = 4\ncells_radial = 2\naxial_cell_m = 0.025",
-                  gas="max_iterations = 12\nmin_iterations = 50")
+                  gas="max_iterations = 12\nmin_iterations = 10\nresidual_p = 1e-12\nresidual_U = 1e-12")
     out = tmp_path / "gas"
     assert main(["gas", str(p), "--out", str(out), "--no-progress"]) == 3
     err = capsys.readouterr().err
