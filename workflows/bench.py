@@ -211,6 +211,9 @@ def draw_charts(results: dict, docs: Path) -> None:
                   label="simulated duration (longest = reference)")
         for q in pts:
             ax.annotate(q["label"], (q["runtime_s"], max(q["error"], 1e-6)), fontsize=7)
+        if all(q.get("sampling_error") for q in pts):
+            ax.loglog([q["runtime_s"] for q in pts], [q["sampling_error"] for q in pts], ":", color="C1",
+                      label="duration: expected from sampling noise alone")
         ts = (c.get("timestep_series") or {}).get("points")
         if ts:
             ax.loglog([q["runtime_s"] for q in ts], [max(q["error"], 1e-6) for q in ts], "^-", color="C2",
@@ -220,11 +223,11 @@ def draw_charts(results: dict, docs: Path) -> None:
                             (q["runtime_s"], max(q["error"], 1e-6)), fontsize=7)
             if all(q.get("noise_of_difference") for q in ts):
                 ax.loglog([q["runtime_s"] for q in ts], [q["noise_of_difference"] for q in ts], ":", color="C2",
-                          label="expected from sampling noise alone")
+                          label="time step: expected from sampling noise alone")
         ax.legend(fontsize=7)
         ax.set_xlabel("CFD-DEM runtime (s)")
         ax.set_ylabel("RMS relative error of the log statistics against the reference run")
-        ax.set_title("CFD-DEM resolution (finest = reference)")
+        ax.set_title("CFD-DEM resolution (finest = reference;\nerrors below the dotted noise lines are sampling noise)", fontsize=10)
     else:
         ax.text(0.5, 0.5, "CFD-DEM resolution sweep: " + c.get("skipped", "not run"), ha="center", va="center",
                 wrap=True, fontsize=8, transform=ax.transAxes)
