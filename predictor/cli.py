@@ -36,6 +36,10 @@ def _inputs(args):
     if mf_path is None:
         raise InputError(str(args.layout), "machine_functions", None,
                          "give --machine-functions or a 'machine_functions' key in the layout")
+    for key, given, path in (("material", args.material, mat_path), ("machine_functions", args.machine_functions, mf_path)):
+        if not given and not Path(path).exists():     # named by the layout: say so, and relative to what
+            raise InputError(str(args.layout), key, str(path),
+                             "file does not exist (a relative path is taken from the layout file's folder)")
     return layout, load_material(mat_path), load_machine_functions(mf_path), mat_path, mf_path
 
 

@@ -227,3 +227,11 @@ def test_inputs_that_contradict_each_other(repo, tmp_path, capsys):
     code, so, se = run(["check", str(repo / "examples/demo_elbow.toml"), "--machine-functions", str(tmp_path / "mf.json")], capsys)
     assert code == 2 and "fitted_range.d_m" in se
     assert not (tmp_path / "o").exists()
+
+
+def test_missing_file_named_by_the_layout_names_the_layout_field(repo, tmp_path, capsys):
+    text = (repo / "examples/demo_elbow.toml").read_text().replace('"../data/machine_functions', f'"{repo}/data/machine_functions')
+    text = text.replace('"../data/materials/gangue.toml"', '"no_such_material.toml"')
+    (tmp_path / "lay.toml").write_text(text)
+    code, so, se = run(["check", str(tmp_path / "lay.toml")], capsys)
+    assert code == 2 and "lay.toml" in se and "field 'material'" in se and "no_such_material.toml" in se
