@@ -30,6 +30,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from fitting.censoring import group_threshold_mps
+from predictor.provenance import provenance
 
 Law = tuple[float, float, float, float]   # coef, exp_u, exp_d, exp_theta
 
@@ -241,7 +242,7 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
             "case": {"name": case.name, "layout": layout}, "layout": layout, "material": SYNTHETIC_MATERIAL,
             "u_gas_mps": case.u_gas_mps, "solids_fraction_mean": case.solids_fraction,
             "t_log_start_s": case.log_start_s, "t_log_end_s": t_end,
-            "provenance": {"tool": "fitting.synthetic", "synthetic": True, "seed": seed}}
+            "provenance": {**provenance("fitting.synthetic", seed=seed, deterministic=True), "synthetic": True}}
     for c in ("x_m", "y_m", "z_m"):
         cols[c] = np.zeros(cols["t_s"].size)
     types = {"kind": pa.string(), "segment_kind": pa.string(), "segment_index": pa.int32(), "id_i": pa.int64(),
