@@ -117,8 +117,10 @@ def main(argv: list[str] | None = None) -> int:
             from fitting.report import table
 
             print(table(doc))
+            cost = doc.get("cost")
             print(f"fitting: wrote {args.out} ({len(doc['groups'])} groups, "
-                  f"{len(doc['skipped_groups'])} skipped)")
+                  f"{len(doc['skipped_groups'])} skipped"
+                  + (f"; {cost['collision_events']} events in {cost['runtime_s']:.1f} s" if cost else "") + ")")
         elif args.command == "synth":
             from fitting.synthetic import SyntheticCase, write_case
 

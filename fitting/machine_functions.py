@@ -53,6 +53,7 @@ events within every group, one seeded generator per group (seed and group key).
 from __future__ import annotations
 
 import sys
+import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -865,6 +866,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
              warn=lambda msg: print(msg, file=sys.stderr)) -> dict:
     """Fit machine functions from collision logs; returns the JSON document (formats.md section 3)."""
     opts = options or FitOptions()
+    t0 = time.perf_counter()
     if not paths:
         raise InputError("<command line>", "LOG", None, "at least one collisions.parquet is required")
     seen: set[Path] = set()
@@ -874,6 +876,8 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
             raise InputError(str(p), "LOG", str(p), "given twice: every log may be fitted only once")
         seen.add(rp)
     logs = [read_log(p, None if classes_m is None else np.asarray(classes_m, float)) for p in paths]
+    n_events = int(sum(log.ev["t_s"].size for log in logs))            # (the columns are freed as groups are fitted)
+    n_passages = int(sum(np.asarray(log.res["t_enter_s"]).size for log in logs))
     edges = logs[0].edges_m
     for log in logs[1:]:
         if log.edges_m.shape != edges.shape or not np.allclose(log.edges_m, edges, rtol=1e-9, atol=0):
@@ -1000,4 +1004,8 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
                          "per resample; 2.5/97.5 percentiles",
         },
     }
+    if not opts.deterministic:   # the cost of this fit (left out with --deterministic, like the timestamp)
+        doc["cost"] = {"runtime_s": time.perf_counter() - t0,
+                       "collision_events": n_events, "passages": n_passages,
+                       "bootstrap_resamples": opts.n_boot}
     return _clean(doc)

@@ -260,3 +260,15 @@ def test_command_line_edges(small_log, tmp_path, capsys):
     (tmp_path / "f").write_text("precious")
     assert main(["synth", str(tmp_path / "f")]) == 2
     assert "existing file" in capsys.readouterr().err and (tmp_path / "f").read_text() == "precious"
+
+
+def test_fit_reports_its_cost(small_log, tmp_path, capsys):
+    """Every stage reports its cost: the fit records its runtime and the events it read (not with
+    --deterministic, which keeps the bytes reproducible)."""
+    out = tmp_path / "mf.json"
+    assert main(["fit", str(small_log), "--out", str(out), "--bootstrap", "20"]) == 0
+    cost = json.loads(out.read_text())["cost"]
+    assert cost["collision_events"] == pq.read_metadata(small_log).num_rows and cost["runtime_s"] > 0
+    assert "events in" in capsys.readouterr().out
+    assert main(["fit", str(small_log), "--out", str(out), "--bootstrap", "20", "--deterministic"]) == 0
+    assert "cost" not in json.loads(out.read_text())
