@@ -204,15 +204,14 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     runs = map_threads(one, list(enumerate(seeds)), n_threads)
     t_mc = time.perf_counter() - t_mc
 
-    band = seed_band
     t95 = _t95(len(seeds))
 
     edges = runs[0].psd_edges_m
     out_psd = np.array([r.outlet_mass_fractions for r in runs])
     events = int(sum(int(np.sum(r.collisions_total)) for r in runs))
     result = {
-        "breakage_rate": band([r.breakage_rate for r in runs]),
-        "sieve_loss": band([r.sieve_loss for r in runs]),
+        "breakage_rate": seed_band([r.breakage_rate for r in runs]),
+        "sieve_loss": seed_band([r.sieve_loss for r in runs]),
         "pressure_drop_Pa": float(flow.pressure_drop_Pa),
         "outlet_psd": {"edges_m": [float(x) for x in edges],
                        "mass_fractions_mean": [float(x) for x in out_psd.mean(axis=0)],
