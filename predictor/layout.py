@@ -483,7 +483,7 @@ def parse_layout(table: dict, source: str = "<layout>", base_dir: Path | None = 
                         o.string("target", default="target"))
         o.reject_unknown()
 
-    segs_raw = f.raw("segments")
+    segs_raw = f.raw("segments", expected="a non-empty list of [[segments]] tables (kind = \"straight\" or \"bend\"; docs/formats.md section 1)")
     if not isinstance(segs_raw, list) or not segs_raw:
         raise f.error("segments", segs_raw, "must be a non-empty list of [[segments]] tables")
     segments = tuple(_parse_segment(Fields(s, source, f"segments[{k}]"), k, D) for k, s in enumerate(segs_raw))
