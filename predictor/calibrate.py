@@ -209,20 +209,25 @@ def _current(material: Material, name: str) -> float:
 
 
 def check_params_act(material: Material, names: list[str], dp_names: tuple[str, ...]) -> None:
-    """Every breakage parameter to fit must act in the material's comminution model (a parameter of an
-    unused table, or of model "none", would come back unchanged as 'calibrated'); something must be fitted."""
+    """The values to fit must exist and act: pressure-drop names from DP_PARAMS, breakage names in the
+    material's comminution model (a parameter of an unused table, or of model "none", would come back
+    unchanged as 'calibrated'); and something must be fitted."""
+    unknown = [n for n in dp_names if n not in DP_PARAMS]
+    if unknown:
+        raise InputError("<command line>", "--pressure-drop-params", unknown[0], "known: " + ", ".join(DP_PARAMS))
     if not names and not dp_names:
         raise InputError("<command line>", "--params", "", "nothing to calibrate: give --params and/or --pressure-drop-params")
-    model = material.comminution.model
     for n in names:
         if n in RIG_PARAM_BOUNDS:
             continue
         if n not in PARAM_BOUNDS:
             raise InputError("<command line>", "--params", n, "known parameters: " + ", ".join({**PARAM_BOUNDS, **RIG_PARAM_BOUNDS}))
-        if not any(obj is not None and hasattr(obj, n) for obj in _active_tables(material)):
-            raise InputError(material.source, "comminution.model", model,
+        try:
+            _current(material, n)
+        except InputError:
+            raise InputError(material.source, "comminution.model", material.comminution.model,
                              f"--params {n} does not act in this model; it needs model 'kalman' or 'vogel_peukert' "
-                             "with the table that holds it")
+                             "with the table that holds it") from None
 
 
 def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFunctions, names: list[str], *,
@@ -237,6 +242,7 @@ def calibrate(rig: str, schemes: list[Scheme], material: Material, mf: MachineFu
     n_particles) on seeds seed + 1 and seed + 2, so that they carry no fitted noise and about a
     third of the Monte Carlo error of one fitting run (8x the particles). ``start`` replaces the
     starting values of breakage parameters (comminution or rig) taken from the files."""
+    check_params_act(material, names, dp_names)
     n_eval = int(eval_particles or 4 * n_particles)
     eval_seeds = [seed + 1, seed + 2]
     start = start or {}
@@ -364,10 +370,6 @@ def calibrate_cli(args) -> int:
     mf = load_machine_functions(args.machine_functions)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
     dp_names = tuple(n.strip() for n in args.pressure_drop_params.split(",") if n.strip())
-    unknown = [n for n in dp_names if n not in DP_PARAMS]
-    if unknown:
-        raise InputError("<command line>", "--pressure-drop-params", unknown[0], "known: " + ", ".join(DP_PARAMS))
-    check_params_act(material, names, dp_names)
     if names and not any(s.pbr_pct is not None for s in schemes):
         raise InputError(str(args.schemes), "pbr_pct", None, "calibrating --params needs at least one measured breakage rate")
     cal = calibrate(args.rig, schemes, material, mf, names, n_particles=args.particles, seed=args.seed,

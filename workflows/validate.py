@@ -168,7 +168,7 @@ def main(argv=None) -> int:
     from predictor.machine_functions import load_machine_functions
     from predictor.material import load_material
     from predictor.provenance import provenance, write_json_atomic, write_text_atomic
-    from predictor.rigs import read_schemes
+    from predictor.rigs import read_schemes, rig_toml
 
     t0 = time.perf_counter()
     val = REPO / "data/validation/gangue_elbow"
@@ -207,7 +207,7 @@ def main(argv=None) -> int:
               "runtime_s": time.perf_counter() - t0,
               "provenance": provenance("workflows.validate", inputs={"schemes": val / "schemes.csv",
                                        "material": mat_path, "machine_functions": mf_path,
-                                       "rig": val / "rig.toml"}, seed=a.seed)}
+                                       "rig": rig_toml("gangue_elbow")}, seed=a.seed)}
     write_json_atomic(Path(a.bench) / "validation.json", result)
     write_text_atomic(out / "validation.md", render_markdown(result, cal))
     print(f"breakage MRD {result['mean_rel_dev_pbr_pct']:.2f} %, pressure drop MRD {result['mean_rel_dev_dp_pct']:.2f} %; "
