@@ -148,6 +148,12 @@ def _wall_roughness_deg(meta: dict) -> float:
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else 0.0
 
 
+def _numeric(values) -> bool:
+    """A numeric column (int or float; not bool, string or object)."""
+    dt = np.asarray(values).dtype
+    return np.issubdtype(dt, np.number) and not np.issubdtype(dt, np.bool_)
+
+
 def _first_bad(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
@@ -273,7 +279,7 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
                 ev[c] = _codes(col, SEGMENT_KINDS, file, "segment_kind")
             else:
                 ev[c] = np.array(col.to_numpy(zero_copy_only=False))
-                if not (np.issubdtype(ev[c].dtype, np.number) and not np.issubdtype(ev[c].dtype, np.bool_)):
+                if not _numeric(ev[c]):
                     raise InputError(file, c, str(col.type), "must be a numeric column (float64 or int64)")
             del col
             pa.default_memory_pool().release_unused()
@@ -311,7 +317,7 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
         raise InputError(str(rpath), "<file>", str(rpath), f"is not a readable Parquet file ({exc})") from None
     res = {c: rtab.column(c).to_numpy(zero_copy_only=False) for c in RESIDENCE_COLUMNS if c != "segment_kind"}
     for c, v in res.items():
-        if not (np.issubdtype(np.asarray(v).dtype, np.number) and not np.issubdtype(np.asarray(v).dtype, np.bool_)):
+        if not _numeric(v):
             raise InputError(str(rpath), c, str(rtab.column(c).type), "must be a numeric column (float64 or int64)")
     res["segment_kind"] = _codes(rtab.column("segment_kind"), SEGMENT_KINDS, str(rpath), "segment_kind")
     res["t_exit_s"] = np.asarray(res["t_exit_s"], dtype=float)
