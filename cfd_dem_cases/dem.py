@@ -427,13 +427,14 @@ def load_gas_npz(path: Path) -> dict:
     if not path.is_file():
         raise InputError(str(path), "<file>", str(path), "gas field file does not exist (run `cfd-dem gas` first)")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+        if not hasattr(z, "files"):           # a .npy array, not an archive of named arrays
+            raise InputError(str(path), "<file>", str(path), "is a single array, not a gas field NPZ; rerun `cfd-dem gas`")
+        with z:
             d = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(str(path), "<file>", str(path),
                          f"is not a readable gas field NPZ ({exc.__class__.__name__}); rerun `cfd-dem gas`") from None
-    if not isinstance(d, dict):
-        raise InputError(str(path), "<file>", str(path), "is a single array, not a gas field NPZ; rerun `cfd-dem gas`")
     try:
         ver = int(d.get("format_version", -1))
     except (TypeError, ValueError):
