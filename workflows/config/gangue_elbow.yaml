@@ -56,17 +56,19 @@ dem:
   log_start_s: 0.3
   seed: 1
   extra:
-    # Virtual-wall roughness, s.d. of the wall tilt at each wall impact (Sommerfeld & Huber 1999):
-    # an effective value for the irregular gangue (sphericity 0.85) that the DEM's spheres lack.
-    # Smooth walls (0) let the straights' bounces die out into sliding contacts and calibrate worse
-    # on the published schemes (4.1-5.4 % against 2.9-3.7 % with 4-12 deg, two DEM seeds, with the earlier
-    # fitted solids friction; reasons and figures: data/validation/gangue_elbow/README.md, "Wall roughness").
-    # CHOSEN ON THE SCHEMES, a known defect. The shape experiment (python -m workflows.shape_roughness)
-    # measures the gangue's scatter on impacts of 1-24 deg as a tilt s.d. of 0.46 x the incidence angle
-    # (dem.extra.wall_roughness_relative); a sweep with it alone makes the straights' particles slide
-    # (94 % of the long straight's contacts below 0.3 m/s), which the impact experiment cannot speak
-    # to and which the DEM's missing lift forces may cause: not adopted yet (rig README, "Wall roughness").
-    wall_roughness_deg: 4.0
+    # Virtual-wall roughness (Sommerfeld & Huber 1999): at every wall impact the wall is tilted by
+    # N(0, S0 + K alpha_in) angles, alpha_in the incidence angle. It stands for the shape of the
+    # irregular gangue (sphericity 0.85) that the DEM's spheres lack, and both parts are MEASURED on
+    # LIGGGHTS multisphere clumps of that sphericity with the cases' contact law, not chosen on the
+    # schemes (rig README, "Wall roughness"):
+    # - K = 0.457 from single impacts at 1-24 deg (python -m workflows.shape_roughness,
+    #   bench/results/shape_roughness.json; elongated 0.41, flattened 0.50);
+    # - S0 = 1.71 deg from grazing travel along a floor under gravity, where spun clumps keep striking
+    #   the wall on their corners and spheres with K alone slide (python -m workflows.shape_travel,
+    #   bench/results/shape_travel.json; elongated 1.23, flattened 2.18 deg).
+    # (The earlier 4 deg constant was chosen on the 12 schemes: a defect, replaced.)
+    wall_roughness_deg: 1.71
+    wall_roughness_relative: 0.457
 gas:
   # coarse unresolved meshes: the U residual stalls near 1e-2 (oscillating cross-flow); stop on a stationary pressure drop (p, U residuals < 0.1)
   residual_p: 1.0e-2
