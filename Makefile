@@ -83,11 +83,17 @@ RIG ?= gangue_elbow
 CORES ?= 2
 # LAYOUTS="a.toml b.toml": a sweep derived from those lines (workflows/derive.py), written to WORK
 # (default work/derived), with the settings of the RIG config; DRY=1 prints the cases and their cost
+# SWEEP=file.yaml: that sweep configuration (docs/formats.md section 10) instead of a RIG's, its cases
+# and fit in WORK (default work/<file stem>, fit WORK/machine_functions.json); not with LAYOUTS, nor with
+# a RIG given on the command line (the Snakefile refuses both: sweep= takes no rig= or layouts=)
 LAYOUTS ?=
 WORK ?=
+SWEEP ?=
+# rig= unless SWEEP is given and RIG is only this file's default
+RIG_CONFIG = $(if $(and $(SWEEP),$(filter file,$(origin RIG))),,rig=$(RIG))
 machine-functions: setup
 	$(VENV)/bin/snakemake -s workflows/Snakefile --cores $(CORES) --keep-going $(if $(DRY),-n) \
-	  --config rig=$(RIG) $(if $(LAYOUTS),layouts="$(LAYOUTS)") $(if $(WORK),work=$(WORK))
+	  --config $(RIG_CONFIG) $(if $(LAYOUTS),layouts="$(LAYOUTS)") $(if $(SWEEP),sweep=$(SWEEP)) $(if $(WORK),work=$(WORK))
 
 clean:
 	rm -rf out $(EXT_BUILD) .pytest_cache

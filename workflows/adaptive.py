@@ -15,17 +15,15 @@ Everything runs through the existing Snakefile (never a scheduler of its own):
 
 * round 0: the derived sweep itself (``--config layouts=... work=WORK``, as ``make machine-functions``);
 * the check cases: ``WORK/adaptive/checks.yaml`` (the derived sweep configuration with the check
-  cases added to ``cases``) given as the rig configuration, with the check cases' logs as targets;
-  their runs land beside the sweep's in ``WORK/runs``;
-* a refit: ``WORK/adaptive/machine_functions.yaml`` (the fitted cases only) given as the rig
-  configuration, target ``all``: fit and report, ``WORK/adaptive/machine_functions.json``.
+  cases added to ``cases``) as the sweep configuration (``--config sweep=... work=WORK``), with the
+  check cases' logs as targets; their runs land beside the sweep's in ``WORK/runs``;
+* a refit: ``WORK/adaptive/machine_functions.yaml`` (the fitted cases only) as the sweep
+  configuration, target ``all``: fit and report, ``WORK/adaptive/machine_functions.json`` (``mf=``,
+  beside, not over, the first fit ``WORK/machine_functions.json``).
 
-The Snakefile takes a rig name, not a configuration path (``workflows/config/<rig>.yaml``, output
-``data/machine_functions/<rig>.json``); both lie two folders below the repository, so the rig is
-given as ``../../<path of the file from the repository, without .yaml>`` and both paths resolve into
-the work folder. The written configurations carry the modification time of ``WORK/sweep.yaml`` (whose
-settings they copy) and Snakemake runs with ``--rerun-triggers mtime``: a configuration rewritten with
-one more case does not make the cases already run stale.
+The written configurations carry the modification time of ``WORK/sweep.yaml`` (whose settings they
+copy) and Snakemake runs with ``--rerun-triggers mtime``: a configuration rewritten with one more case
+does not make the cases already run stale.
 
 Results: ``WORK/adaptive_report.json`` (docs/formats.md section 12) and ``WORK/adaptive_report.md``.
 
@@ -258,8 +256,8 @@ class SnakemakeRunner:
         print("+", " ".join(cmd), file=sys.stderr, flush=True)
         subprocess.run(cmd, check=True)
 
-    def _config(self, cfg: dict, cases: list[dict], stem: str) -> str:
-        """Write ``adaptive/<stem>.yaml`` (``cfg`` with ``cases``) and return it as the Snakefile's rig."""
+    def _config(self, cfg: dict, cases: list[dict], stem: str) -> Path:
+        """Write ``adaptive/<stem>.yaml`` (``cfg`` with ``cases``) and return its (absolute) path."""
         self.adaptive.mkdir(parents=True, exist_ok=True)
         path = self.adaptive / f"{stem}.yaml"
         path.write_text(yaml.safe_dump({**cfg, "cases": cases}, sort_keys=True))
@@ -267,21 +265,22 @@ class SnakemakeRunner:
         if ref.is_file():
             st = ref.stat()
             os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
-        return "../../" + os.path.relpath(path.with_suffix(""), REPO)
+        return path
 
     def fit(self, cfg: dict, fitted: list[dict]) -> Path:
         base = {c["name"] for c in cfg["cases"]}
         if {c["name"] for c in fitted} == base:       # round 0: the derived sweep, as make machine-functions
             self._snakemake({"rig": self.rig, "layouts": " ".join(self.layouts), "work": self.work}, [])
             return self.work / "machine_functions.json"
-        self._snakemake({"rig": self._config(cfg, fitted, "machine_functions"), "work": self.work}, [])
-        return self.adaptive / "machine_functions.json"
+        mf = self.adaptive / "machine_functions.json"
+        self._snakemake({"sweep": self._config(cfg, fitted, "machine_functions"), "work": self.work, "mf": mf}, [])
+        return mf
 
     def run_checks(self, cfg: dict, fitted: list[dict], checks: list[dict]) -> dict:
         from bench.cfd_dem import log_statistics
 
-        rig = self._config(cfg, [*fitted, *checks], "checks")
-        self._snakemake({"rig": rig, "work": self.work, "quiet_cost": 1},
+        sweep = self._config(cfg, [*fitted, *checks], "checks")
+        self._snakemake({"sweep": sweep, "work": self.work, "quiet_cost": 1},
                         [f"{self.work}/runs/{c['name']}/collisions.parquet" for c in checks])
         return {c["name"]: cfd_dem_class_rows(log_statistics(self.work / "runs" / c["name"], cfg["edges_m"]))
                 for c in checks}

@@ -146,7 +146,8 @@ def test_loop_passes_once_the_failing_checks_are_fitted():
 
 def test_the_runner_goes_through_the_snakefile(tmp_path, monkeypatch):
     """Round 0 is the derived sweep (layouts=..., work=...); refits and checks give the Snakefile a
-    configuration in the work folder as the rig, with the check logs as targets. Nothing runs."""
+    configuration written in the work folder as sweep= (absolute) with work= the work folder, the check
+    logs as targets and the refit's file beside the first fit (mf=). Nothing runs."""
     calls = []
     monkeypatch.setattr(adaptive.subprocess, "run", lambda cmd, check: calls.append(cmd))
     monkeypatch.setattr("bench.cfd_dem.log_statistics", lambda run_dir, edges: {"classes": []})
@@ -155,20 +156,30 @@ def test_the_runner_goes_through_the_snakefile(tmp_path, monkeypatch):
     (work / "sweep.yaml").write_text("{}")
     r = adaptive.SnakemakeRunner(work, [str(PLANT)])
     cfg = _cfg(CASES)
+
+    def config(cmd):
+        return dict(a.split("=", 1) for a in cmd[cmd.index("--config") + 1:cmd.index("--")])
+
     assert r.fit(cfg, CASES) == work / "machine_functions.json"
-    assert f"layouts={PLANT}" in calls[-1] and f"work={work}" in calls[-1] and "--rerun-triggers" in calls[-1]
+    assert config(calls[-1]) == {"rig": "gangue_elbow", "layouts": str(PLANT), "work": str(work)}
+    assert "--rerun-triggers" in calls[-1]
     check = propose_checks(cfg, CASES)[0]
     r.run_checks(cfg, CASES, [check])
-    rig = next(a for a in calls[-1] if a.startswith("rig="))[4:]
-    written = (REPO / "workflows" / "config" / f"{rig}.yaml").resolve()
-    assert written == (work / "adaptive" / "checks.yaml").resolve()
-    assert check["name"] in [c["name"] for c in yaml.safe_load(written.read_text())["cases"]]
+    c = config(calls[-1])
+    assert c == {"sweep": str(work / "adaptive" / "checks.yaml"), "work": str(work), "quiet_cost": "1"}
+    written = Path(c["sweep"])
+    assert written.is_absolute() and "../" not in c["sweep"]
+    assert check["name"] in [x["name"] for x in yaml.safe_load(written.read_text())["cases"]]
     assert calls[-1][-1] == f"{work}/runs/{check['name']}/collisions.parquet"
     assert written.stat().st_mtime_ns == (work / "sweep.yaml").stat().st_mtime_ns   # no stale case
     assert r.fit(cfg, [*CASES, check]) == work / "adaptive" / "machine_functions.json"
-    rig = next(a for a in calls[-1] if a.startswith("rig="))[4:]
-    assert (REPO / "data" / "machine_functions" / f"{rig}.json").resolve() == (r.fit(cfg, [*CASES, check])).resolve()
+    c = config(calls[-1])
+    assert c == {"sweep": str(work / "adaptive" / "machine_functions.yaml"), "work": str(work),
+                 "mf": str(work / "adaptive" / "machine_functions.json")}
+    refit = yaml.safe_load(Path(c["sweep"]).read_text())["cases"]
+    assert [x["name"] for x in refit] == [x["name"] for x in [*CASES, check]]
     assert all(c[0].endswith("snakemake") and c[c.index("-s") + 1].endswith("workflows/Snakefile") for c in calls)
+    assert not any(a.startswith("rig=") for c in calls[1:] for a in c)   # the relative-rig hack is gone
 
 
 def test_dry_run_prints_the_cost_of_the_proposed_checks(tmp_path, capsys):

@@ -120,3 +120,70 @@ def test_sweep_configuration_is_documented():
         cfg = yaml.safe_load((REPO / "workflows" / "config" / f"{rig}.yaml").read_text())
         for key in cfg:
             assert f"`{key}`" in table, (rig, key)
+
+
+def snakemake_dry_run(workdir: Path, *config: str, extra: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+    return subprocess.run([str(SNAKEMAKE), "-s", str(REPO / "workflows" / "Snakefile"), "-d", str(workdir),
+                           "--config", *config, "-n", "-p", *extra], capture_output=True, text=True, timeout=120)
+
+
+def test_a_sweep_file_of_ones_own_is_planned_in_its_work_folder(tmp_path):
+    """sweep=<yaml> (as workflows/adaptive.py writes one): that file's cases, and the fit and its report
+    in the work folder (work=, or work/<file stem>), never in this repository's data/."""
+    sweep = tmp_path / "elsewhere" / "my_sweep.yaml"
+    sweep.parent.mkdir()
+    sweep.write_text(CONFIG.read_text())
+    names = case_names(yaml.safe_load(sweep.read_text()))
+    work = tmp_path / "w"
+    r = snakemake_dry_run(tmp_path, f"sweep={sweep}", f"work={work}", "quiet_cost=1")
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    jobs = {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\w+)\s+(\d+)\s*$", out, re.M) if m.group(1) != "total"}
+    assert jobs["case_files"] == jobs["cfd_dem_case"] == len(names) and jobs["fit"] == jobs["report"] == 1
+    assert f"cases.py {sweep} {names[0]} --out {work}/cases/{names[0]}" in out
+    assert f"--out {work}/machine_functions.json" in out and f"--out {work}/machine_functions_report.png" in out
+    assert "data/machine_functions" not in out and not work.exists()        # a dry run writes nothing
+    # a relative sweep path is taken from snakemake's working directory; the work folder defaults to its stem
+    r = snakemake_dry_run(tmp_path, "sweep=elsewhere/my_sweep.yaml", "quiet_cost=1")
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    assert "--out work/my_sweep/machine_functions.json" in out and "data/machine_functions" not in out
+    # mf= puts the fit elsewhere in the work folder (workflows/adaptive.py's refit)
+    r = snakemake_dry_run(tmp_path, f"sweep={sweep}", f"work={work}", f"mf={work}/refit/mf.json", "quiet_cost=1")
+    assert r.returncode == 0 and f"--out {work}/refit/mf.json" in r.stdout + r.stderr, r.stdout + r.stderr
+
+
+def test_a_sweep_file_with_a_rig_or_layouts_or_missing_is_refused(tmp_path):
+    sweep = tmp_path / "my_sweep.yaml"
+    sweep.write_text(CONFIG.read_text())
+
+    def refused(*config: str) -> str:
+        r = snakemake_dry_run(tmp_path, *config, "quiet_cost=1")
+        assert r.returncode != 0, r.stdout + r.stderr
+        return r.stdout + r.stderr                     # snakemake prints the Snakefile's error on stdout
+
+    out = refused(f"sweep={sweep}", "rig=gangue_elbow")
+    assert "ValueError" in out and "sweep= cannot be combined with rig=" in out, out
+    out = refused(f"sweep={sweep}", f"layouts={REPO / 'examples' / 'gangue_plant_line.toml'}")
+    assert "sweep= cannot be combined with layouts=" in out, out
+    out = refused(f"sweep={tmp_path / 'missing.yaml'}")
+    assert f"cannot read the sweep configuration {tmp_path / 'missing.yaml'}" in out, out
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    out = refused(f"sweep={tmp_path / 'list.yaml'}")
+    assert f"{tmp_path / 'list.yaml'} is not a sweep configuration" in out, out
+
+
+def test_make_passes_sweep_without_the_default_rig():
+    """make machine-functions SWEEP=f.yaml passes sweep= (and no default rig=, which the Snakefile would
+    refuse); a RIG given beside it is passed, and refused."""
+    def config(*args):
+        r = subprocess.run(["make", "-n", "--no-print-directory", "machine-functions", *args], cwd=REPO,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stdout + r.stderr
+        line = r.stdout.split("workflows/Snakefile", 1)[1].split("\n\n", 1)[0]
+        return line.split("--config", 1)[1].split()
+
+    assert config("SWEEP=/s/a.yaml", "WORK=/s/w") == ["sweep=/s/a.yaml", "work=/s/w"]
+    assert config("SWEEP=/s/a.yaml", "RIG=other") == ["rig=other", "sweep=/s/a.yaml"]
+    assert config() == ["rig=gangue_elbow"]
+    assert config("LAYOUTS=a.toml") == ["rig=gangue_elbow", 'layouts="a.toml"']
