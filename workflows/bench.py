@@ -445,6 +445,13 @@ def draw_charts(results: dict, docs: Path) -> None:
         plt.close(fig)
 
 
+# The shipped inputs each part measures with (hashed into its provenance: workflows.targets marks a
+# target stale when they change); the predictor part runs on the synthetic demo file.
+PART_INPUTS = {part: ("machine_functions", "sweep_config") for part in (
+    "predictor_vs_cfd_dem", "straight_development", "closure", "interpolation", "generalization", "bend_model")}
+PART_INPUTS.update(cfd_dem=("sweep_config",), cfd_dem_resolution=("sweep_config",))
+
+
 def _run_part(name: str, fn, results: dict, out: Path) -> None:
     from predictor.provenance import provenance, write_json_atomic
 
@@ -460,7 +467,10 @@ def _run_part(name: str, fn, results: dict, out: Path) -> None:
     tg = part_targets(name, r)   # goal, value and met of each target, from this run's numbers
     if tg is not None:
         r["targets"] = tg
-    doc = {"format_version": 1, "machine": results["machine"], **r, "provenance": provenance(f"bench.{name}")}
+    from workflows.targets import TRACKED_INPUTS
+
+    inputs = {k: REPO / TRACKED_INPUTS[k] for k in PART_INPUTS.get(name, ())}
+    doc = {"format_version": 1, "machine": results["machine"], **r, "provenance": provenance(f"bench.{name}", inputs)}
     previous = _previous_result(out / f"{name}.json")
     failed = out / f"{name}.failed.json"
     if "skipped" in r and previous is not None:

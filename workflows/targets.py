@@ -154,15 +154,40 @@ def part_targets(name: str, r: dict) -> list[dict] | None:
     return fn(r)   # a skipped part gives its targets as not measured (value None), or none it cannot name
 
 
+# The shipped inputs a result may record in its provenance (``inputs_sha256``, by these names): a
+# result whose recorded hash differs from the file's now was measured on other inputs, and the table
+# says so beside its verdict (the figure is not the shipped chain's until the part is rerun).
+TRACKED_INPUTS = {"machine_functions": "data/machine_functions/gangue_elbow.json",
+                  "sweep_config": "workflows/config/gangue_elbow.yaml",
+                  "material": "data/materials/gangue.toml",
+                  "rig": "data/validation/gangue_elbow/rig.toml",
+                  "schemes": "data/validation/gangue_elbow/schemes.csv"}
+
+
+def stale_inputs(doc: dict, repo: Path = REPO) -> list[str]:
+    """Names of the tracked inputs whose hash in ``doc``'s provenance differs from the file's now."""
+    from predictor.provenance import sha256_file
+
+    rec = (doc.get("provenance") or {}).get("inputs_sha256") or {}
+    out = []
+    for name, rel in TRACKED_INPUTS.items():
+        p = Path(repo) / rel
+        if name in rec and p.is_file() and rec[name] != sha256_file(p):
+            out.append(name)
+    return out
+
+
 def collect(results: Path) -> list[tuple[str, dict]]:
-    """(file name, target) for every target in results/*.json, in file-name order."""
+    """(file name, target) for every target in results/*.json, in file-name order; a target of a
+    result measured on other inputs than the shipped ones gets ``stale_inputs`` (their names)."""
     out = []
     for p in sorted(Path(results).glob("*.json")):
         if p.name.endswith(".failed.json"):        # a failed run kept beside its measured result
             continue
         d = json.loads(p.read_text())
         ts = d.get("targets")
-        out += [(p.name, t) for t in ts] if isinstance(ts, list) else []
+        stale = stale_inputs(d)
+        out += [(p.name, {**t, "stale_inputs": stale} if stale else t) for t in ts] if isinstance(ts, list) else []
     return out
 
 
@@ -172,12 +197,17 @@ def render_table(items: list[tuple[str, dict]], results_label: str = "bench/resu
         v = verdict(t)
         lines.append(f"| {t['name']} | {t['goal']} | {_num(t['value'], t['unit'])}"
                      + (f" ({t['basis'].split(' (')[0]})" if t.get("basis") and t["unit"] == "%" else "")
-                     + f" | {'**missed**' if v == 'missed' else v} | `{results_label}/{fname}` |")
+                     + f" | {'**missed**' if v == 'missed' else v}"
+                     + (f", **stale** (measured with other {', '.join(t['stale_inputs'])})" if t.get("stale_inputs") else "")
+                     + f" | `{results_label}/{fname}` |")
     n_met = sum(1 for _, t in items if t["met"] is True)
     n_missed = sum(1 for _, t in items if t["met"] is False)
     n_none = sum(1 for _, t in items if t["met"] is None)
+    n_stale = sum(1 for _, t in items if t.get("stale_inputs"))
     lines += ["", f"{n_met} of {len(items)} targets met, {n_missed} missed"
-              + (f", {n_none} not measured" if n_none else "") + "."]
+              + (f", {n_none} not measured" if n_none else "")
+              + (f"; {n_stale} measured on inputs other than the shipped ones (stale: rerun their part)" if n_stale else "")
+              + "."]
     return "\n".join(lines)
 
 

@@ -199,6 +199,8 @@ def main(argv=None) -> int:
     result = {"format_version": 1, "kind": "validation", "set": "gangue_elbow", "machine_functions": mf_path.name,
               "machine_functions_synthetic": mf.synthetic, "material": mat_path.name,
               "entry_length_m": mf.entry_length_m(), "post_bend_particle_length_m": mf.post_bend_particle_length_m(),
+              "wall_roughness_deg": float(mf.wall_roughness_deg),
+              "wall_roughness_relative": float(getattr(mf, "wall_roughness_relative", 0.0)),
               "n_particles": a.particles, "rows": rows,
               "mean_rel_dev_pbr_pct": _mrd(rows, "pbr"), "mean_rel_dev_dp_pct": _mrd(rows, "dp"),
               "loo_mean_rel_dev_pbr_pct": cal.get("loo_mean_rel_dev_pbr_pct") if cal else None,
@@ -384,6 +386,22 @@ def _loo_sentence(cal: dict | None) -> str | None:
     return "  - Leave-one-out (calibration.json): " + "; ".join(parts) + "."
 
 
+def _roughness_sentence(r: dict) -> str:
+    """Where the sweep's wall roughness comes from, read off the machine functions' record: with a
+    part proportional to the incidence angle it is the particle shape's (measured on clumps), a
+    constant alone is the effective value chosen on the schemes."""
+    s0, k = r.get("wall_roughness_deg") or 0.0, r.get("wall_roughness_relative") or 0.0
+    if k > 0.0:
+        return (f"The CFD-DEM wall roughness ({s0:g} deg + {k:g} x the incidence angle) is measured from the particle "
+                "shape (LIGGGHTS clumps of the material's sphericity: bench/results/shape_roughness.json, "
+                "shape_travel.json), not chosen on the schemes. Reasons and figures: "
+                "data/validation/gangue_elbow/README.md, \"Wall roughness\".")
+    if s0 > 0.0:
+        return (f"The CFD-DEM wall roughness of the sweep ({s0:g} deg, an effective value for the irregular gangue) was "
+                "chosen on them too. Reasons and figures: data/validation/gangue_elbow/README.md, \"Wall roughness\".")
+    return "The CFD-DEM walls are smooth (no roughness)."
+
+
 def _breakage_gap(cal: dict | None, r: dict) -> list[str]:
     """Known-gap lines on the breakage model: cyclone, straight laws, unpublished choices, refits, sizes."""
     rows, entry_m, pb_pp_m = r["rows"], r.get("entry_length_m"), r.get("post_bend_particle_length_m")
@@ -416,8 +434,9 @@ def _breakage_gap(cal: dict | None, r: dict) -> list[str]:
         out.append(f"  - Choices made on these {len(rows)} schemes, outside the leave-one-out figure: the bend radius, not "
                    "published (R/D 1; the elbow angle's effect rests on it, and the "
                    f"{max(x_['alpha_deg'] for x_ in rows):g} deg schemes deviate by {min(gentle):+.0f} % to "
-                   f"{max(gentle):+.0f} %), and the CFD-DEM wall roughness of the sweep (an effective value for the "
-                   "irregular gangue). Reasons and figures: data/validation/gangue_elbow/README.md, \"Wall roughness\".")
+                   f"{max(gentle):+.0f} %)" + (", and the post-bend particle-particle laws (the best-calibrating of the "
+                   "straight-law variants on these schemes; the rig's README, \"Straight laws\")" if pb_pp_m else "")
+                   + ". " + _roughness_sentence(r))
     loo_line = _loo_sentence(cal)
     if loo_line:
         out.append(loo_line)

@@ -78,7 +78,8 @@ def test_readme_targets_table_is_what_the_json_gives():
     assert text[i:j + len(tg.README_END)] == tg.readme_block(RESULTS)
     block = text[i:j]
     n = len(tg.collect(RESULTS))
-    assert block.count("| met |") + block.count("| **missed** |") + block.count("| not measured |") == n
+    verdicts = [row.split(" | ")[3].split(", **stale**")[0] for row in block.splitlines() if row.endswith("` |")]
+    assert len(verdicts) == n and set(verdicts) <= {"met", "**missed**", "not measured"}
     assert "**missed**" in block   # the missed targets are in the table beside the met ones
 
 
@@ -116,3 +117,34 @@ def test_rerender_keeps_the_measurements_and_says_so(tmp_path):
                                                        d["length_linearity"]["max_deviation_from_proportional_pct"]]
     assert "nothing measured again" in new["targets_rendered"]["from"]
     assert tg.rerender_json(tmp_path) == []   # unchanged targets: the file is left alone
+
+
+def test_a_target_measured_on_other_inputs_is_marked_stale(tmp_path):
+    """A result whose provenance records another hash of the shipped machine functions than the
+    file's now was measured on other inputs: its row says stale beside the verdict, and the count
+    line says how many; a result recording the current hash, or none, is not marked."""
+    from predictor.provenance import sha256_file
+
+    t = tg.target("x", "a figure", "at_most", 1.0, 0.5, "%")
+    now = sha256_file(tg.REPO / tg.TRACKED_INPUTS["machine_functions"])
+    for name, sha in (("old", "0" * 64), ("fresh", now)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(
+            {"targets": [t], "provenance": {"inputs_sha256": {"machine_functions": sha}}}))
+    (tmp_path / "none.json").write_text(json.dumps({"targets": [t], "provenance": {}}))
+    items = tg.collect(tmp_path)
+    assert [f for f, x in items if x.get("stale_inputs")] == ["old.json"]
+    table = tg.render_table(items)
+    row = next(line for line in table.splitlines() if "old.json" in line)
+    assert "met, **stale** (measured with other machine_functions)" in row
+    assert "1 measured on inputs other than the shipped ones" in table
+    assert "stale" not in next(line for line in table.splitlines() if "fresh.json" in line)
+
+
+def test_bench_parts_on_the_gangue_sweep_record_its_inputs():
+    """The bench parts that run the sweep's CFD-DEM or its machine functions hash them into their
+    provenance, so that a later change of either marks them stale."""
+    from workflows.bench import PART_INPUTS
+
+    for part in ("generalization", "bend_model", "interpolation", "closure", "straight_development"):
+        assert set(PART_INPUTS[part]) == {"machine_functions", "sweep_config"}
+    assert all(set(v) <= set(tg.TRACKED_INPUTS) for v in PART_INPUTS.values())
