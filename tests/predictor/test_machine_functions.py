@@ -119,9 +119,10 @@ def test_straights_longer_than_the_fitted_ones_are_noted(repo):
     assert "40 m" in note and "up to 1 m" in note
     # the shipped cases have rough walls: the note names the roughness and the developed rate; fitted
     # on smooth-walled cases the note says that their bounces die out into sliding contacts
-    assert feed.wall_roughness_deg > 0 and f"wall roughness ({feed.wall_roughness_deg:g} deg)" in note
+    assert feed.wall_roughness_deg > 0 and f"wall roughness ({feed.wall_roughness_deg:g} deg" in note
     for c in data["cases"]:
         c["wall_roughness_deg"] = 0.0
+        c["wall_roughness_relative"] = 0.0
     smooth = parse_machine_functions(data, "smooth")
     assert smooth.wall_roughness_deg == 0.0
     assert "sliding contacts" in smooth.extrapolation_notes([], [40.0])[0]
