@@ -354,7 +354,40 @@ def _shoot(layout: Layout, P_out: float, opts: dict) -> FlowSolution:
 
 
 def _march(layout: Layout, P_in: float, o: dict) -> FlowSolution:
+    """March the flow from the inlet pressure P_in through the segments in order: each bend by its
+    loss coefficient and velocity ratio, each straight by integrating its momentum equations; the
+    junction station belongs to the later segment."""
     cl = o["cl"]
+    k = _line_constants(layout, P_in, o)
+    u0 = _inlet_particle_velocity(P_in, k, o)
+    s_list, seg_list, P_list, U_list = [], [], [], []
+    bend_u, bend_K, bend_dp, bend_eta, seg_closure = {}, {}, {}, {}, {}
+    P_cur, u_cur = P_in, u0
+
+    for g, seg in zip(cl.segments, layout.segments):
+        if g.kind == "bend":
+            P, U, sl, bend = _march_bend(layout, g, P_cur, u_cur, o, k)
+            bend_u[g.index], bend_K[g.index], bend_dp[g.index], bend_eta[g.index] = bend
+        else:
+            P, U, sl, seg_closure[g.index] = _march_straight(g, P_cur, u_cur, o, k)
+        if np.any(P <= 0):
+            raise _OutOfPressure(f"pressure falls to zero in segment {g.index}: the line is too long or the gas too fast for this outlet pressure")
+        start = 0 if not s_list else 1  # the junction station belongs to the later segment
+        if s_list:
+            seg_list[-1][-1] = g.index
+        s_list.append(g.s_start_m + sl[start:])
+        seg_list.append(np.full(len(sl) - start, g.index))
+        P_list.append(P[start:])
+        U_list.append(U[:, start:])
+        P_cur, u_cur = float(P[-1]), U[:, -1].copy()
+
+    return _flow_solution(cl, o, k, (s_list, seg_list, P_list, U_list), (bend_u, bend_K, bend_dp, bend_eta),
+                          seg_closure)
+
+
+def _line_constants(layout: Layout, P_in: float, o: dict) -> dict:
+    """What every segment of the march needs: pipe, gas (isothermal R T, viscosity, mass flux, Darcy
+    friction factor at the constant pipe Reynolds number), size classes and the material's particles."""
     D = layout.pipe.diameter_m
     A = layout.pipe.area_m2
     gas = layout.gas
@@ -372,59 +405,74 @@ def _march(layout: Layout, P_in: float, o: dict) -> FlowSolution:
     k_sf = o["k_sf"]
     Re_pipe = m_g * D / (A * mu)
     fD = gas_friction_factor_darcy(Re_pipe, layout.pipe.roughness_m, D)
+    return dict(D=D, A=A, RT=RT, mu=mu, m_g=m_g, Gg=Gg, d=d, m_cls=m_cls, Gi=Gi, mat=mat, rho_p=rho_p, phi=phi,
+                n_void=n_void, k_sf=k_sf, Re_pipe=Re_pipe, fD=fD)
 
-    # inlet state
-    rho0 = P_in / RT
-    v0 = Gg / rho0
+
+def _inlet_particle_velocity(P_in: float, k: dict, o: dict) -> np.ndarray:
+    """Feed velocity of every class (assumption 7): max(r0 v, the velocity that keeps the inlet solids
+    fraction <= a0, 10 U_STALL_MPS), all classes at one velocity."""
+    d, Gi, rho_p = k["d"], k["Gi"], k["rho_p"]
+    rho0 = P_in / k["RT"]
+    v0 = k["Gg"] / rho0
     u_alpha = Gi.sum() / (rho_p * o["a0"]) if len(d) else 0.0  # all classes at one velocity
-    u0 = np.full(len(d), max(o["r0"] * v0, u_alpha, 10 * U_STALL_MPS))
+    return np.full(len(d), max(o["r0"] * v0, u_alpha, 10 * U_STALL_MPS))
 
-    s_list, seg_list, P_list, U_list = [], [], [], []
-    bend_u, bend_K, bend_dp, bend_eta, seg_closure = {}, {}, {}, {}, {}
-    P_cur, u_cur = P_in, u0
 
-    for g, seg in zip(cl.segments, layout.segments):
-        L = g.length_m
-        if g.kind == "bend":
-            rho_b = P_cur / RT
-            ug_b = Gg / rho_b
-            K = bend_loss_coefficient(D, math.degrees(g.deflection_rad), g.radius_m, Re_pipe,
-                                      layout.pipe.roughness_m, o["bend_method"])
-            dP_K = 0.5 * rho_b * ug_b ** 2 * K
-            if len(d) and o["eta_from_closure"]:
-                eta = _bend_eta_closure(o["selector"], u_cur, ug_b, rho_b, g, d, rho_p, phi, mu, mat.dem.friction_pw)
-            elif len(d):
-                eta = np.array([float(o["eta_fn"](float(di), ug_b, math.degrees(g.deflection_rad))) for di in d])
-                if np.any(~np.isfinite(eta)) or np.any(eta <= 0):
-                    raise ValueError(f"bend_velocity_ratio returned {eta} for segment {g.index}; needs 0 < eta")
-                eta = np.minimum(eta, 1.0)
-            else:
-                eta = np.empty(0)
-            n = max(5, int(math.ceil(L / o["ds"])) + 1)
-            sl = np.linspace(0.0, L, n)
-            z = g.point(sl)[:, 2]
-            P = P_cur - dP_K * sl / L - rho_b * G_MPS2 * (z - z[0])
-            U = u_cur[:, None] * eta[:, None] ** (sl[None, :] / L)
-            bend_u[g.index], bend_K[g.index], bend_dp[g.index], bend_eta[g.index] = ug_b, K, dP_K, eta
-        else:
-            sin_t = float(g.t_start[2])
-            regime = _straight_regime_at(P_cur / RT, Gg, Gi, d, rho_p, phi, mu, sin_t)
-            c = dict(RT=RT, mu=mu, Gg=Gg, Gi=Gi, d=d, rho_p=rho_p, phi=phi, n_void=n_void, k_sf=k_sf,
-                     fD=fD, D=D, seg=g.index, s0=g.s_start_m, regime=regime, selector=o["selector"],
-                     mu_w=mat.dem.friction_pw if mat is not None else 0.5)
-            P, U, sl = _integrate_straight(P_cur, u_cur, L, sin_t, o, c)
-            seg_closure[g.index] = (regime, c["closure_name"])
-        if np.any(P <= 0):
-            raise _OutOfPressure(f"pressure falls to zero in segment {g.index}: the line is too long or the gas too fast for this outlet pressure")
-        start = 0 if not s_list else 1  # the junction station belongs to the later segment
-        if s_list:
-            seg_list[-1][-1] = g.index
-        s_list.append(g.s_start_m + sl[start:])
-        seg_list.append(np.full(len(sl) - start, g.index))
-        P_list.append(P[start:])
-        U_list.append(U[:, start:])
-        P_cur, u_cur = float(P[-1]), U[:, -1].copy()
+def _march_bend(layout: Layout, g, P_cur: float, u_cur: np.ndarray, o: dict, k: dict):
+    """One bend (assumption 8): the gas loses 1/2 rho_g u_g^2 K spread over the arc plus its hydrostatic
+    head, the particles fall geometrically to eta u_in. Returns P, U, stations and (u_g, K, dP_K, eta)."""
+    D, RT, Gg, d = k["D"], k["RT"], k["Gg"], k["d"]
+    L = g.length_m
+    rho_b = P_cur / RT
+    ug_b = Gg / rho_b
+    K = bend_loss_coefficient(D, math.degrees(g.deflection_rad), g.radius_m, k["Re_pipe"],
+                              layout.pipe.roughness_m, o["bend_method"])
+    dP_K = 0.5 * rho_b * ug_b ** 2 * K
+    eta = _bend_velocity_ratios(g, u_cur, ug_b, rho_b, o, k)
+    n = max(5, int(math.ceil(L / o["ds"])) + 1)
+    sl = np.linspace(0.0, L, n)
+    z = g.point(sl)[:, 2]
+    P = P_cur - dP_K * sl / L - rho_b * G_MPS2 * (z - z[0])
+    U = u_cur[:, None] * eta[:, None] ** (sl[None, :] / L)
+    return P, U, sl, (ug_b, K, dP_K, eta)
 
+
+def _bend_velocity_ratios(g, u_cur: np.ndarray, ug_b: float, rho_b: float, o: dict, k: dict) -> np.ndarray:
+    """eta = u_out / u_in per class: from the selector's bend closure, or from the given
+    bend_velocity_ratio (checked 0 < eta, capped at 1)."""
+    d = k["d"]
+    if len(d) and o["eta_from_closure"]:
+        eta = _bend_eta_closure(o["selector"], u_cur, ug_b, rho_b, g, d, k["rho_p"], k["phi"], k["mu"],
+                                k["mat"].dem.friction_pw)
+    elif len(d):
+        eta = np.array([float(o["eta_fn"](float(di), ug_b, math.degrees(g.deflection_rad))) for di in d])
+        if np.any(~np.isfinite(eta)) or np.any(eta <= 0):
+            raise ValueError(f"bend_velocity_ratio returned {eta} for segment {g.index}; needs 0 < eta")
+        eta = np.minimum(eta, 1.0)
+    else:
+        eta = np.empty(0)
+    return eta
+
+
+def _march_straight(g, P_cur: float, u_cur: np.ndarray, o: dict, k: dict):
+    """One straight: its regime from the entry state, then the integration with the regime's closure.
+    Returns P, U, stations and (regime, closure name)."""
+    RT, mu, Gg, Gi, d, rho_p, phi, mat = k["RT"], k["mu"], k["Gg"], k["Gi"], k["d"], k["rho_p"], k["phi"], k["mat"]
+    sin_t = float(g.t_start[2])
+    regime = _straight_regime_at(P_cur / RT, Gg, Gi, d, rho_p, phi, mu, sin_t)
+    c = dict(RT=RT, mu=mu, Gg=Gg, Gi=Gi, d=d, rho_p=rho_p, phi=phi, n_void=k["n_void"], k_sf=k["k_sf"],
+             fD=k["fD"], D=k["D"], seg=g.index, s0=g.s_start_m, regime=regime, selector=o["selector"],
+             mu_w=mat.dem.friction_pw if mat is not None else 0.5)
+    P, U, sl = _integrate_straight(P_cur, u_cur, g.length_m, sin_t, o, c)
+    return P, U, sl, (regime, c["closure_name"])
+
+
+def _flow_solution(cl, o: dict, k: dict, lists: tuple, bends: tuple, seg_closure: dict) -> FlowSolution:
+    """The FlowSolution from the marched segments' stations: gas density and velocities, solids fraction."""
+    s_list, seg_list, P_list, U_list = lists
+    bend_u, bend_K, bend_dp, bend_eta = bends
+    RT, Gg, Gi, d, rho_p, m_cls, m_g = k["RT"], k["Gg"], k["Gi"], k["d"], k["rho_p"], k["m_cls"], k["m_g"]
     s = np.concatenate(s_list)
     seg_idx = np.concatenate(seg_list).astype(int)
     seg_idx[-1] = cl.segments[-1].index
@@ -439,12 +487,12 @@ def _march(layout: Layout, P_in: float, o: dict) -> FlowSolution:
         pressure_drop_Pa=float(Pn[0] - Pn[-1]), bend_inlet_u_g_mps=bend_u,
         solids_loading_ratio=float(m_cls.sum() / m_g), gas_mass_flow_kgps=float(m_g),
         solids_mass_flow_class_kgps=m_cls.copy(), bend_K=bend_K, bend_pressure_drop_Pa=bend_dp,
-        bend_velocity_ratio=bend_eta, friction_factor_darcy=fD, segment_s_edges_m=cl.s_edges_m,
-        settings=dict(solids_friction_factor=k_sf, voidage_exponent=n_void,
+        bend_velocity_ratio=bend_eta, friction_factor_darcy=k["fD"], segment_s_edges_m=cl.s_edges_m,
+        settings=dict(solids_friction_factor=k["k_sf"], voidage_exponent=k["n_void"],
                       inlet_particle_velocity_ratio=o["r0"], bend_loss_method=o["bend_method"],
                       method=o["method"], rtol=o["rtol"], station_spacing_m=o["ds"],
                       closure_selector=getattr(o["selector"], "name", str(o["selector"])),
-                      closures={k: {"regime": r, "closure": n} for k, (r, n) in seg_closure.items()}),
+                      closures={i: {"regime": r, "closure": n} for i, (r, n) in seg_closure.items()}),
     )
 
 
@@ -479,6 +527,20 @@ def _straight_regime_at(rho_g: float, Gg: float, Gi: np.ndarray, d: np.ndarray, 
 def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: dict, c: dict):
     """One straight: solve_ivp on y = [P0 - P, u_1..u_m]. The right-hand side loops over the
     classes in plain Python floats (faster than numpy for a handful of classes)."""
+    k = _straight_coefficients(sin_t, c)
+    P0 = float(P0)
+    clo = _straight_closure(sin_t, c, k)
+    rhs = _straight_rhs(P0, k, clo)
+    sl, Y, ok, msg = _solve_straight_ode(rhs, P0, u0, L, o, c["D"], k["m"])
+    _check_straight_solution(P0, Y, sl, ok, msg, sin_t, c)
+    P = P0 - Y[0]
+    U = np.maximum(Y[1:], U_STALL_MPS) if k["m"] else np.empty((0, len(sl)))
+    return P, U, sl
+
+
+def _straight_coefficients(sin_t: float, c: dict) -> dict:
+    """The constants of a straight's right-hand side, in plain Python floats where the loop uses them:
+    wall friction (Konno & Saito, Yang), Haider-Levenspiel drag and Kunii-Levenspiel u_t pieces."""
     RT, mu, Gg, d = c["RT"], c["mu"], c["Gg"], c["d"]
     rho_p, phi, n_void, k_sf, fD, D = c["rho_p"], c["phi"], c["n_void"], c["k_sf"], c["fD"], c["D"]
     m = len(d)
@@ -491,15 +553,24 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
     yang = k_y > 0.0
     hA, hB, hC, hD = haider_levenspiel_coefficients(phi) if phi < 1.0 else (0.1806, 0.6459, 0.4251, 6880.95)
     Gi_rp = [float(x) / rho_p for x in c["Gi"]]
-    P0, RT, mu, Gg, rho_p = float(P0), float(RT), float(mu), float(Gg), float(rho_p)
+    RT, mu, Gg, rho_p = float(RT), float(mu), float(Gg), float(rho_p)
     g_sin, fwg = float(g_sin), float(fwg)
     dl = [float(x) for x in d]
     re_k = [x / mu for x in dl]              # Re = rho |slip| d / mu
     dr_k = [0.75 / (rho_p * x) for x in dl]  # drag per unit solids mass: 3/4 C_D rho |slip| slip / (rho_p d)
     # Kunii-Levenspiel explicit u_t (for Yang's vertical friction), pieces independent of rho_g
     kl = 2.335 - 1.744 * phi
-    rng = range(m)
-    u_floor = U_STALL_MPS
+    return dict(RT=RT, mu=mu, Gg=Gg, rho_p=rho_p, phi=phi, n_void=n_void, D=D, m=m, g_sin=g_sin, fwg=fwg,
+                k_ks=k_ks, k_y=k_y, yang=yang, hA=hA, hB=hB, hC=hC, hD=hD, Gi_rp=Gi_rp, dl=dl, re_k=re_k,
+                dr_k=dr_k, kl=kl)
+
+
+def _straight_closure(sin_t: float, c: dict, k: dict):
+    """The straight's regime closure from the selector (None when it adds nothing); records its name
+    in ``c["closure_name"]``. A closure may need the single-particle drag and the straight's state
+    (StrandLayer: the switch-over velocities per class)."""
+    hA, hB, hC, hD, re_k, dr_k = k["hA"], k["hB"], k["hC"], k["hD"], k["re_k"], k["dr_k"]
+    D, d = k["D"], c["d"]
 
     def drag_at(i, rho, w):  # single-particle drag per unit solids mass at slip w (voidage factor left out)
         Re = rho * re_k[i] * w
@@ -507,12 +578,22 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
 
     # what a closure may need of the straight (StrandLayer: the switch-over velocities per class)
     m_s = float(np.sum(c["Gi"])) * math.pi / 4.0 * D * D
-    state = dict(d_m=dl, m_s_kgps=m_s, d_mean_m=float(np.sum(c["Gi"] * d) / np.sum(c["Gi"])) if m_s > 0 else 0.0,
-                 rho_p_kgpm3=rho_p, mu_Pas=mu, sphericity=phi, mu_wall=c["mu_w"])
+    state = dict(d_m=k["dl"], m_s_kgps=m_s, d_mean_m=float(np.sum(c["Gi"] * d) / np.sum(c["Gi"])) if m_s > 0 else 0.0,
+                 rho_p_kgpm3=k["rho_p"], mu_Pas=k["mu"], sphericity=k["phi"], mu_wall=c["mu_w"])
     closure = c["selector"].select(c["regime"], sin_t, D, drag_at, state=state)
     c["closure_name"] = closure.name
-    clo = closure if getattr(closure, "active", True) else None
+    return closure if getattr(closure, "active", True) else None
 
+
+def _straight_rhs(P0: float, k: dict, clo):
+    """dy/ds of a straight, y = [P0 - P, u_1..u_m]: the gas and solids momentum equations solved
+    together for dP/ds and du_i/ds (module docstring, assumptions 3-6 and 10)."""
+    RT, mu, Gg, rho_p, n_void, m = k["RT"], k["mu"], k["Gg"], k["rho_p"], k["n_void"], k["m"]
+    g_sin, fwg, k_ks, k_y, yang, kl = k["g_sin"], k["fwg"], k["k_ks"], k["k_y"], k["yang"], k["kl"]
+    hA, hB, hC, hD = k["hA"], k["hB"], k["hC"], k["hD"]
+    Gi_rp, dl, re_k, dr_k = k["Gi_rp"], k["dl"], k["re_k"], k["dr_k"]
+    rng = range(m)
+    u_floor = U_STALL_MPS
     P_min = 1e-3 * P0
 
     def rhs(s, y):
@@ -582,13 +663,15 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
             out[i + 1] += bfac / uu[i]
         return out
 
+    return rhs
+
+
+def _solve_straight_ode(rhs, P0: float, u0: np.ndarray, L: float, o: dict, D: float, m: int):
+    """Integrate the straight from its entry state: odeint (LSODA) on the stations, or solve_ivp
+    (``o["method"]``) with its steps added to them. Returns (stations, Y (m + 1, n), ok, message)."""
     y0 = np.concatenate(([0.0], u0))
     atol = np.concatenate(([1e-6 * max(1.0, 1e-6 * P0)], np.full(m, 1e-7)))
-    # stations: uniform every ds plus a geometric cluster at the segment start (acceleration zone)
-    n = max(2, int(math.ceil(L / o["ds"])) + 1)
-    near = D * 2.0 ** np.arange(-2, 40)
-    near = near[near < min(o["ds"], L)]
-    sl = np.union1d(np.linspace(0.0, L, n), near)
+    sl = _straight_stations(L, o["ds"], D)
     if o["method"] == "odeint":
         hmax = 0.0 if not np.isfinite(o["max_step"]) else float(o["max_step"])
         with _WARNINGS_LOCK, warnings.catch_warnings():  # catch_warnings is not thread-safe
@@ -607,7 +690,23 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
         sl = sl[keep]
         sl[-1] = L
         Y = sol.sol(sl)
-    # checks on the accepted solution
+    return sl, Y, ok, msg
+
+
+def _straight_stations(L: float, ds: float, D: float) -> np.ndarray:
+    """Stations of a straight: uniform every ds plus a geometric cluster at the segment start (acceleration zone)."""
+    n = max(2, int(math.ceil(L / ds)) + 1)
+    near = D * 2.0 ** np.arange(-2, 40)
+    near = near[near < min(ds, L)]
+    return np.union1d(np.linspace(0.0, L, n), near)
+
+
+def _check_straight_solution(P0: float, Y: np.ndarray, sl: np.ndarray, ok: bool, msg, sin_t: float, c: dict) -> None:
+    """Checks on the accepted solution of a straight: pressure left and below the sonic limit, dilute
+    phase, the solver's success, no carried class stalling (FlowError, _OutOfPressure)."""
+    RT, Gg, rho_p, d = float(c["RT"]), float(c["Gg"]), float(c["rho_p"]), c["d"]
+    m = len(d)
+    P_min = 1e-3 * P0
     Pn = P0 - Y[0]
     rho_n = np.maximum(Pn, P_min) / RT
     alpha_n = (np.asarray(c["Gi"])[:, None] / (rho_p * np.maximum(Y[1:], U_STALL_MPS))).sum(axis=0) if m else 0.0 * Pn
@@ -635,9 +734,6 @@ def _integrate_straight(P0: float, u0: np.ndarray, L: float, sin_t: float, o: di
             f"particles of {d[k] * 1e3:.3g} mm stall {sl[j]:.2f} m into segment {c['seg']} "
             f"(inclination {math.degrees(math.asin(max(-1, min(1, sin_t)))):.0f} deg): the gas cannot carry them; "
             "raise the gas velocity or lower the solids flow")
-    P = P0 - Y[0]
-    U = np.maximum(Y[1:], U_STALL_MPS) if m else np.empty((0, len(sl)))
-    return P, U, sl
 
 
 def gas_only_pressure_drop_Pa(layout: Layout, **kwargs) -> float:

@@ -231,96 +231,27 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     u_over_pickup, near_pickup = regime.pickup_design_margin(checks)
     if near_pickup and not quiet:
         warnings.warn(near_pickup, NearPickupWarning, stacklevel=2)
-    msgs = machine_function_range_messages(layout, mf)
-    if msgs and strict:
-        raise InputError(mf.source, "fitted_range", "; ".join(msgs),
-                         "--strict refuses conditions outside the fitted range of the machine functions")
-    for m in msgs if not quiet else ():
-        warnings.warn(m, OutOfRangeWarning, stacklevel=2)
-
-    # the gas expands along the line: its velocity range, not only the inlet's, must be covered
-    msgs_flow = machine_function_range_messages(layout, mf, flow)
-    along = new_range_messages(msgs, msgs_flow)
-    if along and strict:
-        raise InputError(mf.source, "fitted_range", "; ".join(along),
-                         "--strict refuses conditions outside the fitted range of the machine functions "
-                         "(the gas velocity along the line, from the 1D flow)")
-    for m in along if not quiet else ():
-        warnings.warn(m + " (gas velocity along the line, from the 1D flow)", OutOfRangeWarning, stacklevel=2)
-    msgs = msgs_flow
+    msgs = _fitted_range_messages(layout, mf, flow, strict=strict, quiet=quiet)
     envelope = envelope_violations(layout, material, mf, flow, strict=strict, quiet=quiet)
     msgs = msgs + [v.message for v in envelope]
 
-    from .layout import check_station_spacing
-    from .machine_functions import check_at_conditions
-
-    check_station_spacing(layout, station_spacing_m)
-    check_at_conditions(mf, layout, flow.u_g_mps)   # the laws' physical bounds where this line extrapolates them
-    from .bend_laws import resolve_bend_model
-
-    bend_model = resolve_bend_model(mf, bend_model)
+    bend_model = _checked_at_conditions(layout, mf, flow, station_spacing_m, bend_model)
     estimate = odba.estimate_collision_events(layout, flow, mf, n_particles, len(seeds), bend_model=bend_model)
-    limit = odba.DEFAULT_MAX_EVENTS if max_events is None else float(max_events)
-    if not estimate["events"] <= limit:
-        pp_ = estimate["per_particle"]
-        raise InputError("<command line>", "--max-events", limit,
-                         f"the expected collision events of this forecast, {estimate['events']:.3g} ({pp_['wall']:.3g} "
-                         f"wall + {pp_['particle']:.3g} particle-particle per feed particle, from the laws of "
-                         f"{mf.source} along {layout.source}, x {n_particles} particles x {len(seeds)} seeds), exceed "
-                         "this limit: check the machine functions' rates, lower --particles or --seeds, or raise "
-                         "--max-events (collision events)")
+    _refuse_too_many_events(estimate, odba.DEFAULT_MAX_EVENTS if max_events is None else float(max_events),
+                            layout, mf, n_particles, len(seeds))
     t_mc = time.perf_counter()
-    runs = []
-    kw = {}
-    if station_spacing_m is not None:
-        cl = layout.centreline()
-        kw["stations_m"] = np.union1d(np.arange(0.0, cl.length_m, station_spacing_m), cl.s_edges_m)
-    def one(i_seed):
-        i, seed = i_seed
-        return odba.run_odba(layout, flow, mf, material, n_particles=n_particles, seed=seed,
-                             breakage=breakage, progress=progress and i == 0, engine=engine,
-                             bend_model=bend_model, **kw)
-
-    n_threads = min(len(seeds), threads or usable_cores())
-    runs = map_threads(one, list(enumerate(seeds)), n_threads)
+    runs, n_threads = _run_seeds(layout, flow, mf, material, seeds, n_particles=n_particles, breakage=breakage,
+                                 progress=progress, engine=engine, bend_model=bend_model,
+                                 station_spacing_m=station_spacing_m, threads=threads)
     t_mc = time.perf_counter() - t_mc
 
-    t95 = _t95(len(seeds))
-
-    edges = runs[0].psd_edges_m
-    out_psd = np.array([r.outlet_mass_fractions for r in runs])
     events = int(sum(int(np.sum(r.collisions_total)) for r in runs))
-    result = {
-        "breakage_rate": seed_band([r.breakage_rate for r in runs]),
-        # the two definitions (docs/formats.md): the rig's (feed mass that left the feed size range)
-        # and the lineages' (feed mass that ever broke, = breakage_rate)
-        "breakage_rate_sieve": seed_band([r.breakage_rate_sieve for r in runs]),
-        "breakage_rate_lineage": seed_band([r.breakage_rate_lineage for r in runs]),
-        "sieve_loss": seed_band([r.sieve_loss for r in runs]),
-        "pressure_drop_Pa": float(flow.pressure_drop_Pa),
-        "outlet_psd": {"edges_m": [float(x) for x in edges],
-                       "mass_fractions_mean": [float(x) for x in out_psd.mean(axis=0)],
-                       "mass_fractions_ci95": [float(x) for x in (t95 * out_psd.std(axis=0, ddof=1) / np.sqrt(len(runs))
-                                                                  if len(runs) > 1 else np.full(out_psd.shape[1], np.nan))]},
-        "solids_loading_ratio": float(flow.solids_loading_ratio),
-        "inlet_pressure_Pa": float(flow.P_Pa[0]),
-        "outlet_pressure_Pa": float(flow.P_Pa[-1]),
-        "collisions_per_particle": {k: float(np.mean([r.collisions_per_feed_particle[k] for r in runs]))
-                                    for k in runs[0].collisions_per_feed_particle},
-    }
+    result = _seed_results(flow, runs, _t95(len(seeds)))
     stations = _stations_columns(layout, flow, runs)
     from .segments import segment_results
 
     result["segments"], result["outlet_target"] = segment_results(layout, runs)
-
-    br = result["breakage_rate"]
-    # one seed gives no band: nothing to judge (resolved = None)
-    result["resolved"] = None if len(seeds) < 2 else bool(br["ci95"] < 0.5 * max(br["mean"], 1e-300))
-    if result["resolved"] is False and not quiet:
-        warnings.warn(f"the 95 % confidence band of the breakage rate (+/- {100 * br['ci95']:.3g} %) is not "
-                      f"below half its value ({100 * br['mean']:.3g} %): the forecast is Monte Carlo noise; "
-                      f"raise --particles (now {n_particles}) or --seeds (now {len(seeds)})",
-                      NoisyForecastWarning, stacklevel=2)
+    result["resolved"] = _resolved(result["breakage_rate"], n_particles, len(seeds), quiet)
     runtime = time.perf_counter() - t0
     summary = {
         "format_version": SUMMARY_FORMAT_VERSION,
@@ -345,6 +276,118 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
                  "events_per_s": events / t_mc if t_mc > 0 else None, "threads": n_threads},
     }
     return Forecast(summary, stations, flow, runs, layout)
+
+
+def _fitted_range_messages(layout: Layout, mf: MachineFunctions, flow, *, strict: bool, quiet: bool) -> list[str]:
+    """The conditions outside the machine functions' fitted range, at the inlet and then along the line
+    (the gas expands: its velocity range from the 1D flow, not only the inlet's, must be covered);
+    ``strict`` refuses them (InputError), otherwise one OutOfRangeWarning each. Returns the messages
+    along the line."""
+    msgs = machine_function_range_messages(layout, mf)
+    if msgs and strict:
+        raise InputError(mf.source, "fitted_range", "; ".join(msgs),
+                         "--strict refuses conditions outside the fitted range of the machine functions")
+    for m in msgs if not quiet else ():
+        warnings.warn(m, OutOfRangeWarning, stacklevel=3)
+
+    # the gas expands along the line: its velocity range, not only the inlet's, must be covered
+    msgs_flow = machine_function_range_messages(layout, mf, flow)
+    along = new_range_messages(msgs, msgs_flow)
+    if along and strict:
+        raise InputError(mf.source, "fitted_range", "; ".join(along),
+                         "--strict refuses conditions outside the fitted range of the machine functions "
+                         "(the gas velocity along the line, from the 1D flow)")
+    for m in along if not quiet else ():
+        warnings.warn(m + " (gas velocity along the line, from the 1D flow)", OutOfRangeWarning, stacklevel=3)
+    return msgs_flow
+
+
+def _checked_at_conditions(layout: Layout, mf: MachineFunctions, flow, station_spacing_m: float | None,
+                           bend_model: str) -> str:
+    """The station spacing and the laws' physical bounds where this line extrapolates them (refused
+    with InputError); returns the bend model resolved (bend_laws.resolve_bend_model)."""
+    from .layout import check_station_spacing
+    from .machine_functions import check_at_conditions
+
+    check_station_spacing(layout, station_spacing_m)
+    check_at_conditions(mf, layout, flow.u_g_mps)   # the laws' physical bounds where this line extrapolates them
+    from .bend_laws import resolve_bend_model
+
+    return resolve_bend_model(mf, bend_model)
+
+
+def _refuse_too_many_events(estimate: dict, limit: float, layout: Layout, mf: MachineFunctions, n_particles: int,
+                            n_seeds: int) -> None:
+    """InputError (--max-events) when the expected collision events of the forecast exceed ``limit``."""
+    if not estimate["events"] <= limit:
+        pp_ = estimate["per_particle"]
+        raise InputError("<command line>", "--max-events", limit,
+                         f"the expected collision events of this forecast, {estimate['events']:.3g} ({pp_['wall']:.3g} "
+                         f"wall + {pp_['particle']:.3g} particle-particle per feed particle, from the laws of "
+                         f"{mf.source} along {layout.source}, x {n_particles} particles x {n_seeds} seeds), exceed "
+                         "this limit: check the machine functions' rates, lower --particles or --seeds, or raise "
+                         "--max-events (collision events)")
+
+
+def _run_seeds(layout: Layout, flow, mf: MachineFunctions, material: Material, seeds: list[int], *, n_particles: int,
+               breakage: bool, progress: bool, engine: str, bend_model: str, station_spacing_m: float | None,
+               threads: int | None) -> tuple[list, int]:
+    """The Monte Carlo (odba.run_odba) of every seed, side by side in threads (map_threads; the progress
+    bar on the first seed), with extra stations every ``station_spacing_m``. Returns (runs, threads used)."""
+    from . import odba
+
+    kw = {}
+    if station_spacing_m is not None:
+        cl = layout.centreline()
+        kw["stations_m"] = np.union1d(np.arange(0.0, cl.length_m, station_spacing_m), cl.s_edges_m)
+
+    def one(i_seed):
+        i, seed = i_seed
+        return odba.run_odba(layout, flow, mf, material, n_particles=n_particles, seed=seed,
+                             breakage=breakage, progress=progress and i == 0, engine=engine,
+                             bend_model=bend_model, **kw)
+
+    n_threads = min(len(seeds), threads or usable_cores())
+    return map_threads(one, list(enumerate(seeds)), n_threads), n_threads
+
+
+def _seed_results(flow, runs: list, t95: float) -> dict:
+    """The summary's result over the seeds: breakage rates with their 95 % bands (seed_band), the outlet
+    size distribution (mean and t95 s / sqrt(n) per class), the flow's pressures and loading, the
+    collisions per feed particle."""
+    edges = runs[0].psd_edges_m
+    out_psd = np.array([r.outlet_mass_fractions for r in runs])
+    return {
+        "breakage_rate": seed_band([r.breakage_rate for r in runs]),
+        # the two definitions (docs/formats.md): the rig's (feed mass that left the feed size range)
+        # and the lineages' (feed mass that ever broke, = breakage_rate)
+        "breakage_rate_sieve": seed_band([r.breakage_rate_sieve for r in runs]),
+        "breakage_rate_lineage": seed_band([r.breakage_rate_lineage for r in runs]),
+        "sieve_loss": seed_band([r.sieve_loss for r in runs]),
+        "pressure_drop_Pa": float(flow.pressure_drop_Pa),
+        "outlet_psd": {"edges_m": [float(x) for x in edges],
+                       "mass_fractions_mean": [float(x) for x in out_psd.mean(axis=0)],
+                       "mass_fractions_ci95": [float(x) for x in (t95 * out_psd.std(axis=0, ddof=1) / np.sqrt(len(runs))
+                                                                  if len(runs) > 1 else np.full(out_psd.shape[1], np.nan))]},
+        "solids_loading_ratio": float(flow.solids_loading_ratio),
+        "inlet_pressure_Pa": float(flow.P_Pa[0]),
+        "outlet_pressure_Pa": float(flow.P_Pa[-1]),
+        "collisions_per_particle": {k: float(np.mean([r.collisions_per_feed_particle[k] for r in runs]))
+                                    for k in runs[0].collisions_per_feed_particle},
+    }
+
+
+def _resolved(br: dict, n_particles: int, n_seeds: int, quiet: bool) -> bool | None:
+    """Whether the breakage rate's 95 % band is below half its value (None for one seed: no band, nothing
+    to judge); a NoisyForecastWarning when it is not."""
+    # one seed gives no band: nothing to judge (resolved = None)
+    resolved = None if n_seeds < 2 else bool(br["ci95"] < 0.5 * max(br["mean"], 1e-300))
+    if resolved is False and not quiet:
+        warnings.warn(f"the 95 % confidence band of the breakage rate (+/- {100 * br['ci95']:.3g} %) is not "
+                      f"below half its value ({100 * br['mean']:.3g} %): the forecast is Monte Carlo noise; "
+                      f"raise --particles (now {n_particles}) or --seeds (now {n_seeds})",
+                      NoisyForecastWarning, stacklevel=3)
+    return resolved
 
 
 def _stations_columns(layout: Layout, flow, runs: list) -> dict:
