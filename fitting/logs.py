@@ -295,12 +295,8 @@ def _check_residence(res: dict, n_seg: int | None, file: str) -> None:
     _check_segment_index(res["segment_index"], n_seg, file, "segment_index")
 
 
-def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
-    """Read ``collisions.parquet`` and the ``residence.parquet`` beside it, validating metadata
-    (format_version, complete, units, u_gas_mps, solids_fraction_mean) and columns."""
-    path = Path(path)
-    file = str(path)
-    meta, schema = _read_meta(path)
+def _check_format(meta: dict, schema: pa.Schema, file: str) -> None:
+    """The log's format version, completeness, required columns and their units (formats.md section 6)."""
     if not is_supported_version(meta.get("format_version"), LOG_FORMAT_VERSIONS):
         v = meta.get("format_version")
         raise InputError(file, "metadata.format_version", AsWritten(v) if isinstance(v, float) else v,
@@ -323,6 +319,10 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
             raise InputError(file, f"metadata.units.{col}", None, f"missing unit; must be {unit!r}")
         if str(got).strip() not in _UNIT_ALIASES[unit]:
             raise InputError(file, f"metadata.units.{col}", got, f"wrong unit; must be {unit!r}")
+
+
+def _flow_conditions(meta: dict, file: str) -> tuple[float, float]:
+    """The case's gas velocity (m/s) and mean solids volume fraction, inside their physical ranges."""
     u_gas = _number(meta, "u_gas_mps", file, lo=0.0)
     if not GAS_VELOCITY_RANGE_MPS[0] <= u_gas <= GAS_VELOCITY_RANGE_MPS[1]:
         raise InputError(file, "metadata.u_gas_mps", u_gas,
@@ -333,8 +333,11 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
         raise InputError(file, "metadata.solids_fraction_mean", phi,
                          f"must be in [{SOLIDS_FRACTION_RANGE[0]:g}, {SOLIDS_FRACTION_RANGE[1]:g}) (solids volume "
                          "fraction: below it hardly any particle-particle contact to fit, 0.6 is random close packing)")
+    return u_gas, phi
 
-    lay = _layout(meta)
+
+def _size_class_edges(lay: dict | None, classes_m, file: str) -> np.ndarray:
+    """Size-class edges in m: the given ``classes_m``, else the layout's PSD edges; >= 2, increasing, positive."""
     edges = None
     if classes_m is not None:
         edges = np.asarray(classes_m, dtype=float)
@@ -347,56 +350,69 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
     if edges.ndim != 1 or edges.size < 2 or not np.all(np.isfinite(edges)) or np.any(edges <= 0) \
             or np.any(np.diff(edges) <= 0):
         raise InputError(file, "size-class edges", edges.tolist(), "must be >= 2 increasing positive diameters in m")
+    return edges
 
+
+def _segment_number(seg: dict, i: int, key: str, lo: float, hi: float, file: str) -> float | None:
+    """A layout segment's number ``key`` in (lo, hi] (None if absent)."""
+    v = seg.get(key)
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not lo < v <= hi:
+        raise InputError(file, f"metadata.case.layout.segments[{i}].{key}", v,
+                         f"must be a number in ({lo:g}, {hi:g}] (docs/formats.md section 1)")
+    return float(v)
+
+
+def _bend_geometry(seg: dict, i: int, pipe_d, file: str) -> tuple[float | None, float | None]:
+    """A bend segment's deflection (deg; from deflection_deg, else 180 - elbow_angle_deg) and radius (m)."""
+    defl = _segment_number(seg, i, "deflection_deg", 0.0, 180.0, file)
+    elbow = _segment_number(seg, i, "elbow_angle_deg", -1e-300, 180.0, file) if defl is None else None
+    if defl is None and elbow is not None:
+        defl = 180.0 - elbow
+    radius = _segment_number(seg, i, "radius_m", 0.0, 1e4, file)
+    rd = _segment_number(seg, i, "radius_over_D", 0.0, 1e4, file)
+    if radius is None and rd is not None and pipe_d is not None:
+        radius = rd * float(pipe_d)
+    return defl, radius
+
+
+def _layout_geometry(lay: dict | None, file: str) -> tuple:
+    """Pipe diameter (m), bend deflections (deg) and radii (m) by segment, arc length (m) at each junction."""
     deflection = {}
     radii = {}
     pipe_d = None
     s_edges = None
-    if isinstance(lay, dict):
-        pipe_d = _get(lay, "pipe", "diameter_m")
-        if pipe_d is not None and (isinstance(pipe_d, bool) or not isinstance(pipe_d, (int, float))
-                                   or not np.isfinite(pipe_d) or not 0.0 < pipe_d <= 2.0):
-            raise InputError(file, "metadata.case.layout.pipe.diameter_m", pipe_d, "must be a pipe diameter in (0, 2] m")
-        lengths = []
-        segs = lay.get("segments") or []
-        if not isinstance(segs, list):
-            raise InputError(file, "metadata.case.layout.segments", segs, "must be a list of segment tables")
+    if not isinstance(lay, dict):
+        return pipe_d, deflection, radii, s_edges
+    pipe_d = _get(lay, "pipe", "diameter_m")
+    if pipe_d is not None and (isinstance(pipe_d, bool) or not isinstance(pipe_d, (int, float))
+                               or not np.isfinite(pipe_d) or not 0.0 < pipe_d <= 2.0):
+        raise InputError(file, "metadata.case.layout.pipe.diameter_m", pipe_d, "must be a pipe diameter in (0, 2] m")
+    lengths = []
+    segs = lay.get("segments") or []
+    if not isinstance(segs, list):
+        raise InputError(file, "metadata.case.layout.segments", segs, "must be a list of segment tables")
+    for i, seg in enumerate(segs):
+        if not isinstance(seg, dict):
+            lengths.append(None)
+            continue
+        if seg.get("kind") == "bend":
+            defl, radius = _bend_geometry(seg, i, pipe_d, file)
+            if defl is not None:
+                deflection[i] = defl
+            if radius is not None:
+                radii[i] = radius
+            lengths.append(radius * np.radians(deflection[i]) if radius is not None and i in deflection else None)
+        else:
+            lengths.append(_segment_number(seg, i, "length_m", 0.0, 1e5, file))
+    if lengths and all(isinstance(v, (int, float)) for v in lengths):
+        s_edges = np.concatenate([[0.0], np.cumsum(np.asarray(lengths, dtype=float))])
+    return pipe_d, deflection, radii, s_edges
 
-        def num(seg, i, key, lo, hi):
-            v = seg.get(key)
-            if v is None:
-                return None
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not lo < v <= hi:
-                raise InputError(file, f"metadata.case.layout.segments[{i}].{key}", v,
-                                 f"must be a number in ({lo:g}, {hi:g}] (docs/formats.md section 1)")
-            return float(v)
 
-        for i, seg in enumerate(segs):
-            if not isinstance(seg, dict):
-                lengths.append(None)
-                continue
-            if seg.get("kind") == "bend":
-                defl = num(seg, i, "deflection_deg", 0.0, 180.0)
-                elbow = num(seg, i, "elbow_angle_deg", -1e-300, 180.0) if defl is None else None
-                if defl is not None:
-                    deflection[i] = defl
-                elif elbow is not None:
-                    deflection[i] = 180.0 - elbow
-                radius = num(seg, i, "radius_m", 0.0, 1e4)
-                rd = num(seg, i, "radius_over_D", 0.0, 1e4)
-                if radius is None and rd is not None and pipe_d is not None:
-                    radius = rd * float(pipe_d)
-                if radius is not None:
-                    radii[i] = radius
-                lengths.append(radius * np.radians(deflection[i]) if radius is not None and i in deflection else None)
-            else:
-                lengths.append(num(seg, i, "length_m", 0.0, 1e5))
-        if lengths and all(isinstance(v, (int, float)) for v in lengths):
-            s_edges = np.concatenate([[0.0], np.cumsum(np.asarray(lengths, dtype=float))])
-
-    name = _get(meta, "case", "name") or path.parent.name or path.stem
-    material = _material(meta, path)
-
+def _read_events(path: Path, file: str) -> dict[str, np.ndarray]:
+    """The event columns as numpy arrays (kind and segment_kind as codes), one column at a time."""
     ev = {}
     try:
         pf = pq.ParquetFile(path)
@@ -414,6 +430,11 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
             pa.default_memory_pool().release_unused()
     except (OSError, pa.ArrowInvalid) as exc:
         raise InputError(file, "<file>", file, f"cannot read columns ({exc})") from None
+    return ev
+
+
+def _log_window(meta: dict, ev: dict, file: str) -> tuple[float, float, list[str]]:
+    """The logging window [t_log_start_s, t_log_end_s] (s; missing ends: first / last event time) and notes."""
     t0 = _number(meta, "t_log_start_s", file, required=False)
     t1 = _number(meta, "t_log_end_s", file, required=False)
     notes = []
@@ -428,6 +449,12 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
         raise InputError(file, "metadata.t_log_start_s", t0, "must be >= 0 s (simulated time)")
     if not t1 > t0:
         raise InputError(file, "metadata.t_log_end_s", t1, f"must be > t_log_start_s = {t0:g} s")
+    return t0, t1, notes
+
+
+def _check_events(ev: dict, file: str, u_gas: float, pipe_d, s_edges, deflection: dict,
+                  t0: float, t1: float) -> int | None:
+    """Bounds of the event columns, segment indices and bend deflections; returns the layout's segment count."""
     line_length = float(s_edges[-1]) if s_edges is not None and np.isfinite(s_edges[-1]) else None
     _check_event_columns(ev, file, u_gas, pipe_d, line_length, t0, t1)
     n_seg = len(s_edges) - 1 if s_edges is not None else None
@@ -437,7 +464,11 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
         if int(s) not in deflection:
             raise InputError(file, "metadata.case.layout.segments", int(s),
                              "a bend segment of the log has no deflection_deg in the layout metadata")
+    return n_seg
 
+
+def _read_residence(path: Path, n_seg: int | None, pipe_d, t0: float, t1: float) -> tuple[Path, dict]:
+    """The ``residence.parquet`` beside the log: its path and validated passage columns."""
     rpath = path.with_name("residence.parquet")
     if not rpath.exists():
         raise InputError(str(rpath), "<file>", str(rpath), "residence.parquet must sit beside the collision log")
@@ -461,7 +492,26 @@ def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
     for c in optional:
         res[c] = np.asarray(rtab.column(c).to_numpy(zero_copy_only=False), dtype=float)
     del rtab
+    return rpath, res
 
+
+def read_log(path: str | Path, classes_m: np.ndarray | None = None) -> CaseLog:
+    """Read ``collisions.parquet`` and the ``residence.parquet`` beside it, validating metadata
+    (format_version, complete, units, u_gas_mps, solids_fraction_mean) and columns."""
+    path = Path(path)
+    file = str(path)
+    meta, schema = _read_meta(path)
+    _check_format(meta, schema, file)
+    u_gas, phi = _flow_conditions(meta, file)
+    lay = _layout(meta)
+    edges = _size_class_edges(lay, classes_m, file)
+    pipe_d, deflection, radii, s_edges = _layout_geometry(lay, file)
+    name = _get(meta, "case", "name") or path.parent.name or path.stem
+    material = _material(meta, path)
+    ev = _read_events(path, file)
+    t0, t1, notes = _log_window(meta, ev, file)
+    n_seg = _check_events(ev, file, u_gas, pipe_d, s_edges, deflection, t0, t1)
+    rpath, res = _read_residence(path, n_seg, pipe_d, t0, t1)
     synthetic = bool(_get(meta, "provenance", "synthetic"))
     return CaseLog(name=str(name), path=path, residence_path=rpath, u_gas_mps=u_gas, solids_fraction=phi,
                    t_start_s=t0, t_end_s=t1, edges_m=edges, deflection_by_segment=deflection,

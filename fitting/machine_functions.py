@@ -276,16 +276,31 @@ def entry_straights(log: CaseLog, opts: FitOptions) -> list[int]:
             and float(log.segment_s_edges_m[j]) < opts.developed_from_m - 1e-9]
 
 
-def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
-                developed_rates: dict | None = None) -> tuple[list[Group], list[dict], list, list]:
-    """Groups of one case, the skipped groups, the bend velocity ratios and the post-bend records.
-    ``developed_rates`` ((u_gas_mps, class) -> straight wall rate, 1/s, of developed straights)
-    is the upstream rate of the post-bend excess with ``FitOptions.developed_from_m``."""
-    ratios = _velocity_ratios(log, edges, opts)
-    n_rows = int(log.ev["t_s"].size)
-    c = _contacts(log)  # frees log.ev: the contacts hold what is needed from here on
-    n_cls = edges.size - 1
-    cls = _classes(c["d_i_m"], edges)
+@dataclass
+class _CaseData:
+    """One case's contacts and passages, from which ``case_groups`` cuts its groups."""
+
+    log: CaseLog
+    edges: np.ndarray
+    opts: FitOptions
+    c: dict                 # contacts (_contacts); segment kinds relabelled post_bend / entry below
+    cls: np.ndarray         # size class of every contact (-1: outside the classes)
+    defl: np.ndarray        # deflection of every contact's segment, deg (post_bend: of the bend upstream)
+    passage: np.ndarray     # residence row of every contact (-1: none)
+    r_seg: np.ndarray       # residence: segment index of every passage
+    r_cls: np.ndarray       # size class of every passage
+    r_sk: dict              # segment kind of every passage, by collision kind (-1: not used)
+    r_defl_k: dict          # deflection of every passage, by collision kind
+    t_enter: np.ndarray
+    t_exit: np.ndarray
+    start: np.ndarray       # passage clipped to the logging window
+    end: np.ndarray
+    complete: np.ndarray    # passage entirely inside the logging window
+    pb_segs: list           # straights directly downstream of a bend
+
+
+def _case_summary(log: CaseLog, c: dict, cls: np.ndarray, n_rows: int) -> None:
+    """The case's summary in the output (``log.summary``), and a note on contacts outside the size classes."""
     log.summary = {"case": log.name, "u_gas_mps": log.u_gas_mps, "solids_fraction_mean": log.solids_fraction,
                    "t_log_s": [log.t_start_s, log.t_end_s], "rows": n_rows,
                    "contacts_in_window": int(c["t_s"].size - c["mirror"].sum()),
@@ -297,6 +312,14 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
     if log.summary["contacts_outside_size_classes"]:
         log.notes.append(f"{log.summary['contacts_outside_size_classes']} contacts have diameters outside "
                          f"the size classes and are not used")
+
+
+def _case_data(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> _CaseData:
+    """The case's contacts with their classes, deflections and passages, and its passages' windows."""
+    n_rows = int(log.ev["t_s"].size)
+    c = _contacts(log)  # frees log.ev: the contacts hold what is needed from here on
+    cls = _classes(c["d_i_m"], edges)
+    _case_summary(log, c, cls, n_rows)
     defl = _deflection_of(c["segment_index"], c["segment_kind"], log)
     passage = _passages(log, c)
 
@@ -308,145 +331,220 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
     start = np.maximum(t_enter, log.t_start_s)
     end = np.minimum(np.where(np.isfinite(t_exit), t_exit, log.t_end_s), log.t_end_s)
     complete = (t_enter >= log.t_start_s) & np.isfinite(t_exit) & (t_exit <= log.t_end_s)
-
-    d_geo = np.sqrt(edges[:-1] * edges[1:])
-    groups, skipped = [], []
     # straights directly downstream of a bend (post-bend law), when the layout's arc lengths are known
     pb_segs = [] if log.segment_s_edges_m is None else \
         sorted(j + 1 for j in log.deflection_by_segment if j + 1 < log.segment_s_edges_m.size - 1)
-    # particle-particle contacts there form their own segment kind (post_bend, with the deflection of
-    # the bend upstream); wall contacts stay straight ones (their post-bend excess is placed, below)
-    r_sk = {0: np.asarray(r["segment_kind"]), 1: np.asarray(r["segment_kind"]).copy()}  # by collision kind
-    r_defl_k = {0: r_defl, 1: r_defl.copy()}
-    if pb_segs and opts.post_bend_particle:
-        th_up = {j: float(log.deflection_by_segment[j - 1]) for j in pb_segs}
-        seg_r = np.asarray(r["segment_index"])
-        pp_pb = (c["kind"] == 1) & np.isin(c["segment_index"], pb_segs)
-        c["segment_kind"][pp_pb] = POST_BEND
-        defl[pp_pb] = [th_up[int(j)] for j in c["segment_index"][pp_pb]]
-        r_pb_rows = np.isin(seg_r, pb_segs)
-        r_sk[1] = np.where(r_pb_rows, POST_BEND, r_sk[1])
-        r_defl_k[1][r_pb_rows] = [th_up[int(j)] for j in seg_r[r_pb_rows]]
+    return _CaseData(log=log, edges=edges, opts=opts, c=c, cls=cls, defl=defl, passage=passage,
+                     r_seg=np.asarray(r["segment_index"]), r_cls=r_cls,
+                     r_sk={0: np.asarray(r["segment_kind"]), 1: np.asarray(r["segment_kind"]).copy()},
+                     r_defl_k={0: r_defl, 1: r_defl.copy()}, t_enter=t_enter, t_exit=t_exit,
+                     start=start, end=end, complete=complete, pb_segs=pb_segs)
+
+
+def _post_bend_particle_kind(cd: _CaseData) -> None:
+    """Pp contacts and passages of the straights after a bend: segment kind post_bend, upstream bend's deflection."""
+    log, c = cd.log, cd.c
+    th_up = {j: float(log.deflection_by_segment[j - 1]) for j in cd.pb_segs}
+    pp_pb = (c["kind"] == 1) & np.isin(c["segment_index"], cd.pb_segs)
+    c["segment_kind"][pp_pb] = POST_BEND
+    cd.defl[pp_pb] = [th_up[int(j)] for j in c["segment_index"][pp_pb]]
+    r_pb_rows = np.isin(cd.r_seg, cd.pb_segs)
+    cd.r_sk[1] = np.where(r_pb_rows, POST_BEND, cd.r_sk[1])
+    cd.r_defl_k[1][r_pb_rows] = [th_up[int(j)] for j in cd.r_seg[r_pb_rows]]
+
+
+def _entry_kind(cd: _CaseData, entry: list[int], valid: np.ndarray) -> np.ndarray:
+    """Feed straights' contacts and passages: segment kind entry; returns the contacts still used."""
+    # feed straights are not developed: their contacts form segment kind entry (wall and pp),
+    # apart from the straight laws; the pp contacts of the straights after a bend are left out
+    # (their wall impacts give the post-bend law) unless they form their own segment kind
+    # (post_bend_particle)
+    c = cd.c
+    seg_c, seg_r = c["segment_index"], cd.r_seg
+    c["segment_kind"][np.isin(seg_c, entry)] = ENTRY
+    for kind in (0, 1):
+        cd.r_sk[kind] = np.where(np.isin(seg_r, entry), ENTRY, cd.r_sk[kind])
+    if not cd.opts.post_bend_particle:
+        valid &= ~((c["kind"] == 1) & np.isin(seg_c, cd.pb_segs))
+        cd.r_sk[1] = np.where(np.isin(seg_r, cd.pb_segs), -1, cd.r_sk[1])
+    cd.log.summary["entry_straights"] = [int(j) for j in entry]
+    return valid
+
+
+def _censor_threshold(cd: _CaseData, idx: np.ndarray, sk: int, coll: str, d_geo_m: float) -> tuple[float, str]:
+    """A group's censor threshold (m/s) and its source: given, else physical under g (bend wall: v^2/R)."""
+    opts, log, c = cd.opts, cd.log, cd.c
+    if opts.censor_threshold_mps is not None:
+        return float(opts.censor_threshold_mps), "command line --censor-threshold-mps"
+    accel = G_MPS2
+    if sk == 1 and coll == "wall":   # pressed on the outer wall; two particles are not
+        sp = c["speed_mps"][idx]
+        sp = sp[np.isfinite(sp)]
+        radii = [log.bend_radius_by_segment.get(int(b)) for b in np.unique(c["segment_index"][idx])]
+        radii = [r_ for r_ in radii if r_]
+        if sp.size and radii:
+            accel = pressing_acceleration_mps2(float(np.median(sp)), min(radii))
+    thr, src = group_threshold_mps(log.material, coll, d_geo_m, accel)
+    if accel > G_MPS2:
+        src += f"; bend: v^2/R = {accel:.3g} m/s^2 instead of g"
+    return thr, src
+
+
+def _impacts(cd: _CaseData, idx: np.ndarray, k: int, thr: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A group's impacts (contacts at or above the threshold), its velocity sample and its pp pairs inside."""
+    c = cd.c
+    vn = c["vn_mps"][idx]
+    keep = vn >= thr
+    idx_k = idx[keep]          # impacts experienced by the particles of the group (rates)
+    # velocity sample: one value per contact (a mirrored pp row duplicates its original when
+    # both partners are of this class)
+    dup = c["mirror"][idx_k] & (_classes(c["d_j_m"][idx_k], cd.edges) == k)
+    idx_v = idx_k[~dup]
+    return idx_k, idx_v, dup
+
+
+def _skipped_group(cd: _CaseData, seg_kind: str, th: float | None, coll: str, k: int,
+                   n_samples: int, n_contacts: int, reason: str) -> dict:
+    """The record of a group that is not fitted (``skipped_groups``)."""
+    edges = cd.edges
+    return {"case": cd.log.name, "u_gas_mps": cd.log.u_gas_mps, "segment_kind": seg_kind, "deflection_deg": th,
+            "collision_kind": coll, "d_lo_m": float(edges[k]), "d_hi_m": float(edges[k + 1]),
+            "n_samples": n_samples, "n_contacts": n_contacts, "reason": reason}
+
+
+def _new_group(cd: _CaseData, seg_kind: str, th: float | None, coll: str, k: int, idx: np.ndarray,
+               idx_k: np.ndarray, idx_v: np.ndarray, dup: np.ndarray, thr: float, src: str) -> Group:
+    """A group with its impact velocities and counts, and its seeded generator (no passages yet)."""
+    log, c, edges = cd.log, cd.c, cd.edges
+    g = Group(case=log.name, u_gas_mps=log.u_gas_mps, solids_fraction=log.solids_fraction,
+              segment_kind=seg_kind, deflection_deg=th, collision_kind=coll, cls=int(k),
+              d_lo_m=float(edges[k]), d_hi_m=float(edges[k + 1]),
+              d_rep_m=float(np.exp(np.log(c["d_i_m"][idx_k]).mean())),
+              threshold_mps=thr, threshold_source=src, vn=c["vn_mps"][idx_v].astype(float),
+              vt=np.asarray(c["vt_mps"][idx_v], float), n_impacts=int(idx_k.size),
+              n_pairs_inside=int(dup.sum()), spells=np.empty(0), observed=np.empty(0, bool),
+              n_contacts=int(idx.size))
+    g.rng = _rng(cd.opts.seed, g.key)
+    return g
+
+
+def _passage_mask(cd: _CaseData, sk: int, kind: int, k: int, th: float | None) -> np.ndarray:
+    """Passages of this class and segment kind (and deflection) inside the logging window."""
+    pmask = (cd.r_sk[kind] == sk) & (cd.r_cls == k) & (cd.end > cd.start)
+    if sk in DEFLECTED:
+        pmask &= cd.r_defl_k[kind] == th
+    return pmask
+
+
+def _split_post_bend(cd: _CaseData, g: Group, k: int, idx_k: np.ndarray, pmask: np.ndarray,
+                     pb_rows: list) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Straight wall impacts and passages: those after a bend go to the post-bend law (``pb_rows``)."""
+    r_pb = np.isin(cd.r_seg, cd.pb_segs)
+    # upstream straights exist: they alone give the rate (developed ones: always, as the
+    # post-bend straights are never developed)
+    if cd.opts.developed_from_m is not None or np.any(pmask & ~r_pb):
+        e_pb = np.isin(cd.c["segment_index"][idx_k], cd.pb_segs)
+        pb_rows.append((k, idx_k[e_pb], pmask & r_pb))
+        idx_k = idx_k[~e_pb]
+        pmask &= ~r_pb
+        g.n_impacts = int(idx_k.size)
+        return idx_k, pmask, True
+    return idx_k, pmask, False
+
+
+def _exposure(cd: _CaseData, g: Group, pidx: np.ndarray) -> None:
+    """A group's residence time (s), its segments' lengths (m) and, after a bend, its axial speeds (m/s)."""
+    log = cd.log
+    g.exposure_s = float((cd.end[pidx] - cd.start[pidx]).sum())
+    if g.segment_kind != "bend" and log.segment_s_edges_m is not None:
+        seg_of = cd.r_seg[pidx].astype(int)
+        seg_len = np.diff(log.segment_s_edges_m)
+        g.lengths_m = tuple(float(seg_len[j]) for j in np.unique(seg_of))
+        if g.segment_kind == "post_bend":  # the mean axial speed there: 1D models get it wrong after a bend
+            comp = cd.complete[pidx]
+            g.axial_speeds = seg_len[seg_of[comp]] / (cd.t_exit[pidx][comp] - cd.t_enter[pidx][comp])
+
+
+def _passage_statistics(cd: _CaseData, g: Group, idx_k: np.ndarray, pidx: np.ndarray) -> None:
+    """A group's waiting-time spells per passage (last one censored) and, on bend walls, impacts per passage."""
+    start, end = cd.start, cd.end
+    ps = cd.passage[idx_k]
+    matched = np.isin(ps, pidx)
+    g.n_unmatched = int((~matched).sum())
+    ps_m, t_m = ps[matched], cd.c["t_s"][idx_k][matched]
+    pos = np.searchsorted(pidx, ps_m)
+    o = np.lexsort((t_m, pos))
+    pos, t_m = pos[o], t_m[o]
+    prev = start[pidx][pos].copy()
+    same = np.zeros(pos.size, bool)
+    same[1:] = pos[1:] == pos[:-1]
+    prev[1:][same[1:]] = t_m[:-1][same[1:]]
+    obs = t_m - prev
+    last = start[pidx].copy()
+    np.maximum.at(last, pos, t_m)
+    cen = end[pidx] - last
+    spells = np.concatenate([obs, cen])
+    observed = np.concatenate([np.ones(obs.size, bool), np.zeros(cen.size, bool)])
+    pos_ok = spells > 0
+    g.spells, g.observed = spells[pos_ok], observed[pos_ok]
+    if g.segment_kind == "bend" and g.collision_kind == "wall":
+        comp = cd.complete[pidx]
+        counts = np.bincount(pos, minlength=pidx.size)
+        g.passages_counts = counts[comp]
+
+
+def _partners(cd: _CaseData, g: Group, idx_k: np.ndarray) -> None:
+    """A particle-particle group's partner counts over the size classes and mean partner diameter (m)."""
+    c = cd.c
+    pc = _classes(c["d_j_m"][idx_k], cd.edges)
+    g.partner_counts = np.bincount(pc[pc >= 0], minlength=cd.edges.size - 1).tolist()
+    dj = c["d_j_m"][idx_k]
+    dj = dj[np.isfinite(dj)]
+    g.partner_d_mean_m = float(dj.mean()) if dj.size else None
+
+
+def _contact_groups(cd: _CaseData, valid: np.ndarray) -> tuple[list[Group], list[dict], list, set]:
+    """The case's fitted and skipped groups, post-bend rows and the groups that only feed the post-bend law."""
+    c, edges, opts = cd.c, cd.edges, cd.opts
+    d_geo = np.sqrt(edges[:-1] * edges[1:])
+    groups, skipped = [], []
     pb_rows = []   # (class, impacts in post-bend straights, their passage mask)
-    valid = cls >= 0
-    entry = entry_straights(log, opts)
-    if opts.developed_from_m is not None:
-        # feed straights are not developed: their contacts form segment kind entry (wall and pp),
-        # apart from the straight laws; the pp contacts of the straights after a bend are left out
-        # (their wall impacts give the post-bend law) unless they form their own segment kind
-        # (post_bend_particle)
-        seg_c, seg_r = c["segment_index"], np.asarray(r["segment_index"])
-        c["segment_kind"][np.isin(seg_c, entry)] = ENTRY
-        for kind in (0, 1):
-            r_sk[kind] = np.where(np.isin(seg_r, entry), ENTRY, r_sk[kind])
-        if not opts.post_bend_particle:
-            valid &= ~((c["kind"] == 1) & np.isin(seg_c, pb_segs))
-            r_sk[1] = np.where(np.isin(seg_r, pb_segs), -1, r_sk[1])
-        log.summary["entry_straights"] = [int(j) for j in entry]
-    key_df = pd.DataFrame({"sk": c["segment_kind"], "defl": defl, "kind": c["kind"], "cls": cls})
     handled = set()  # groups that only feed the post-bend law
+    key_df = pd.DataFrame({"sk": c["segment_kind"], "defl": cd.defl, "kind": c["kind"], "cls": cd.cls})
     for (sk, th, kind, k), idx in sorted(key_df[valid].groupby(["sk", "defl", "kind", "cls"]).indices.items()):
         idx = np.flatnonzero(valid)[idx]
         seg_kind, coll = FIT_SEGMENT_KINDS[sk], COLLISION_KINDS[kind]
         th = float(th) if sk in DEFLECTED else None
-        if opts.censor_threshold_mps is not None:
-            thr, src = float(opts.censor_threshold_mps), "command line --censor-threshold-mps"
-        else:
-            accel = G_MPS2
-            if sk == 1 and coll == "wall":   # pressed on the outer wall; two particles are not
-                sp = c["speed_mps"][idx]
-                sp = sp[np.isfinite(sp)]
-                radii = [log.bend_radius_by_segment.get(int(b)) for b in np.unique(c["segment_index"][idx])]
-                radii = [r_ for r_ in radii if r_]
-                if sp.size and radii:
-                    accel = pressing_acceleration_mps2(float(np.median(sp)), min(radii))
-            thr, src = group_threshold_mps(log.material, coll, float(d_geo[k]), accel)
-            if accel > G_MPS2:
-                src += f"; bend: v^2/R = {accel:.3g} m/s^2 instead of g"
-        vn = c["vn_mps"][idx]
-        keep = vn >= thr
-        idx_k = idx[keep]          # impacts experienced by the particles of the group (rates)
-        # velocity sample: one value per contact (a mirrored pp row duplicates its original when
-        # both partners are of this class)
-        dup = c["mirror"][idx_k] & (_classes(c["d_j_m"][idx_k], edges) == k)
-        idx_v = idx_k[~dup]
-        base = {"case": log.name, "u_gas_mps": log.u_gas_mps, "segment_kind": seg_kind, "deflection_deg": th,
-                "collision_kind": coll, "d_lo_m": float(edges[k]), "d_hi_m": float(edges[k + 1])}
+        thr, src = _censor_threshold(cd, idx, sk, coll, float(d_geo[k]))
+        idx_k, idx_v, dup = _impacts(cd, idx, k, thr)
         if idx_v.size < opts.min_samples:
-            skipped.append({**base, "n_samples": int(idx_v.size), "n_contacts": int(idx.size),
-                            "reason": f"fewer than {opts.min_samples} impacts above the censor threshold "
-                                      f"{thr:.3g} m/s"})
+            skipped.append(_skipped_group(cd, seg_kind, th, coll, k, int(idx_v.size), int(idx.size),
+                                          f"fewer than {opts.min_samples} impacts above the censor threshold "
+                                          f"{thr:.3g} m/s"))
             continue
-        g = Group(case=log.name, u_gas_mps=log.u_gas_mps, solids_fraction=log.solids_fraction,
-                  segment_kind=seg_kind, deflection_deg=th, collision_kind=coll, cls=int(k),
-                  d_lo_m=float(edges[k]), d_hi_m=float(edges[k + 1]),
-                  d_rep_m=float(np.exp(np.log(c["d_i_m"][idx_k]).mean())),
-                  threshold_mps=thr, threshold_source=src, vn=c["vn_mps"][idx_v].astype(float),
-                  vt=np.asarray(c["vt_mps"][idx_v], float), n_impacts=int(idx_k.size),
-                  n_pairs_inside=int(dup.sum()), spells=np.empty(0), observed=np.empty(0, bool),
-                  n_contacts=int(idx.size))
-        g.rng = _rng(opts.seed, g.key)
-        # passages of this class and segment kind (and deflection)
-        pmask = (r_sk[kind] == sk) & (r_cls == k) & (end > start)
-        if sk in DEFLECTED:
-            pmask &= r_defl_k[kind] == th
-        if seg_kind == "straight" and coll == "wall" and pb_segs:
-            r_pb = np.isin(np.asarray(r["segment_index"]), pb_segs)
-            # upstream straights exist: they alone give the rate (developed ones: always, as the
-            # post-bend straights are never developed)
-            if opts.developed_from_m is not None or np.any(pmask & ~r_pb):
-                e_pb = np.isin(c["segment_index"][idx_k], pb_segs)
-                pb_rows.append((k, idx_k[e_pb], pmask & r_pb))
-                idx_k = idx_k[~e_pb]
-                pmask &= ~r_pb
-                g.n_impacts = int(idx_k.size)
-                if not np.any(pmask):   # a bend case with developed-straight laws: post-bend records only
-                    handled.add((seg_kind, th, coll, float(edges[k])))
-                    continue
+        g = _new_group(cd, seg_kind, th, coll, k, idx, idx_k, idx_v, dup, thr, src)
+        pmask = _passage_mask(cd, sk, kind, k, th)
+        if seg_kind == "straight" and coll == "wall" and cd.pb_segs:
+            idx_k, pmask, split = _split_post_bend(cd, g, k, idx_k, pmask, pb_rows)
+            if split and not np.any(pmask):   # a bend case with developed-straight laws: post-bend records only
+                handled.add((seg_kind, th, coll, float(edges[k])))
+                continue
         pidx = np.flatnonzero(pmask)
-        g.exposure_s = float((end[pidx] - start[pidx]).sum())
-        if seg_kind != "bend" and log.segment_s_edges_m is not None:
-            seg_of = np.asarray(r["segment_index"])[pidx].astype(int)
-            seg_len = np.diff(log.segment_s_edges_m)
-            g.lengths_m = tuple(float(seg_len[j]) for j in np.unique(seg_of))
-            if seg_kind == "post_bend":  # the mean axial speed there: 1D models get it wrong after a bend
-                comp = complete[pidx]
-                g.axial_speeds = seg_len[seg_of[comp]] / (t_exit[pidx][comp] - t_enter[pidx][comp])
+        _exposure(cd, g, pidx)
         if g.exposure_s <= 0:
-            skipped.append({**base, "n_samples": g.n, "n_contacts": int(idx.size),
-                            "reason": "no residence time for this class and segment kind in residence.parquet"})
+            skipped.append(_skipped_group(cd, seg_kind, th, coll, k, g.n, int(idx.size),
+                                          "no residence time for this class and segment kind in residence.parquet"))
             continue
-        ps = passage[idx_k]
-        matched = np.isin(ps, pidx)
-        g.n_unmatched = int((~matched).sum())
-        ps_m, t_m = ps[matched], c["t_s"][idx_k][matched]
-        pos = np.searchsorted(pidx, ps_m)
-        o = np.lexsort((t_m, pos))
-        pos, t_m = pos[o], t_m[o]
-        prev = start[pidx][pos].copy()
-        same = np.zeros(pos.size, bool)
-        same[1:] = pos[1:] == pos[:-1]
-        prev[1:][same[1:]] = t_m[:-1][same[1:]]
-        obs = t_m - prev
-        last = start[pidx].copy()
-        np.maximum.at(last, pos, t_m)
-        cen = end[pidx] - last
-        spells = np.concatenate([obs, cen])
-        observed = np.concatenate([np.ones(obs.size, bool), np.zeros(cen.size, bool)])
-        pos_ok = spells > 0
-        g.spells, g.observed = spells[pos_ok], observed[pos_ok]
-        if seg_kind == "bend" and coll == "wall":
-            comp = complete[pidx]
-            counts = np.bincount(pos, minlength=pidx.size)
-            g.passages_counts = counts[comp]
+        _passage_statistics(cd, g, idx_k, pidx)
         if coll == "particle":
-            pc = _classes(c["d_j_m"][idx_k], edges)
-            g.partner_counts = np.bincount(pc[pc >= 0], minlength=n_cls).tolist()
-            dj = c["d_j_m"][idx_k]
-            dj = dj[np.isfinite(dj)]
-            g.partner_d_mean_m = float(dj.mean()) if dj.size else None
+            _partners(cd, g, idx_k)
         groups.append(g)
+    return groups, skipped, pb_rows, handled
 
+
+def _case_post_bend(cd: _CaseData, groups: list[Group], pb_rows: list, developed_rates: dict | None) -> list[dict]:
+    """The case's post-bend records: excess over its straight wall rate (or the developed one at its velocity)."""
+    log, c, edges, opts = cd.log, cd.c, cd.edges, cd.opts
     post_bend = []
     by_cls = {g.cls: g for g in groups if g.segment_kind == "straight" and g.collision_kind == "wall"}
     for k, idx_pb, pm in pb_rows:
@@ -461,25 +559,51 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
                 d_rep = float(np.exp(np.log(c["d_i_m"][idx_pb]).mean()))
                 up = SimpleNamespace(rate_per_s=developed_rates[key], cls=int(k), d_lo_m=float(edges[k]),
                                      d_hi_m=float(edges[k + 1]), d_rep_m=d_rep)
-                post_bend += _post_bend_records(log, c, passage, idx_pb, pm & complete, up, pb_segs, opts)
+                post_bend += _post_bend_records(log, c, cd.passage, idx_pb, pm & cd.complete, up, cd.pb_segs, opts)
         elif k in by_cls:
-            post_bend += _post_bend_records(log, c, passage, idx_pb, pm & complete, by_cls[k], pb_segs, opts)
+            post_bend += _post_bend_records(log, c, cd.passage, idx_pb, pm & cd.complete, by_cls[k], cd.pb_segs,
+                                            opts)
+    return post_bend
 
-    # classes that passed through a segment kind but had no contact at all: report them too
+
+def _groups_without_contacts(cd: _CaseData, groups: list[Group], skipped: list[dict], handled: set) -> list[dict]:
+    """Skipped-group records of the classes that passed through a segment kind without any contact."""
+    edges = cd.edges
+    out = []
     seen = {(s_["segment_kind"], s_["deflection_deg"], s_["collision_kind"], s_["d_lo_m"]) for s_ in skipped}
     seen |= {(g.segment_kind, g.deflection_deg, g.collision_kind, g.d_lo_m) for g in groups} | handled
     for kind, coll in enumerate(COLLISION_KINDS):
-        rk = pd.DataFrame({"sk": r_sk[kind], "defl": r_defl_k[kind], "cls": r_cls})[
-            (r_cls >= 0) & (end > start) & (r_sk[kind] >= 0)]
+        rk = pd.DataFrame({"sk": cd.r_sk[kind], "defl": cd.r_defl_k[kind], "cls": cd.r_cls})[
+            (cd.r_cls >= 0) & (cd.end > cd.start) & (cd.r_sk[kind] >= 0)]
         for sk, th, k in sorted(set(map(tuple, rk.drop_duplicates().to_numpy().tolist()))):
             sk, k = int(sk), int(k)
             th = float(th) if sk in DEFLECTED else None
             key = (FIT_SEGMENT_KINDS[sk], th, coll, float(edges[k]))
             if key not in seen:
-                skipped.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "segment_kind": FIT_SEGMENT_KINDS[sk],
-                                "deflection_deg": th, "collision_kind": coll, "d_lo_m": float(edges[k]),
-                                "d_hi_m": float(edges[k + 1]), "n_samples": 0, "n_contacts": 0,
-                                "reason": f"no {coll} contact of this class in this segment kind"})
+                out.append(_skipped_group(cd, FIT_SEGMENT_KINDS[sk], th, coll, k, 0, 0,
+                                          f"no {coll} contact of this class in this segment kind"))
+    return out
+
+
+def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
+                developed_rates: dict | None = None) -> tuple[list[Group], list[dict], list, list]:
+    """Groups of one case, the skipped groups, the bend velocity ratios and the post-bend records.
+    ``developed_rates`` ((u_gas_mps, class) -> straight wall rate, 1/s, of developed straights)
+    is the upstream rate of the post-bend excess with ``FitOptions.developed_from_m``."""
+    ratios = _velocity_ratios(log, edges, opts)
+    cd = _case_data(log, edges, opts)   # frees log.ev
+    # particle-particle contacts after a bend form their own segment kind (post_bend, with the deflection
+    # of the bend upstream); wall contacts stay straight ones (their post-bend excess is placed, below)
+    if cd.pb_segs and opts.post_bend_particle:
+        _post_bend_particle_kind(cd)
+    valid = cd.cls >= 0
+    entry = entry_straights(log, opts)
+    if opts.developed_from_m is not None:
+        valid = _entry_kind(cd, entry, valid)
+    groups, skipped, pb_rows, handled = _contact_groups(cd, valid)
+    post_bend = _case_post_bend(cd, groups, pb_rows, developed_rates)
+    # classes that passed through a segment kind but had no contact at all: report them too
+    skipped += _groups_without_contacts(cd, groups, skipped, handled)
     return groups, skipped, ratios, post_bend
 
 
@@ -863,11 +987,8 @@ def _unique_names(logs: list[CaseLog]) -> None:
             log.name = f"{name}[{tag}]"
 
 
-def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None = None,
-             warn=lambda msg: print(msg, file=sys.stderr)) -> dict:
-    """Fit machine functions from collision logs; returns the JSON document (formats.md section 3)."""
-    opts = options or FitOptions()
-    t0 = time.perf_counter()
+def _check_paths(paths: list[str | Path]) -> None:
+    """At least one log, and none given twice."""
     if not paths:
         raise InputError("<command line>", "LOG", None, "at least one collisions.parquet is required")
     seen: set[Path] = set()
@@ -876,17 +997,20 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         if rp in seen:
             raise InputError(str(p), "LOG", str(p), "given twice: every log may be fitted only once")
         seen.add(rp)
-    logs = [read_log(p, None if classes_m is None else np.asarray(classes_m, float)) for p in paths]
-    n_events = int(sum(log.ev["t_s"].size for log in logs))            # (the columns are freed as groups are fitted)
-    n_passages = int(sum(np.asarray(log.res["t_enter_s"]).size for log in logs))
+
+
+def _common_edges(logs: list[CaseLog]) -> np.ndarray:
+    """The size-class edges (m) shared by all logs (those of the first; others must agree)."""
     edges = logs[0].edges_m
     for log in logs[1:]:
         if log.edges_m.shape != edges.shape or not np.allclose(log.edges_m, edges, rtol=1e-9, atol=0):
             raise InputError(str(log.path), "metadata.case.layout.solids.psd.edges_m", log.edges_m.tolist(),
                              f"size classes differ from {logs[0].path} ({edges.tolist()}); pass --classes")
-    _unique_names(logs)
-    phi_ref = float(np.mean([log.solids_fraction for log in logs]))
+    return edges
 
+
+def _groups_of_logs(logs: list[CaseLog], edges: np.ndarray, opts: FitOptions) -> tuple[list, list, list, list]:
+    """Groups, skipped groups, bend velocity ratios and post-bend records of all cases, in the order of the logs."""
     groups, skipped, ratios, post_bend = [], [], [], []
     # with developed-straight laws the cases without bends go first: their straight wall rates are
     # the upstream rates of the bend cases' post-bend excess; the output keeps the order of the logs
@@ -910,19 +1034,36 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         skipped += s
         ratios += r
         post_bend += pb
-    if not groups:
-        raise InputError(", ".join(map(str, paths)), "groups", 0,
-                         f"no group has at least {opts.min_samples} impacts: nothing to fit")
-    # warnings only once the fit is known to succeed (a failure prints one message)
+    return groups, skipped, ratios, post_bend
+
+
+def _warn_notes_and_skipped(logs: list[CaseLog], skipped: list[dict], warn) -> None:
+    """One warning per note of a log and per skipped group."""
     for log in logs:
         for note in log.notes:
             warn(f"fitting: {log.path}: {note}")
     for s in skipped:
         warn(f"fitting: skipped group {s['case']} {s['segment_kind']} {s['collision_kind']} "
              f"d=[{s['d_lo_m']:g}, {s['d_hi_m']:g}] m: {s['reason']} (n={s['n_samples']})")
-    for g in groups:
-        _fit_group(g, opts)
 
+
+def _developed_straight(corr: dict, groups: list[Group], opts: FitOptions, paths, warn) -> None:
+    """``developed_from_m`` in the straight laws (which must exist); warns on entry straights of unequal length."""
+    if "straight" not in corr:
+        raise InputError(", ".join(map(str, paths)), "--developed-from-m", opts.developed_from_m,
+                         "leaves no straight segment (a straight that starts at least this far from the "
+                         "inlet and does not follow a bend): add a straight case, or lower the value")
+    corr["straight"]["developed_from_m"] = float(opts.developed_from_m)
+    entry_l = sorted({x for g in groups if g.segment_kind == "entry" for x in g.lengths_m})
+    if entry_l and entry_l[-1] > 1.01 * entry_l[0]:
+        warn(f"fitting: the entry straights have different lengths ({', '.join(f'{x:g}' for x in entry_l)} m): "
+             "their impact rates depend on the length (particles settling from the feed), so the entry laws "
+             "mix them; give the bend cases' feed straights the straight cases' entry length")
+
+
+def _correlations(groups: list[Group], ratios: list[dict], post_bend: list[dict], opts: FitOptions,
+                  phi_ref: float, paths, warn) -> dict:
+    """Power laws per (segment kind, collision kind), of the bend velocity ratio and of the post-bend law."""
     corr: dict = {}
     for sk in FIT_SEGMENT_KINDS:
         for ck in COLLISION_KINDS:
@@ -939,17 +1080,44 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
     if pbc is not None and "wall" in corr.get("straight", {}):
         corr["straight"]["post_bend"] = pbc
     if opts.developed_from_m is not None:
-        if "straight" not in corr:
-            raise InputError(", ".join(map(str, paths)), "--developed-from-m", opts.developed_from_m,
-                             "leaves no straight segment (a straight that starts at least this far from the "
-                             "inlet and does not follow a bend): add a straight case, or lower the value")
-        corr["straight"]["developed_from_m"] = float(opts.developed_from_m)
-        entry_l = sorted({x for g in groups if g.segment_kind == "entry" for x in g.lengths_m})
-        if entry_l and entry_l[-1] > 1.01 * entry_l[0]:
-            warn(f"fitting: the entry straights have different lengths ({', '.join(f'{x:g}' for x in entry_l)} m): "
-                 "their impact rates depend on the length (particles settling from the feed), so the entry laws "
-                 "mix them; give the bend cases' feed straights the straight cases' entry length")
+        _developed_straight(corr, groups, opts, paths, warn)
+    return corr
 
+
+def _methods(opts: FitOptions, corr: dict) -> dict:
+    """The ``methods`` block of the output: how every law was fitted."""
+    return {
+        "censoring": "contacts with vn < v_c = 3 g t_c(v_c) (Hertz contact duration, self-consistent) are not "
+                     "impacts: left out of velocities and rates",
+        "impact_velocity": "MLE (loc = 0) of lognormal, weibull, gamma; family of the correlation = least "
+                           "total AIC over the groups",
+        "waiting_time": "censored MLE on per-passage spells (entry->first, between collisions, last->exit "
+                        "censored); rate_per_s = impacts / residence time",
+        "velocity_ratio": "mean particle speed (events' vx, vy, vz) in the first 10 D after / last 10 D "
+                          "before the bend",
+        "post_bend": "straights directly after a bend: wall impacts per complete passage in excess of the "
+                     "upstream-straight rate x residence; decay length lambda of exp(-x/lambda) on [0, L] by "
+                     "maximum likelihood; impacts_per_passage = N_L / (1 - exp(-L/lambda)) (unbounded straight); "
+                     "the straight wall rate and waiting times from the other straights",
+        **({"developed_straight": f"straight laws (wall and pp) only from straights that start at least "
+                                  f"{opts.developed_from_m:g} m from the inlet and do not follow a bend; the "
+                                  "feed straights before give segment kind entry; the post-bend excess over the "
+                                  "developed wall rate at the same gas velocity and size class"}
+           if opts.developed_from_m is not None else {}),
+        "particle_particle": "pp contacts counted for both particles; rates scaled to "
+                             "reference_solids_fraction linearly",
+        **({"post_bend_particle": "pp contacts in the straights right after a bend: segment kind post_bend "
+                                  "(deflection of the bend upstream); axial_speed_mps = "
+                                  "length / residence per complete passage"} if "post_bend" in corr else {}),
+        "bootstrap": f"{opts.n_boot} resamples of the events within each group; power laws refitted "
+                     "per resample; 2.5/97.5 percentiles",
+    }
+
+
+def _document(logs: list[CaseLog], edges: np.ndarray, groups: list[Group], skipped: list[dict],
+              ratios: list[dict], post_bend: list[dict], corr: dict, phi_ref: float, opts: FitOptions,
+              warn) -> dict:
+    """The machine-functions document (formats.md section 3) before cleaning: groups, laws, envelope, provenance."""
     ratio_by = {(r["case"], r["deflection_deg"], r["d_lo_m"]): r for r in ratios}
     group_docs = [_group_json(g, opts, ratio_by.get((g.case, g.deflection_deg, g.d_lo_m))
                               if g.segment_kind == "bend" and g.collision_kind == "wall" else None)
@@ -965,7 +1133,7 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
     envelope = fit_envelope(logs)
     if "unavailable" in envelope:
         warn(f"fitting: no validity envelope: {envelope['unavailable']}")
-    doc = {
+    return {
         "format_version": format_version_of(corr),
         "kind": "machine_functions",
         "provenance": provenance("fitting", inputs, seed=opts.seed, deterministic=opts.deterministic,
@@ -984,33 +1152,33 @@ def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None
         "post_bend": post_bend,
         "cases": [log.summary for log in logs],
         "skipped_groups": skipped,
-        "methods": {
-            "censoring": "contacts with vn < v_c = 3 g t_c(v_c) (Hertz contact duration, self-consistent) are not "
-                         "impacts: left out of velocities and rates",
-            "impact_velocity": "MLE (loc = 0) of lognormal, weibull, gamma; family of the correlation = least "
-                               "total AIC over the groups",
-            "waiting_time": "censored MLE on per-passage spells (entry->first, between collisions, last->exit "
-                            "censored); rate_per_s = impacts / residence time",
-            "velocity_ratio": "mean particle speed (events' vx, vy, vz) in the first 10 D after / last 10 D "
-                              "before the bend",
-            "post_bend": "straights directly after a bend: wall impacts per complete passage in excess of the "
-                         "upstream-straight rate x residence; decay length lambda of exp(-x/lambda) on [0, L] by "
-                         "maximum likelihood; impacts_per_passage = N_L / (1 - exp(-L/lambda)) (unbounded straight); "
-                         "the straight wall rate and waiting times from the other straights",
-            **({"developed_straight": f"straight laws (wall and pp) only from straights that start at least "
-                                      f"{opts.developed_from_m:g} m from the inlet and do not follow a bend; the "
-                                      "feed straights before give segment kind entry; the post-bend excess over the "
-                                      "developed wall rate at the same gas velocity and size class"}
-               if opts.developed_from_m is not None else {}),
-            "particle_particle": "pp contacts counted for both particles; rates scaled to "
-                                 "reference_solids_fraction linearly",
-            **({"post_bend_particle": "pp contacts in the straights right after a bend: segment kind post_bend "
-                                      "(deflection of the bend upstream); axial_speed_mps = "
-                                      "length / residence per complete passage"} if "post_bend" in corr else {}),
-            "bootstrap": f"{opts.n_boot} resamples of the events within each group; power laws refitted "
-                         "per resample; 2.5/97.5 percentiles",
-        },
+        "methods": _methods(opts, corr),
     }
+
+
+def fit_logs(paths: list[str | Path], classes_m=None, options: FitOptions | None = None,
+             warn=lambda msg: print(msg, file=sys.stderr)) -> dict:
+    """Fit machine functions from collision logs; returns the JSON document (formats.md section 3)."""
+    opts = options or FitOptions()
+    t0 = time.perf_counter()
+    _check_paths(paths)
+    logs = [read_log(p, None if classes_m is None else np.asarray(classes_m, float)) for p in paths]
+    n_events = int(sum(log.ev["t_s"].size for log in logs))            # (the columns are freed as groups are fitted)
+    n_passages = int(sum(np.asarray(log.res["t_enter_s"]).size for log in logs))
+    edges = _common_edges(logs)
+    _unique_names(logs)
+    phi_ref = float(np.mean([log.solids_fraction for log in logs]))
+
+    groups, skipped, ratios, post_bend = _groups_of_logs(logs, edges, opts)
+    if not groups:
+        raise InputError(", ".join(map(str, paths)), "groups", 0,
+                         f"no group has at least {opts.min_samples} impacts: nothing to fit")
+    # warnings only once the fit is known to succeed (a failure prints one message)
+    _warn_notes_and_skipped(logs, skipped, warn)
+    for g in groups:
+        _fit_group(g, opts)
+    corr = _correlations(groups, ratios, post_bend, opts, phi_ref, paths, warn)
+    doc = _document(logs, edges, groups, skipped, ratios, post_bend, corr, phi_ref, opts, warn)
     if not opts.deterministic:   # the cost of this fit (left out with --deterministic, like the timestamp)
         doc["cost"] = {"runtime_s": time.perf_counter() - t0,
                        "collision_events": n_events, "passages": n_passages,
