@@ -23,7 +23,8 @@ out-of-plane offset z of each particle):
    numbers) until it meets one of them, or leaves the bend at the deflection theta.
 3. Contact. The wall normal is tilted in the plane by gamma ~ N(0, roughness + K alpha) (the
    virtual-wall roughness of Sommerfeld & Huber 1999, with K the particle shape's share, alpha the
-   incidence angle; the DEM applies the same). The normal impact velocity is
+   incidence angle; tilts the particle would not approach are drawn again, the shadow effect; the
+   DEM applies the same). The normal impact velocity is
    v_n = -v . n. A contact counts as an impact if v_n >= v_c (the censor threshold of the fit:
    lighter contacts are a particle pressed against the wall, not an impact). Rebound:
    v_n' = e v_n, v_t' = v_t - min(mu (1 + e) v_n, 2/7 v_t) (sliding, or rolling without slip for
@@ -150,6 +151,23 @@ def _tilt(rng, n_vec, sigma_rad):
     return m / np.linalg.norm(m, axis=1, keepdims=True)
 
 
+def _shadowed_tilt(rng, n_vec, u, sigma_rad, tries: int = 20):
+    """Tilted normals (:func:`_tilt`) that the particle moving along ``u`` approaches: a tilt facing
+    away from it (the wall element in the shadow of the roughness) is drawn again, up to ``tries``
+    times, then the plain wall is kept (Sommerfeld & Huber 1999's shadow effect; the same rule as
+    fix attrition/log, so the chain models the DEM's wall)."""
+    sigma = np.broadcast_to(np.asarray(sigma_rad, float), (n_vec.shape[0],))
+    nt = _tilt(rng, n_vec, sigma)
+    for _ in range(tries - 1):
+        away = np.sum(u * nt, axis=1) >= 0.0
+        if not away.any():
+            return nt
+        nt[away] = _tilt(rng, n_vec[away], sigma[away])
+    away = np.sum(u * nt, axis=1) >= 0.0
+    nt[away] = n_vec[away]
+    return nt
+
+
 def _rebound(u, v, n_vec, contact: WallContact):
     """Hard-sphere rebound with friction (Crowe et al. 1998, eq. 7.40-7.43) from a wall of unit
     normal n (into the flow): new direction, speed, and normal impact velocity."""
@@ -191,9 +209,7 @@ def bend_passages(rng: np.random.Generator, n: int, *, v_entry_mps, d_m: float, 
         live, h, phi = live[~gone], h[~gone], phi[~gone]
         nv = _wall_normal(h, R, a)
         alpha = np.arcsin(np.clip(-np.sum(u[live] * nv, axis=1), 0.0, 1.0))   # incidence angle to the wall
-        nt = _tilt(rng, nv, np.radians(contact.roughness_deg) + contact.roughness_relative * alpha)
-        into = -np.sum(u[live] * nt, axis=1) > 0.0
-        nt = np.where(into[:, None], nt, nv)               # a tilt that faces away: the plain wall
+        nt = _shadowed_tilt(rng, nv, u[live], np.radians(contact.roughness_deg) + contact.roughness_relative * alpha)
         u2, v2, vn = _rebound(u[live], v[live], nt, contact)
         hit = vn >= v_censor_mps
         vn_all.append(vn[hit])
