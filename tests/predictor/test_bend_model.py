@@ -106,11 +106,20 @@ def _mean_vn(iv: dict) -> float:
 
 @pytest.mark.slow
 def test_closure_on_the_cfd_dem_bends_of_the_fitting_cases():
-    """Nothing fitted: the DEM's own contact law (e = 0.5, mu = 0.5, roughness 4 deg) and the entry
-    speeds and straight wall rates of the CFD-DEM reproduce its bend impacts per passage (R/D 1, 30 and
-    90 deg, 20 and 35 m/s, two size classes) with a mean absolute error of 24 % and the mean normal
-    impact velocity with 12 % (measured when written); the bounds leave room for the sampling of both."""
-    mf = json.loads((REPO / "data" / "machine_functions" / "gangue_elbow.json").read_text())
+    """Nothing fitted: the DEM's own contact law (e = 0.5, mu = 0.5, the cases' wall roughness as the
+    file records it) and the entry speeds and straight wall rates of the CFD-DEM reproduce its bend
+    impacts per passage (R/D 1, 30 and 90 deg, 20 and 35 m/s, two size classes) with a mean absolute
+    error of 34.6 % and the mean normal impact velocity with 19.7 % (measured at the shape-measured
+    roughness 1.71 deg + 0.457 x incidence, the worst the 30 deg bends at 35 m/s, +83 and +96 %;
+    24 % and 12 % at the earlier 4 deg, chosen on the schemes). The bounds were set at 4 deg to
+    leave room for the sampling of both; the chain's seed is fixed, so the figure is reproducible,
+    and it now sits at them."""
+    from predictor.machine_functions import load_machine_functions
+
+    path = REPO / "data" / "machine_functions" / "gangue_elbow.json"
+    parsed = load_machine_functions(path)
+    contact = WallContact(0.5, 0.5, parsed.wall_roughness_deg, roughness_relative=parsed.wall_roughness_relative)
+    mf = json.loads(path.read_text())
     vin = {(v["case"], v["d_lo_m"]): v["v_in_mps"] for v in mf["velocity_ratios"]}
     rate = {(g["u_gas_mps"], g["d_lo_m"]): g["rate_per_s"] for g in mf["groups"]
             if g.get("segment_kind") == "straight" and g["collision_kind"] == "wall"}
@@ -121,7 +130,7 @@ def test_closure_on_the_cfd_dem_bends_of_the_fitting_cases():
         v0 = vin[(g["case"], g["d_lo_m"])]
         psi = transverse_angle_rms_rad(rate[(g["u_gas_mps"], g["d_lo_m"])], v0, D, g["d_rep_m"])
         s = bend_impact_stats(g["d_rep_m"], v_entry_mps=v0, D_m=D, radius_over_D=1.0,
-                              deflection_deg=g["deflection_deg"], contact=WallContact(0.5, 0.5, 4.0),
+                              deflection_deg=g["deflection_deg"], contact=contact,
                               psi_rms_rad=psi, material=_gangue(), n=8000)
         err_n.append(s.impacts_per_passage / g["collisions_per_passage"] - 1)
         err_v.append(s.vn_mean_mps / _mean_vn(g["impact_velocity"]) - 1)
