@@ -49,6 +49,7 @@ def cmd_run(args) -> int:
 
     layout, material, mf, mat_path, mf_path = _inputs(args)
     seeds = list(range(args.seed, args.seed + args.seeds))
+    ident = _strength_uncertainty_input(args, material)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", OutOfRangeWarning)
         warnings.simplefilter("always", NoisyForecastWarning)
@@ -60,6 +61,10 @@ def cmd_run(args) -> int:
                       threads=args.threads, max_events=args.max_events, bend_model=args.bend_model)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
+    inputs = {"layout": Path(args.layout), "material": mat_path, "machine_functions": mf_path}
+    if ident is not None:
+        fc.summary["result"]["strength_uncertainty"] = _strength_band(args, layout, mf, material, seeds, ident)
+        inputs["strength_uncertainty"] = Path(args.strength_uncertainty)
     from . import report_html
 
     report_html.INTERACTIVE_3D = not args.no_interactive_3d
@@ -69,14 +74,49 @@ def cmd_run(args) -> int:
               f"(95 % CI, {len(seeds)} seeds x {args.particles} particles); pressure drop "
               f"{r['pressure_drop_Pa']:.0f} Pa; runtime {fc.summary['cost']['runtime_s']:.2f} s", flush=True)
 
-    write_forecast(fc, Path(args.out), {"layout": Path(args.layout), "material": mat_path, "machine_functions": mf_path},
-                   on_numbers=numbers)
+    write_forecast(fc, Path(args.out), inputs, on_numbers=numbers)
     if mf.synthetic:
         print("note: machine functions are synthetic: this forecast is illustrative", file=sys.stderr)
     for note in fc.summary["machine_functions"].get("extrapolated") or []:   # softer than a range warning
         print(f"note: {note}", file=sys.stderr)
     print(f"wrote {args.out}/summary.json, stations.parquet, report.png, report_3d.png, line.vtm, report.html")
     return 0
+
+
+def _strength_uncertainty_input(args, material):
+    """The identifiability file of --strength-uncertainty, checked against the material (or None)."""
+    if args.strength_uncertainty is None:
+        return None
+    from .strength_uncertainty import check_matches, load_identifiability
+
+    if args.no_breakage:
+        raise InputError("<command line>", "--strength-uncertainty", args.strength_uncertainty,
+                         "needs breakage on (drop --no-breakage)")
+    if not 2 <= args.strength_draws <= 200:
+        raise InputError("<command line>", "--strength-draws", args.strength_draws, "must be in [2, 200]")
+    ident = load_identifiability(args.strength_uncertainty)
+    check_matches(ident, material)
+    return ident
+
+
+def _strength_band(args, layout, mf, material, seeds, ident) -> dict:
+    """The breakage rate over strength draws (predictor/strength_uncertainty.py), same settings as the run."""
+    from .forecast import forecast
+    from .strength_uncertainty import breakage_band
+
+    def run(mat):
+        with warnings.catch_warnings():      # the run above has reported them
+            warnings.simplefilter("ignore")
+            return forecast(layout, mat, mf, n_particles=args.particles, seeds=seeds, breakage=True, strict=args.strict,
+                            override_regime=args.override_regime, progress=False, station_spacing_m=args.station_spacing,
+                            engine=args.engine, threads=args.threads, max_events=args.max_events,
+                            bend_model=args.bend_model)
+
+    band = breakage_band(material, ident, run, n_draws=args.strength_draws, seed=args.seed)
+    b = band["breakage_rate"]
+    print(f"strength uncertainty ({args.strength_draws} draws): breakage rate {100 * b['p2.5']:.3f} - "
+          f"{100 * b['p97.5']:.3f} % (2.5-97.5 %), median {100 * b['p50']:.3f} %", flush=True)
+    return band
 
 
 def cmd_check(args) -> int:
@@ -185,6 +225,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="refuse the forecast when its expected number of collision events (all particles and seeds, "
                         "estimated from the machine functions before the Monte Carlo; a count, no unit) exceeds this "
                         "(default 2e9, about 5 min of one core)")
+    r.add_argument("--strength-uncertainty", default=None, metavar="IDENTIFIABILITY_JSON",
+                   help="also run the forecast for strength parameter sets drawn from the calibration's intervals "
+                        "(the JSON of python -m workflows.identifiability, e.g. bench/results/identifiability.json; "
+                        "it must belong to the material's calibration) and report the breakage rate's 2.5-97.5 %% "
+                        "range over them in summary.json (result.strength_uncertainty)")
+    r.add_argument("--strength-draws", type=int, default=8,
+                   help="parameter sets drawn for --strength-uncertainty (default 8; each costs one forecast)")
     replace_opt(r)
     r.set_defaults(func=cmd_run)
 
