@@ -161,7 +161,11 @@ def run_adaptive(sweep_cfg: dict, runner, tolerance: float = TOLERANCE, max_case
             if not cmp["passed"]:
                 failed.append(case)
         if failed:
-            fitted += failed
+            joining = _straights_the_fit_needs(failed, fitted, done)
+            for c in checks:
+                if c["case"] in {j["name"] for j in joining}:
+                    c["moved_to_fit"], c["moved_reason"] = True, "the developed straight at a failing bend check's velocity"
+            fitted += failed + joining
             mf_path = runner.fit(sweep_cfg, fitted)
         if not failed and len(batch) == len(proposed):
             stop = "every check of the round within the tolerance"
@@ -175,6 +179,17 @@ def run_adaptive(sweep_cfg: dict, runner, tolerance: float = TOLERANCE, max_case
             "tolerance_met": met, "stop_reason": stop, "fitted_cases": [c["name"] for c in fitted],
             "machine_functions": str(mf_path), "checks": checks,
             "check_cost_s": sum(c["cost_s"] for c in checks)}
+
+
+def _straights_the_fit_needs(failed: list[dict], fitted: list[dict], done: list[dict]) -> list[dict]:
+    """Straight checks that join the fit beside failing bend checks, passed or not: the fit counts a
+    bend's post-bend wall excess over the developed straight rate at the bend's gas velocity
+    (``fitting fit --developed-from-m``), so a bend case needs a straight case at its velocity."""
+    need = {float(c["u_gas_mps"]) for c in failed if c.get("kind") == "bend"}
+    have = {float(c["u_gas_mps"]) for c in [*fitted, *failed] if c.get("kind") == "straight"}
+    names = {c["name"] for c in [*fitted, *failed]}
+    return [c for c in done if c.get("kind") == "straight" and c["name"] not in names
+            and float(c["u_gas_mps"]) in need - have]
 
 
 def _recheck_with_final_fit(cfg, runner, checks, done, cfd_dem, mf_path, tolerance) -> bool:

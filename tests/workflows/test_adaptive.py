@@ -223,3 +223,25 @@ def test_checks_passed_on_an_earlier_fit_are_compared_with_the_final_one():
     assert "| final fit |" in adaptive.report_markdown(rep) and "+30.0%" in adaptive.report_markdown(rep)
     rep = run_adaptive(_cfg(CASES), FakeRunner(bias=0.25, heal_mps=2.5), tolerance=0.1, max_cases=9)
     assert rep["tolerance_met"] and all("final_fit" not in c or c["final_fit"]["passed"] for c in rep["checks"])
+
+
+def test_a_passed_straight_check_joins_the_fit_beside_a_failing_bend_check():
+    """Found by the first real run (examples/gangue_plant_line.toml): a bend check failed and joined
+    the fit, the straight check at its velocity passed and did not, and `fitting fit
+    --developed-from-m` refused the bend (its post-bend excess needs the developed straight rate at
+    that velocity). The straight check now joins with it, and the report says why."""
+    class BendsOff(FakeRunner):
+        def predict(self, cfg, case, mf_path):
+            rows = super().predict(cfg, case, mf_path)
+            k = 1.3 if case["kind"] == "bend" and len(self.fits) == 1 else 1.0
+            return [{**r, "wall_collisions_per_particle": k * r["wall_collisions_per_particle"]} for r in rows]
+
+    runner = BendsOff(bias=0.0)
+    rep = run_adaptive(_cfg(CASES), runner, tolerance=0.1, max_cases=3)
+    moved = {c["case"]: c for c in rep["checks"] if c["moved_to_fit"]}
+    straight = next(c for c in rep["checks"] if c["kind"] == "straight")
+    assert straight["passed"] and straight["case"] in moved
+    assert "developed straight" in straight["moved_reason"]
+    assert straight["case"] in rep["fitted_cases"] and len(rep["fitted_cases"]) == len(CASES) + 3
+    refit_u = runner.fits[1]
+    assert refit_u.count(straight["u_gas_mps"]) == 3                   # both bends and the straight at that velocity
