@@ -143,7 +143,7 @@ def run_adaptive(sweep_cfg: dict, runner, tolerance: float = TOLERANCE, max_case
         if not proposed:
             stop = "no check case left to propose between the fitted points"
             break
-        batch = proposed[:max(0, max_cases - used)]
+        batch = _affordable(proposed, sweep_cfg, fitted, done, max(0, max_cases - used))
         if not batch:
             stop = f"case budget spent ({max_cases} check cases) with {len(proposed)} proposed checks not run"
             break
@@ -179,6 +179,30 @@ def run_adaptive(sweep_cfg: dict, runner, tolerance: float = TOLERANCE, max_case
             "tolerance_met": met, "stop_reason": stop, "fitted_cases": [c["name"] for c in fitted],
             "machine_functions": str(mf_path), "checks": checks,
             "check_cost_s": sum(c["cost_s"] for c in checks)}
+
+
+def _affordable(proposed: list[dict], cfg: dict, fitted: list[dict], done: list[dict], budget: int) -> list[dict]:
+    """The round's checks within ``budget``, in their order; where the sweep has straight cases, a bend
+    check only together with a straight case at its gas velocity (fitted, run before, or taken into
+    this round with it): should the bend check fail and join the fit, the fit needs that straight."""
+    if not any(c.get("kind") == "straight" for c in cfg["cases"]):
+        return proposed[:budget]
+    out: list[dict] = []
+
+    def straight_at(u):
+        return any(c.get("kind") == "straight" and float(c["u_gas_mps"]) == u for c in [*fitted, *done, *out])
+
+    for c in proposed:
+        if c in out:
+            continue
+        u = float(c["u_gas_mps"])
+        mate = [] if c.get("kind") != "bend" or straight_at(u) else \
+            [x for x in proposed if x.get("kind") == "straight" and float(x["u_gas_mps"]) == u][:1]
+        if c.get("kind") == "bend" and not straight_at(u) and not mate:
+            continue                                  # no straight at this velocity to fit it with
+        if len(out) + 1 + len(mate) <= budget:
+            out += [c, *mate]
+    return out
 
 
 def _straights_the_fit_needs(failed: list[dict], fitted: list[dict], done: list[dict]) -> list[dict]:

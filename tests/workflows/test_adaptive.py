@@ -245,3 +245,18 @@ def test_a_passed_straight_check_joins_the_fit_beside_a_failing_bend_check():
     assert straight["case"] in rep["fitted_cases"] and len(rep["fitted_cases"]) == len(CASES) + 3
     refit_u = runner.fits[1]
     assert refit_u.count(straight["u_gas_mps"]) == 3                   # both bends and the straight at that velocity
+
+
+def test_a_bend_check_runs_only_with_a_straight_at_its_velocity():
+    """With one case of budget left, a bend check whose velocity has no straight case (fitted, run
+    or in the round) is not run alone: should it fail, the fit could not take it."""
+    from workflows.adaptive import _affordable
+
+    cfg = _cfg(CASES)
+    proposed = propose_checks(cfg)                   # two bend checks and a straight check, one velocity
+    assert [c["kind"] for c in _affordable(proposed, cfg, cfg["cases"], [], 1)] == ["straight"]
+    two = _affordable(proposed, cfg, cfg["cases"], [], 2)
+    assert sorted(c["kind"] for c in two) == ["bend", "straight"]
+    assert len(_affordable(proposed, cfg, cfg["cases"], [], 3)) == 3
+    no_straights = _cfg(CASES[:4])
+    assert len(_affordable(propose_checks(no_straights), no_straights, no_straights["cases"], [], 1)) == 1
