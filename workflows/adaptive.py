@@ -234,6 +234,12 @@ def _fmt(x) -> str:
     return "-" if x is None else ("inf" if x == math.inf else f"{x:+.1%}")
 
 
+def _passed_text(c: dict) -> str:
+    if not c["passed"]:
+        return "no (moved to the fit)"
+    return "yes (joined the fit: " + c["moved_reason"] + ")" if c.get("moved_reason") else "yes"
+
+
 def report_markdown(report: dict) -> str:
     """The report as Markdown: the verdict, then one line per check and size class."""
     verdict = "met" if report["tolerance_met"] else "MISSED"
@@ -248,7 +254,7 @@ def report_markdown(report: dict) -> str:
         for r in c["classes"]:
             errs = " | ".join(_fmt(r[f"{q}_error"]) for q in QUANTITIES)
             lines.append(f"| {c['round']} | {c['case']} | {c['u_gas_mps']:g} | {r['label']} | {errs} | "
-                         f"{'yes' if c['passed'] else 'no (moved to the fit)'} | {c['cost_s'] / 60:.1f} |")
+                         f"{_passed_text(c)} | {c['cost_s'] / 60:.1f} |")
         if "final_fit" in c:
             for r in c["final_fit"]["classes"]:
                 errs = " | ".join(_fmt(r[f"{q}_error"]) for q in QUANTITIES)
@@ -405,6 +411,11 @@ def main(argv=None) -> int:
         print(f"adaptive checks: a Snakemake run failed (exit {exc.returncode}); no report written. The cases "
               f"that finished stay in {work}/runs and are not run again by the next call.", file=sys.stderr)
         return 2
+    from predictor.provenance import provenance
+
+    report["provenance"] = provenance("workflows.adaptive", {
+        **{f"layout_{i}": Path(p) for i, p in enumerate(a.layouts)},
+        "sweep_config": REPO / "workflows" / "config" / f"{a.rig}.yaml"})
     js, md = write_report(report, work)
     print(report_markdown(report))
     print(f"report: {js} and {md}")
