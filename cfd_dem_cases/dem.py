@@ -699,7 +699,7 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
     the Rayleigh limit) before LIGGGHTS starts, DemRunError if the run fails (the partial log
     is still written with ``complete: false``).
     """
-    from predictor.provenance import provenance, write_json_atomic
+    from predictor.provenance import write_json_atomic
 
     s = settings or DemSettings.from_case(case)
     src = str(getattr(case, "path", "<case>"))
@@ -713,6 +713,59 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
     psd = layout.solids.psd
     edges = [float(e) for e in psd.edges_m]
     d_min, d_max = edges[0], edges[-1]
+    _check_particle_inputs(src, D, d_max, cl, wall_stls)
+
+    # --- time step (refused before anything runs)
+    u_gas = float(case.u_gas_mps)
+    E_p, E_w = mat.youngs_modulus_Pa / s.softening, mat.wall.youngs_modulus_Pa / s.softening
+    dt, limits, dt_info = case_time_step(case, s)
+    gas = load_gas_npz(Path(gas_field_npz))
+    rho_g, mu_g = float(gas["rho_kgpm3"]), float(gas["mu_Pas"])
+    cell_m, drag_every = _gas_cell_and_drag_interval(gas, s, D, d_min, mat, u_gas, dt)
+
+    # --- files: walls, centreline, gas field, inlet face
+    work = out_dir / "liggghts"
+    tris, wall_names = _write_walls_and_line(work, out_dir, wall_stls, cl)
+    slices, slice_of_cell = coupling_slices(gas, Path(gas_field_npz))
+    write_gas_binary(gas, work / "gas.bin", s.pressure_gradient, slice_of_cell)
+    v_in = s.feed_velocity_fraction * u_gas
+    t0, insert_every = _write_inlet_face(work, src, cl, D, d_max, v_in, dt)
+
+    # --- deck and run
+    feed_kgps = s.feed_fraction * float(layout.solids.mass_flow_kgps)
+    templates = psd_templates(edges, [float(w) for w in psd.mass_fractions], s.sub_diameters)
+    n_steps = int(round(s.duration_s / dt))
+    deck_text = _particle_deck(s, mat, tris, wall_names, D=D, d_max=d_max, dt=dt, n_steps=n_steps,
+                               templates=templates, feed_kgps=feed_kgps, v_in=v_in * t0, insert_every=insert_every,
+                               rho_g=rho_g, mu_g=mu_g, cell_m=cell_m, drag_every=drag_every, slices=slices)
+    res = run_deck(deck_text, work, n_procs=s.n_procs, progress=progress, total_steps=n_steps)
+    if not s.log_collisions:
+        if res["interrupted"] is not None:
+            raise res["interrupted"]
+        return _unlogged_summary(res, s, out_dir, dt, n_steps, drag_every, feed_kgps)
+
+    # --- logs -> Parquet, slice forces, summary, plots
+    numerics = {"feed_kgps": feed_kgps, "feed_velocity_mps": v_in, "insert_every_steps": insert_every,
+                "dt_s": dt, "steps": n_steps, "drag_every_steps": drag_every, "softening": s.softening,
+                "youngs_modulus_used_Pa": E_p, "wall_youngs_modulus_used_Pa": E_w, "time_step": dt_info}
+    status, meta, summary_log, steady = _convert_logs(case, gas_field_npz, work, out_dir, s, res, u_gas, numerics)
+    slice_forces = _write_slice_forces(work, out_dir, slices)
+    summary = _run_summary(s, res, status, summary_log, steady, slice_forces, numerics, templates,
+                           solids_loading_ratio=feed_kgps / (rho_g * u_gas * math.pi * R * R))
+    _draw_impact_plots(summary, out_dir, cl, wall_stls, meta["provenance"], gas_field_npz)
+    write_json_atomic(out_dir / "dem_meta.json", {"format_version": 1, "summary": summary,
+                                                  "provenance": meta["provenance"]})
+    if res["interrupted"] is not None:
+        raise res["interrupted"]
+    if res["returncode"] != 0 or not summary_log["complete"]:
+        msg = "; ".join(status.get("messages", [])) or res["error"] or res["stderr"].strip()[-500:]
+        raise DemRunError(f"LIGGGHTS particle run failed in {work}: {msg} "
+                          f"(partial log written with complete = false)")
+    return summary
+
+
+def _check_particle_inputs(src: str, D: float, d_max: float, cl, wall_stls: list[Path]) -> None:
+    """Particles below D/2, one existing wall STL per layout segment (InputError otherwise)."""
     if d_max >= 0.5 * D:
         raise InputError(src, "layout.solids.psd.edges_m", d_max, f"particles must be smaller than D/2 = {D / 2:g} m")
     if len(wall_stls) != len(cl.segments):
@@ -721,20 +774,23 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
         if not Path(p).is_file():
             raise InputError(str(p), "<file>", str(p), "wall STL does not exist (run `cfd-dem mesh` first)")
 
-    # --- time step (refused before anything runs)
-    u_gas = float(case.u_gas_mps)
-    E_p, E_w = mat.youngs_modulus_Pa / s.softening, mat.wall.youngs_modulus_Pa / s.softening
-    dt, limits, dt_info = case_time_step(case, s)
 
-    gas = load_gas_npz(Path(gas_field_npz))
+def _gas_cell_and_drag_interval(gas: dict, s: DemSettings, D: float, d_min: float, mat, u_gas: float,
+                                dt: float) -> tuple[float, int]:
+    """(typical gas cell size, steps between gas force updates): the cell size is the cube root
+    of the median cell volume (D^3/64 per cell if the field has no volumes); the interval is
+    ``s.drag_every`` or :func:`drag_update_interval` for the smallest particle at a slip of u_gas."""
     rho_g, mu_g = float(gas["rho_kgpm3"]), float(gas["mu_Pas"])
     vols = np.asarray(gas.get("cell_volumes_m3", np.full(len(gas["cell_centres_m"]), D ** 3 / 64)), float)
     cell_m = float(np.cbrt(np.median(vols)))
     drag_every = s.drag_every or drag_update_interval(d_min, mat.density_kgpm3, rho_g, mu_g, mat.sphericity,
                                                       u_gas, cell_m, u_gas, dt)
+    return cell_m, drag_every
 
-    # --- files
-    work = out_dir / "liggghts"
+
+def _write_walls_and_line(work: Path, out_dir: Path, wall_stls: list[Path], cl) -> tuple[list[np.ndarray], list[str]]:
+    """Fresh ``work`` (with ``raw/``) and ``out_dir/particles``; ASCII copies of the wall STLs,
+    the wall and centreline tables of fix attrition/log. Returns (triangles per wall, STL names)."""
     if work.exists():
         shutil.rmtree(work)
     (work / "raw").mkdir(parents=True)
@@ -749,13 +805,16 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
         wall_names.append(dst.name)
     write_wall_table(tris, work / "walls.txt")
     write_line_table(cl, work / "line.txt")
-    slices, slice_of_cell = coupling_slices(gas, Path(gas_field_npz))
-    write_gas_binary(gas, work / "gas.bin", s.pressure_gradient, slice_of_cell)
+    return tris, wall_names
 
-    # --- inlet: planar face normal to the first tangent; insert/stream generates the particles
-    # in the face extruded upstream (against the insertion velocity) by v dt insert_every:
-    # the face sits one extrusion length plus a particle radius downstream of the inlet plane
-    v_in = s.feed_velocity_fraction * u_gas
+
+def _write_inlet_face(work: Path, src: str, cl, D: float, d_max: float, v_in: float,
+                      dt: float) -> tuple[np.ndarray, int]:
+    """Inlet: planar face normal to the first tangent (``work/inlet.stl``); insert/stream generates
+    the particles in the face extruded upstream (against the insertion velocity) by v dt
+    insert_every: the face sits one extrusion length plus a particle radius downstream of the
+    inlet plane. Returns (first tangent, insert_every)."""
+    R = D / 2
     g0 = cl.segments[0]
     t0, n1, n2 = (np.asarray(a)[0] for a in cl.frame(np.array([0.0])))
     R_in = R * math.cos(math.pi / 8)  # inscribed radius of an octagon: conservative for any facetting
@@ -770,16 +829,20 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
                          f"the DEM feed needs a first straight of at least {s_face + d_max:.3g} m")
     face = _disc(cl.point(np.array([s_face]))[0], t0, n1, n2, r_face)
     _write_ascii_stl(work / "inlet.stl", "inlet", face)
+    return t0, insert_every
 
+
+def _particle_deck(s: DemSettings, mat, tris: list[np.ndarray], wall_names: list[str], *, D: float, d_max: float,
+                   dt: float, n_steps: int, templates: list[tuple[float, float]], feed_kgps: float,
+                   v_in: np.ndarray, insert_every: int, rho_g: float, mu_g: float, cell_m: float,
+                   drag_every: int, slices: list | None) -> str:
+    """The LIGGGHTS deck of a particle run: box, contact law, wall meshes, feed (``v_in``: the
+    insertion velocity vector), gravity, gas drag, integration, collision log, output."""
     # --- box: walls plus a margin (a mesh exactly on the box boundary is rejected)
     allv = np.concatenate([t.reshape(-1, 3) for t in tris])
     margin = d_max + 0.004
     box_lo, box_hi = allv.min(0) - margin, allv.max(0) + margin
-
-    feed_kgps = s.feed_fraction * float(layout.solids.mass_flow_kgps)
-    templates = psd_templates(edges, [float(w) for w in psd.mass_fractions], s.sub_diameters)
     sd = seeds(s.seed, len(templates) + 3)
-    n_steps = int(round(s.duration_s / dt))
     dump_every = max(1, int(round(s.dump_interval_s / dt)))
     skin = s.skin_fraction * d_max
     # neighbour bins: LIGGGHTS' default (half the cutoff) gives millions of empty bins in a
@@ -792,18 +855,7 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
         deck.append(f"fix w{k} all mesh/surface file {name} type {WALL_TYPE} curvature 1e-4")
     deck.append("fix walls all wall/gran model hertz tangential history rolling_friction cdt mesh "
                 f"n_meshes {len(wall_names)} meshes " + " ".join(f"w{k}" for k in range(len(wall_names))))
-    deck.append(f"fix inface all mesh/surface/planar file inlet.stl type {WALL_TYPE}")
-    tpl = []
-    for j, (d, w) in enumerate(templates):
-        deck.append(f"fix pt{j} all particletemplate/sphere {sd[j]} atom_type 1 density constant "
-                    f"{mat.density_kgpm3:.9g} radius constant {d / 2:.9g}")
-        tpl.append(f"pt{j} {w:.12g}")
-    deck.append(f"fix pdd all particledistribution/discrete/massbased {sd[-3]} {len(templates)} " + " ".join(tpl))
-    nins = "INF" if s.max_particles is None else str(int(s.max_particles))
-    vin = v_in * t0
-    deck.append(f"fix ins all insert/stream seed {sd[-2]} distributiontemplate pdd nparticles {nins} "
-                f"massrate {feed_kgps:.9g} insert_every {insert_every} overlapcheck yes all_in yes "
-                f"vel constant {vin[0]:.9g} {vin[1]:.9g} {vin[2]:.9g} insertion_face inface")
+    deck += _feed_lines(s, mat, templates, sd, feed_kgps, v_in, insert_every)
     deck.append(f"fix grav all gravity {G_MPS2} vector 0 0 -1")
     if s.gas_drag:
         deck.append(f"fix drag all gas/drag field gas.bin rho {rho_g:.9g} mu {mu_g:.9g} sphericity "
@@ -813,7 +865,7 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
                     + (f" slices {len(slices)} start {s.log_start_s:.9g} out slice_impulse.txt" if slices else ""))
     deck.append("fix integr all nve/sphere")
     if s.log_collisions:
-        deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {R:.9g} "
+        deck.append(f"fix log all attrition/log prefix raw/attr walls walls.txt line line.txt pipe_radius {D / 2:.9g} "
                     f"rmax {d_max / 2:.9g} start {s.log_start_s:.9g} residence_every {s.residence_every} "
                     f"gravity 0 0 {-G_MPS2}"
                     + _roughness_keywords(s.wall_roughness_deg, s.wall_roughness_relative, sd[-1] + 7))
@@ -822,15 +874,37 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
     deck.append(f"thermo {max(1, n_steps // (50 if s.log_collisions else 1000))}")
     deck.append(f"dump dmp all custom/vtk {dump_every} ../particles/particles_*.vtk id type x y z vx vy vz radius")
     deck.append(f"run {n_steps}")
-    deck_text = "\n".join(deck) + "\n"
+    return "\n".join(deck) + "\n"
 
-    res = run_deck(deck_text, work, n_procs=s.n_procs, progress=progress, total_steps=n_steps)
-    if not s.log_collisions:
-        if res["interrupted"] is not None:
-            raise res["interrupted"]
-        return _unlogged_summary(res, s, out_dir, dt, n_steps, drag_every, feed_kgps)
 
-    # --- logs -> Parquet
+def _feed_lines(s: DemSettings, mat, templates: list[tuple[float, float]], sd: list[int], feed_kgps: float,
+                v_in: np.ndarray, insert_every: int) -> list[str]:
+    """Deck lines of the continuous feed: inlet face mesh, one sphere template per (diameter,
+    mass fraction), their mass-based distribution and fix insert/stream through the face."""
+    lines = [f"fix inface all mesh/surface/planar file inlet.stl type {WALL_TYPE}"]
+    tpl = []
+    for j, (d, w) in enumerate(templates):
+        lines.append(f"fix pt{j} all particletemplate/sphere {sd[j]} atom_type 1 density constant "
+                     f"{mat.density_kgpm3:.9g} radius constant {d / 2:.9g}")
+        tpl.append(f"pt{j} {w:.12g}")
+    lines.append(f"fix pdd all particledistribution/discrete/massbased {sd[-3]} {len(templates)} " + " ".join(tpl))
+    nins = "INF" if s.max_particles is None else str(int(s.max_particles))
+    lines.append(f"fix ins all insert/stream seed {sd[-2]} distributiontemplate pdd nparticles {nins} "
+                 f"massrate {feed_kgps:.9g} insert_every {insert_every} overlapcheck yes all_in yes "
+                 f"vel constant {v_in[0]:.9g} {v_in[1]:.9g} {v_in[2]:.9g} insertion_face inface")
+    return lines
+
+
+def _convert_logs(case, gas_field_npz: Path, work: Path, out_dir: Path, s: DemSettings, res: dict,
+                  u_gas: float, numerics: dict) -> tuple[dict, dict, dict, dict]:
+    """Raw logs of fix attrition/log -> ``collisions.parquet`` and ``residence.parquet``
+    (:func:`cfd_dem_cases.collision_log.convert`), a stopped run's log marked incomplete.
+    Returns (status, meta, conversion summary, steady-state numbers)."""
+    from predictor.provenance import provenance
+
+    cl = case.centreline
+    R = float(case.layout.pipe.diameter_m) / 2
+    dt = numerics["dt_s"]
     status = collision_log.read_status(work / "raw" / "attr")
     stopped = None
     if res["interrupted"] is not None:        # a signal: the partial log is kept, marked incomplete
@@ -838,31 +912,44 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
         stopped = (f"{res['interrupted']} at t = {t_reached:g} s simulated: the log is partial", t_reached)
         status = collision_log.mark_interrupted(status, *stopped)
     meta = {"case": case.to_dict() if hasattr(case, "to_dict") else {"name": getattr(case, "name", "")},
-            "layout": _layout_dict(layout), "u_gas_mps": u_gas,
+            "layout": _layout_dict(case.layout), "u_gas_mps": u_gas,
             "provenance": provenance("cfd-dem", _input_files(case, gas_field_npz), seed=s.seed)}
-    t_end = float(status.get("t_s", 0.0))
+    steady = _steady_state(work, cl, R, s.log_start_s, float(status.get("t_s", 0.0)))
+    meta.update({"solids_fraction_mean": steady["phi_mean"], "t_first_exit_s": steady["t_first_exit"],
+                 "steady_state_note": steady["steady_note"],
+                 "dem": {"dt_s": dt, "drag_every_steps": numerics["drag_every_steps"], "softening": s.softening,
+                         "youngs_modulus_used_Pa": numerics["youngs_modulus_used_Pa"],
+                         "wall_youngs_modulus_used_Pa": numerics["wall_youngs_modulus_used_Pa"],
+                         "coupling": "one-way, frozen gas field", "drag": "Haider-Levenspiel",
+                         "turbulent_dispersion": s.dispersion, "pressure_gradient_force": s.pressure_gradient,
+                         "feed_kgps": numerics["feed_kgps"], "feed_fraction": s.feed_fraction,
+                         "onset_velocity_error_bound": "|a_drag| dt / 2 (gravity corrected to the touching instant)"}})
+    summary_log = collision_log.convert(work / "raw" / "attr", cl, out_dir, meta, s.log_start_s, stopped)
+    return status, meta, summary_log, steady
+
+
+def _steady_state(work: Path, cl, R: float, log_start_s: float, t_end: float) -> dict:
+    """Mean solids fraction over the log window and whether logging started in a steady state:
+    after the first particles had passed the outlet (``t_end``: the time the log reached)."""
     pipe_vol = math.pi * R * R * cl.length_m
     _, res_rows, _ = collision_log.read_raw(work / "raw" / "attr")
-    phi_mean = _mean_solids_fraction(res_rows, s.log_start_s, t_end, pipe_vol)
+    phi_mean = _mean_solids_fraction(res_rows, log_start_s, t_end, pipe_vol)
     # steady state: logging should start after the first particles have passed the outlet
     last = len(cl.segments) - 1
     exits = res_rows[(res_rows[:, 2] == last) & np.isfinite(res_rows[:, 4]), 4] if len(res_rows) else np.zeros(0)
     t_first_exit = float(exits.min()) if len(exits) else None
-    steady_note = ("" if t_first_exit is not None and t_first_exit <= s.log_start_s else
+    steady_note = ("" if t_first_exit is not None and t_first_exit <= log_start_s else
                    "logging started before the first particle left the line: the log is not from a "
                    "steady state (increase log_start_s / duration_s)")
-    meta.update({"solids_fraction_mean": phi_mean, "t_first_exit_s": t_first_exit,
-                 "steady_state_note": steady_note,
-                 "dem": {"dt_s": dt, "drag_every_steps": drag_every, "softening": s.softening,
-                         "youngs_modulus_used_Pa": E_p, "wall_youngs_modulus_used_Pa": E_w,
-                         "coupling": "one-way, frozen gas field", "drag": "Haider-Levenspiel",
-                         "turbulent_dispersion": s.dispersion, "pressure_gradient_force": s.pressure_gradient,
-                         "feed_kgps": feed_kgps, "feed_fraction": s.feed_fraction,
-                         "onset_velocity_error_bound": "|a_drag| dt / 2 (gravity corrected to the touching instant)"}})
-    summary_log = collision_log.convert(work / "raw" / "attr", cl, out_dir, meta, s.log_start_s, stopped)
+    return {"t_end": t_end, "phi_mean": phi_mean, "t_first_exit": t_first_exit, "steady_note": steady_note}
 
-    # two-way coupling input for the gas stage: mean force of the particles on the gas per
-    # slice over the log window (minus the drag impulse on the particles / duration)
+
+def _write_slice_forces(work: Path, out_dir: Path, slices: list | None) -> list | None:
+    """Two-way coupling input for the gas stage: mean force of the particles on the gas per
+    slice over the log window (minus the drag impulse on the particles / duration), also
+    written to ``slice_forces.json``; None without slices or an impulse record."""
+    from predictor.provenance import write_json_atomic
+
     slice_forces = None
     imp_file = work / "slice_impulse.txt"
     if slices and imp_file.is_file():
@@ -876,9 +963,16 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
                 "t_start_s": float(t0), "t_end_s": float(t1),
                 "note": "mean drag force of the particles on the gas per coupling slice; "
                         "input of cfd_dem_cases.gas.resolve_with_sources"})
-    gas_mass_kgps = rho_g * u_gas * math.pi * R * R
+    return slice_forces
+
+
+def _run_summary(s: DemSettings, res: dict, status: dict, summary_log: dict, steady: dict, slice_forces,
+                 numerics: dict, templates: list[tuple[float, float]], *, solids_loading_ratio: float) -> dict:
+    """Summary of a logged run (``dem_meta.json``): particle and mass counts, events, speed,
+    models, numerics, time step check and the LIGGGHTS messages."""
     ps = float(status.get("particle_steps", 0.0))
-    summary = {
+    t_end, feed_kgps = steady["t_end"], numerics["feed_kgps"]
+    return {
         "complete": summary_log["complete"],
         "particles_inserted": int(status.get("inserted", 0)),
         "particles_left": int(status.get("left", 0)),
@@ -895,20 +989,23 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
         "slice_forces_on_gas_N": slice_forces,
         "drag": "Haider-Levenspiel", "turbulent_dispersion": s.dispersion,
         "pressure_gradient_force": s.pressure_gradient,
-        "solids_loading_ratio": feed_kgps / gas_mass_kgps,
-        "solids_fraction_mean": phi_mean,
-        "t_first_exit_s": t_first_exit, "steady_state_note": steady_note,
+        "solids_loading_ratio": solids_loading_ratio,
+        "solids_fraction_mean": steady["phi_mean"],
+        "t_first_exit_s": steady["t_first_exit"], "steady_state_note": steady["steady_note"],
         # insert/stream may fail to place a batch in a crowded inlet volume (overlap check)
         "feed_achieved_fraction": (status.get("inserted_mass_kg", 0.0) / (feed_kgps * t_end)
                                    if t_end > 0 and s.max_particles is None else None),
-        "feed_kgps": feed_kgps, "feed_velocity_mps": v_in, "insert_every_steps": insert_every,
-        "dt_s": dt, "steps": n_steps, "drag_every_steps": drag_every, "softening": s.softening,
-        "youngs_modulus_used_Pa": E_p, "wall_youngs_modulus_used_Pa": E_w,
-        "time_step": dt_info, "t_end_s": t_end, "t_log_start_s": s.log_start_s,
+        **numerics, "t_end_s": t_end, "t_log_start_s": s.log_start_s,
         "templates": [{"d_m": d, "mass_fraction": w} for d, w in templates],
         "settings": asdict(s), "messages": status.get("messages", []),
         "liggghts_returncode": res["returncode"],
     }
+
+
+def _draw_impact_plots(summary: dict, out_dir: Path, cl, wall_stls: list[Path], prov: dict,
+                       gas_field_npz: Path) -> None:
+    """``impacts_unrolled.png``, ``impacts_3d.png`` and ``impacts.vtm``; a failed plot is noted in
+    ``summary`` and never loses a run."""
     png = out_dir / "impacts_unrolled.png"
     try:
         plot_unrolled_impacts(out_dir / "collisions.parquet", cl, png)
@@ -919,19 +1016,10 @@ def _run_particles_once(case, gas_field_npz: Path, wall_stls: list[Path], out_di
         from .impacts_3d import draw_impacts_3d
 
         draw_impacts_3d(out_dir / "collisions.parquet", [Path(p) for p in wall_stls], out_dir / "impacts_3d.png",
-                        out_dir / "impacts.vtm", meta["provenance"], gas_npz=Path(gas_field_npz))
+                        out_dir / "impacts.vtm", prov, gas_npz=Path(gas_field_npz))
         summary["impact_plot_3d"] = ["impacts_3d.png", "impacts.vtm"]
     except Exception as exc:  # a plot must never lose a run
         summary["impact_plot_3d_error"] = f"{type(exc).__name__}: {exc}"
-    write_json_atomic(out_dir / "dem_meta.json", {"format_version": 1, "summary": summary,
-                                                  "provenance": meta["provenance"]})
-    if res["interrupted"] is not None:
-        raise res["interrupted"]
-    if res["returncode"] != 0 or not summary_log["complete"]:
-        msg = "; ".join(status.get("messages", [])) or res["error"] or res["stderr"].strip()[-500:]
-        raise DemRunError(f"LIGGGHTS particle run failed in {work}: {msg} "
-                          f"(partial log written with complete = false)")
-    return summary
 
 
 def thermo_atom_counts(log: Path) -> np.ndarray:

@@ -97,19 +97,67 @@ def _draw(rng, family: str, params: dict, n: int) -> np.ndarray:
     raise ValueError(family)
 
 
+_ROW_COLUMNS = ("t_s", "kind", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index", "segment_kind",
+                "s_m", "vn_mps", "vt_mps", "vx_mps", "vy_mps", "vz_mps")
+
+
+@dataclass
+class _Passages:
+    """The particles of a synthetic case (``particles_per_class`` per size class, rounded down
+    to even) and their passages through the segments at constant speeds."""
+
+    d_cls: np.ndarray              # class diameters (geometric mean of the class edges)
+    cls: np.ndarray                # class of every particle
+    seg_len: list[float]
+    kinds: list[str]               # "straight" / "bend" per segment
+    s_start: list[float]           # arc length at each segment start
+    speeds: list[np.ndarray]       # speed of every particle in each segment
+    t_enter: list[np.ndarray]
+    t_exit: list[np.ndarray]
+    bend: bool
+
+    @property
+    def n_cls(self) -> int:
+        return self.d_cls.size
+
+    @property
+    def n(self) -> int:
+        return self.cls.size
+
+    @property
+    def pid(self) -> np.ndarray:
+        return np.arange(self.n, dtype=np.int64)
+
+    @property
+    def d(self) -> np.ndarray:
+        return self.d_cls[self.cls]
+
+
 def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
     """Write ``out_dir/collisions.parquet`` and ``residence.parquet``; returns the log path."""
     rng = np.random.default_rng(seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    pas = _passages(case, rng)
+    t_end = case.feed_time_s
+    rows = {c: [] for c in _ROW_COLUMNS}
+    _draw_contacts(case, pas, rng, rows)
+    cols = _log_columns(case, rows, t_end)
+    log = out / "collisions.parquet"
+    _write_collisions(log, cols, _log_meta(case, pas, t_end, seed))
+    _write_residence(out / "residence.parquet", pas, t_end)
+    return log
+
+
+def _passages(case: SyntheticCase, rng) -> _Passages:
+    """Particles fed uniformly over ``feed_time_s`` at v = slip u_gas, slowed by the bend velocity
+    ratio after the bend (``layout_kind = "bend"``); segment entry and exit times."""
     edges = np.asarray(case.edges_m, float)
     d_cls = np.sqrt(edges[:-1] * edges[1:])
     n_cls = d_cls.size
     npc = case.particles_per_class - case.particles_per_class % 2
     n = npc * n_cls
-    pid = np.arange(n, dtype=np.int64)
     cls = np.repeat(np.arange(n_cls), npc)
-    d = d_cls[cls]
     t0 = rng.uniform(0.0, case.feed_time_s, n)
     v = case.slip * case.u_gas_mps
     eta = law(case.truth["velocity_ratio"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
@@ -131,63 +179,19 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
         t_enter.append(t.copy())
         t = t + seg_len[k] / speeds[k]
         t_exit.append(t.copy())
-    t_end = case.feed_time_s
-    rows = {c: [] for c in ("t_s", "kind", "id_i", "id_j", "d_i_m", "d_j_m", "segment_index", "segment_kind",
-                            "s_m", "vn_mps", "vt_mps", "vx_mps", "vy_mps", "vz_mps")}
+    return _Passages(d_cls, cls, seg_len, kinds, s_start, speeds, t_enter, t_exit, bend)
 
-    def emit(mask_src, seg, kind, lam, vn_fn, mean_count=None, x_fn=None):
-        """Contacts of segment ``seg``: Poisson(lam T) per passage at uniform times, or
-        Poisson(mean_count) per passage at distances x_fn(n) from the segment start."""
-        T = t_exit[seg] - t_enter[seg]
-        # particle-particle: every particle initiates contacts at lam/2 with a random partner of its
-        # class present in the same segment, so that each particle takes part at rate lam
-        cnt = rng.poisson(mean_count if mean_count is not None else (0.5 if kind == "particle" else 1.0) * lam * T)
-        p = np.repeat(pid, cnt)
-        if x_fn is None:
-            te = t_enter[seg][p] + rng.uniform(0.0, 1.0, p.size) * T[p]
-        else:
-            te = t_enter[seg][p] + x_fn(p.size) / speeds[seg][p]
-        partner = np.full(p.size, -1, np.int64)
-        if kind == "particle":
-            ok = np.zeros(p.size, bool)
-            for c in range(n_cls):
-                members = np.flatnonzero(cls == c)
-                order = members[np.argsort(t_enter[seg][members], kind="stable")]
-                te_sorted = t_enter[seg][order]
-                Tc = T[members[0]]            # equal speeds within a class: equal passage times
-                m = np.flatnonzero(cls[p] == c)
-                lo = np.searchsorted(te_sorted, te[m] - Tc, side="left")
-                hi = np.searchsorted(te_sorted, te[m], side="right")
-                self_pos = np.searchsorted(te_sorted, t_enter[seg][p[m]], side="left")
-                avail = hi - lo - 1
-                pick = lo + np.floor(rng.uniform(0.0, 1.0, m.size) * np.maximum(avail, 0)).astype(np.int64)
-                pick = np.where(pick >= self_pos, pick + 1, pick)
-                good = avail > 0
-                partner[m[good]] = order[np.minimum(pick[good], order.size - 1)]
-                ok[m[good]] = True
-            p, te, partner = p[ok], te[ok], partner[ok]
-        vn = vn_fn(p)
-        sp = speeds[seg][p] * (1.0 + 0.05 * rng.standard_normal(p.size))
-        ang = 0.0 if not bend else math.radians(case.deflection_deg) * (0.0 if seg == 0 else (1.0 if seg == 2 else 0.5))
-        rows["t_s"].append(te)
-        rows["kind"].append(np.full(p.size, kind, dtype=object))
-        rows["id_i"].append(p)
-        rows["id_j"].append(partner)
-        rows["d_i_m"].append(d[p])
-        rows["d_j_m"].append(d[partner] if kind == "particle" else np.full(p.size, np.nan))
-        rows["segment_index"].append(np.full(p.size, seg, np.int32))
-        rows["segment_kind"].append(np.full(p.size, kinds[seg], dtype=object))
-        rows["s_m"].append(s_start[seg] + (te - t_enter[seg][p]) * speeds[seg][p])
-        rows["vn_mps"].append(vn)
-        rows["vt_mps"].append(vn * 0.5 * np.exp(0.3 * rng.standard_normal(p.size)))
-        rows["vx_mps"].append(sp * math.cos(ang))
-        rows["vy_mps"].append(sp * math.sin(ang))
-        rows["vz_mps"].append(np.zeros(p.size))
 
+def _draw_contacts(case: SyntheticCase, pas: _Passages, rng, rows: dict) -> None:
+    """Wall and particle-particle contacts of every segment from the truth laws (``post_bend``
+    wall impacts and ``post_bend_particle`` laws after the bend), and slow resting wall contacts
+    below the censor threshold in the straights; appended to ``rows``."""
+    cls, d_cls, n_cls = pas.cls, pas.d_cls, pas.n_cls
+    L = case.straight_length_m
     thr_wall = min(group_threshold_mps(SYNTHETIC_MATERIAL, "wall", float(dd))[0] for dd in d_cls)
-    for seg in range(n_seg):
-        sk = kinds[seg]
-        after_bend = bend and seg == 2
+    for seg in range(len(pas.seg_len)):
+        sk = pas.kinds[seg]
+        after_bend = pas.bend and seg == 2
         for ck in ("wall", "particle"):
             tr = case.truth[sk][ck]
             if after_bend and ck == "particle" and "post_bend_particle" in case.truth:
@@ -204,18 +208,84 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
                     out[m] = _draw(rng, tr["family"], {k: float(v_[c]) for k, v_ in pars.items()}, int(m.sum()))
                 return out
 
-            emit(None, seg, ck, lam, vn_fn)
+            _emit(case, pas, rng, rows, seg, ck, lam, vn_fn)
             if after_bend and ck == "wall" and "post_bend" in case.truth:
                 # post-bend: N_inf exp(-x/lam_pb)/lam_pb per passage at distance x from the bend exit
                 pb = case.truth["post_bend"]
                 n_inf = law(pb["impacts_per_passage"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
                 lam_pb = float(law(pb["decay_length_m"], case.u_gas_mps, d_cls[:1], case.deflection_deg)[0])
-                emit(None, seg, ck, None, vn_fn, mean_count=n_inf * -np.expm1(-L / lam_pb),
-                     x_fn=lambda n, lp=lam_pb: -lp * np.log1p(rng.uniform(0.0, 1.0, n) * np.expm1(-L / lp)))
+                _emit(case, pas, rng, rows, seg, ck, None, vn_fn, mean_count=n_inf * -np.expm1(-L / lam_pb),
+                      x_fn=lambda n, lp=lam_pb: -lp * np.log1p(rng.uniform(0.0, 1.0, n) * np.expm1(-L / lp)))
         if sk == "straight" and case.slow_contact_fraction > 0:
             lam = case.slow_contact_fraction * law(case.truth[sk]["wall"]["rate_per_s"], case.u_gas_mps, d_cls)[cls]
-            emit(None, seg, "wall", lam, lambda p: rng.uniform(0.0, 0.5 * thr_wall, p.size))
+            _emit(case, pas, rng, rows, seg, "wall", lam, lambda p: rng.uniform(0.0, 0.5 * thr_wall, p.size))
 
+
+def _emit(case: SyntheticCase, pas: _Passages, rng, rows: dict, seg: int, kind: str, lam, vn_fn,
+          mean_count=None, x_fn=None) -> None:
+    """Contacts of segment ``seg``: Poisson(lam T) per passage at uniform times, or
+    Poisson(mean_count) per passage at distances x_fn(n) from the segment start."""
+    t_enter, speeds, d = pas.t_enter[seg], pas.speeds[seg], pas.d
+    T = pas.t_exit[seg] - t_enter
+    # particle-particle: every particle initiates contacts at lam/2 with a random partner of its
+    # class present in the same segment, so that each particle takes part at rate lam
+    cnt = rng.poisson(mean_count if mean_count is not None else (0.5 if kind == "particle" else 1.0) * lam * T)
+    p = np.repeat(pas.pid, cnt)
+    if x_fn is None:
+        te = t_enter[p] + rng.uniform(0.0, 1.0, p.size) * T[p]
+    else:
+        te = t_enter[p] + x_fn(p.size) / speeds[p]
+    partner = np.full(p.size, -1, np.int64)
+    if kind == "particle":
+        ok = _pick_partners(pas, rng, t_enter, T, p, te, partner)
+        p, te, partner = p[ok], te[ok], partner[ok]
+    vn = vn_fn(p)
+    sp = speeds[p] * (1.0 + 0.05 * rng.standard_normal(p.size))
+    ang = 0.0 if not pas.bend else math.radians(case.deflection_deg) * (0.0 if seg == 0 else (1.0 if seg == 2 else 0.5))
+    rows["t_s"].append(te)
+    rows["kind"].append(np.full(p.size, kind, dtype=object))
+    rows["id_i"].append(p)
+    rows["id_j"].append(partner)
+    rows["d_i_m"].append(d[p])
+    rows["d_j_m"].append(d[partner] if kind == "particle" else np.full(p.size, np.nan))
+    rows["segment_index"].append(np.full(p.size, seg, np.int32))
+    rows["segment_kind"].append(np.full(p.size, pas.kinds[seg], dtype=object))
+    rows["s_m"].append(pas.s_start[seg] + (te - t_enter[p]) * speeds[p])
+    rows["vn_mps"].append(vn)
+    rows["vt_mps"].append(vn * 0.5 * np.exp(0.3 * rng.standard_normal(p.size)))
+    rows["vx_mps"].append(sp * math.cos(ang))
+    rows["vy_mps"].append(sp * math.sin(ang))
+    rows["vz_mps"].append(np.zeros(p.size))
+
+
+def _pick_partners(pas: _Passages, rng, t_enter: np.ndarray, T: np.ndarray, p: np.ndarray, te: np.ndarray,
+                   partner: np.ndarray) -> np.ndarray:
+    """Partner of each particle-particle contact (particle ``p`` at time ``te``): a random other
+    particle of its class in the segment at that time, written to ``partner``; returns the mask
+    of the contacts that found one."""
+    cls = pas.cls
+    ok = np.zeros(p.size, bool)
+    for c in range(pas.n_cls):
+        members = np.flatnonzero(cls == c)
+        order = members[np.argsort(t_enter[members], kind="stable")]
+        te_sorted = t_enter[order]
+        Tc = T[members[0]]            # equal speeds within a class: equal passage times
+        m = np.flatnonzero(cls[p] == c)
+        lo = np.searchsorted(te_sorted, te[m] - Tc, side="left")
+        hi = np.searchsorted(te_sorted, te[m], side="right")
+        self_pos = np.searchsorted(te_sorted, t_enter[p[m]], side="left")
+        avail = hi - lo - 1
+        pick = lo + np.floor(rng.uniform(0.0, 1.0, m.size) * np.maximum(avail, 0)).astype(np.int64)
+        pick = np.where(pick >= self_pos, pick + 1, pick)
+        good = avail > 0
+        partner[m[good]] = order[np.minimum(pick[good], order.size - 1)]
+        ok[m[good]] = True
+    return ok
+
+
+def _log_columns(case: SyntheticCase, rows: dict, t_end: float) -> dict:
+    """Contacts within [log_start_s, t_end] in time order (with the mirrored pp rows if
+    ``symmetric_pp_rows``), junction flags."""
     cols = {c: np.concatenate(v_) for c, v_ in rows.items()}
     keep = (cols["t_s"] >= case.log_start_s) & (cols["t_s"] <= t_end)
     cols = {c: v_[keep] for c, v_ in cols.items()}
@@ -228,21 +298,31 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
         mir["vx_mps"] = mir["vx_mps"] * 1.01
         cols = {c: np.concatenate([cols[c], mir[c]]) for c in cols}
     cols["crosses_junction"] = np.zeros(cols["t_s"].size, bool)
+    return cols
 
+
+def _log_meta(case: SyntheticCase, pas: _Passages, t_end: float, seed: int) -> dict:
+    """Collision log metadata: layout, units, material, gas velocity, log window, provenance."""
+    edges = np.asarray(case.edges_m, float)
+    n_cls, L = pas.n_cls, case.straight_length_m
     layout = {"format_version": 1, "name": case.name, "pipe": {"diameter_m": case.pipe_diameter_m},
               "solids": {"psd": {"edges_m": edges.tolist(), "mass_fractions": [1.0 / n_cls] * n_cls}},
               "segments": ([{"kind": "straight", "length_m": L, "inclination_deg": 0.0},
                             {"kind": "bend", "deflection_deg": case.deflection_deg, "radius_m": case.bend_radius_m},
-                            {"kind": "straight", "length_m": L, "inclination_deg": 0.0}] if bend else
+                            {"kind": "straight", "length_m": L, "inclination_deg": 0.0}] if pas.bend else
                            [{"kind": "straight", "length_m": case.entry_length_m, "inclination_deg": 0.0},
                             {"kind": "straight", "length_m": L, "inclination_deg": 0.0}])}
     units = {"t_s": "s", "d_i_m": "m", "d_j_m": "m", "x_m": "m", "y_m": "m", "z_m": "m", "s_m": "m",
              "vn_mps": "m/s", "vt_mps": "m/s", "vx_mps": "m/s", "vy_mps": "m/s", "vz_mps": "m/s"}
-    meta = {"format_version": 1, "complete": case.complete, "units": units,
+    return {"format_version": 1, "complete": case.complete, "units": units,
             "case": {"name": case.name, "layout": layout}, "layout": layout, "material": SYNTHETIC_MATERIAL,
             "u_gas_mps": case.u_gas_mps, "solids_fraction_mean": case.solids_fraction,
             "t_log_start_s": case.log_start_s, "t_log_end_s": t_end,
             "provenance": {**provenance("fitting.synthetic", seed=seed, deterministic=True), "synthetic": True}}
+
+
+def _write_collisions(log: Path, cols: dict, meta: dict) -> None:
+    """The collision log Parquet file (positions zero: synthetic contacts have none)."""
     for c in ("x_m", "y_m", "z_m"):
         cols[c] = np.zeros(cols["t_s"].size)
     types = {"kind": pa.string(), "segment_kind": pa.string(), "segment_index": pa.int32(), "id_i": pa.int64(),
@@ -251,21 +331,23 @@ def write_case(out_dir: str | Path, case: SyntheticCase, seed: int = 1) -> Path:
                   "z_m", "s_m", "vn_mps", "vt_mps", "vx_mps", "vy_mps", "vz_mps", "crosses_junction"]
     table = pa.table({c: pa.array(cols[c], type=types.get(c, pa.float64())) for c in order_cols})
     table = table.replace_schema_metadata({"attrition": json.dumps(meta)})
-    log = out / "collisions.parquet"
     pq.write_table(table, log)
 
-    ids = np.concatenate([pid] * n_seg)
-    res_exit = np.concatenate(t_exit)
-    res_enter = np.concatenate(t_enter)
+
+def _write_residence(path: Path, pas: _Passages, t_end: float) -> None:
+    """Residence Parquet file: one row per particle and segment entered by ``t_end`` (exit NaN
+    if still inside then)."""
+    n, n_seg = pas.n, len(pas.seg_len)
+    ids = np.concatenate([pas.pid] * n_seg)
+    res_exit = np.concatenate(pas.t_exit)
+    res_enter = np.concatenate(pas.t_enter)
     started = res_enter <= t_end
     res_exit = np.where(res_exit > t_end, np.nan, res_exit)
-    rtab = pa.table({"id": pa.array(ids[started]), "d_m": pa.array(np.concatenate([d] * n_seg)[started]),
+    rtab = pa.table({"id": pa.array(ids[started]), "d_m": pa.array(np.concatenate([pas.d] * n_seg)[started]),
                      "segment_index": pa.array(np.repeat(np.arange(n_seg, dtype=np.int32), n)[started]),
-                     "segment_kind": pa.array(np.repeat(np.array(kinds), n)[started]),
+                     "segment_kind": pa.array(np.repeat(np.array(pas.kinds), n)[started]),
                      "t_enter_s": pa.array(res_enter[started]), "t_exit_s": pa.array(res_exit[started])})
-    pq.write_table(rtab.replace_schema_metadata({"attrition": json.dumps({"format_version": 1})}),
-                   out / "residence.parquet")
-    return log
+    pq.write_table(rtab.replace_schema_metadata({"attrition": json.dumps({"format_version": 1})}), path)
 
 
 def truth_value(truth: dict, segment_kind: str, collision_kind: str, name: str, u: float, d_m: float,
