@@ -113,9 +113,11 @@ def _strength_band(args, layout, mf, material, seeds, ident) -> dict:
                             bend_model=args.bend_model)
 
     band = breakage_band(material, ident, run, n_draws=args.strength_draws, seed=args.seed)
-    b = band["breakage_rate"]
-    print(f"strength uncertainty ({args.strength_draws} draws): breakage rate {100 * b['p2.5']:.3f} - "
-          f"{100 * b['p97.5']:.3f} % (2.5-97.5 %), median {100 * b['p50']:.3f} %", flush=True)
+    for q in ("breakage_rate", "breakage_rate_sieve"):
+        b = band.get(q)
+        if b:
+            print(f"strength uncertainty ({args.strength_draws} draws): {q.replace('_', ' ')} {100 * b['p2.5']:.3f} - "
+                  f"{100 * b['p97.5']:.3f} % (2.5-97.5 %), median {100 * b['p50']:.3f} %", flush=True)
     return band
 
 

@@ -9,7 +9,7 @@ x = log p the calibrated x_hat has the covariance
 (Gauss-Newton, Bates & Watts 1988). A forecast with ``--strength-uncertainty FILE`` draws M
 parameter sets x_k ~ N(x_hat, C) (fixed seed), runs the same forecast with each (the same particles
 and seeds, so the Monte Carlo noise is common to all draws and the spread is the strength's), and
-reports the 2.5, 50 and 97.5 % points of the breakage rate over the draws. The intervals are local
+reports the 2.5, 50 and 97.5 % points of the breakage rates (lineage and sieve) over the draws. The intervals are local
 (a linearisation at the optimum) and conditional on the machine functions the calibration used:
 the file must name the same calibrated values the material carries, else it belongs to another
 calibration and is refused.
@@ -26,6 +26,9 @@ from .validation import InputError
 
 FORMAT_VERSION = 1
 DRAWS_DEFAULT = 8
+# summary.json result quantities banded: the lineage rate (its old name) and the rig's own definition,
+# the mass that left the feed class (what `predictor calibrate` fits)
+BANDED = ("breakage_rate", "breakage_rate_sieve")
 
 
 def load_identifiability(path: str | Path) -> dict:
@@ -52,12 +55,13 @@ def load_identifiability(path: str | Path) -> dict:
 
 
 def check_matches(ident: dict, material) -> None:
-    """The material must carry the calibrated values the intervals were computed at (relative 1e-6)."""
+    """The material must carry the calibrated values the intervals were computed at (relative 1e-5:
+    `predictor calibrate` writes them to the material TOML with 6 significant digits)."""
     from .calibrate import _current
 
     for n in ident["names"]:
         v, cur = float(ident["params"][n]["value"]), _current(material, n)
-        if abs(cur - v) > 1e-6 * abs(v):
+        if abs(cur - v) > 1e-5 * abs(v):
             raise InputError(ident["source"], f"params.{n}.value", v,
                              f"the material {material.source} has {n} = {cur:g}: these intervals belong to another "
                              "calibration (rerun python -m workflows.identifiability on the material's calibration)")
@@ -81,12 +85,14 @@ def breakage_band(material, ident: dict, run_forecast, n_draws: int = DRAWS_DEFA
     check_matches(ident, material)
     rows = []
     for vals in strength_draws(ident, n_draws, seed):
-        fc = run_forecast(material.with_comminution(**vals))
-        rows.append({**vals, "breakage_rate": float(fc.summary["result"]["breakage_rate"]["mean"])})
-    b = np.array([r["breakage_rate"] for r in rows])
-    return {"format_version": FORMAT_VERSION, "source": ident["source"], "n_draws": n_draws, "seed": seed,
-            "what": "breakage rate over strength parameter sets drawn from the calibration's local (Gauss-Newton) "
-                    "covariance in log-parameters; same particles and seeds in every draw",
-            "breakage_rate": {"p2.5": float(np.percentile(b, 2.5)), "p50": float(np.percentile(b, 50.0)),
-                              "p97.5": float(np.percentile(b, 97.5))},
-            "draws": rows}
+        res = run_forecast(material.with_comminution(**vals)).summary["result"]
+        rows.append({**vals, **{q: float(res[q]["mean"]) for q in BANDED if q in res}})
+    out = {"format_version": FORMAT_VERSION, "source": ident["source"], "n_draws": n_draws, "seed": seed,
+           "what": "breakage rates over strength parameter sets drawn from the calibration's local (Gauss-Newton) "
+                   "covariance in log-parameters; same particles and seeds in every draw"}
+    for q in BANDED:
+        b = np.array([r[q] for r in rows if q in r])
+        if b.size:
+            out[q] = {"p2.5": float(np.percentile(b, 2.5)), "p50": float(np.percentile(b, 50.0)),
+                      "p97.5": float(np.percentile(b, 97.5))}
+    return {**out, "draws": rows}
