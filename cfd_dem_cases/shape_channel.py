@@ -46,7 +46,7 @@ def _plates(x_lo: float, x_hi: float, half_width_m: float, height_m: float) -> l
     return out
 
 
-def _timing(r_min_m: float, duration_s: float) -> tuple[float, int]:
+def time_step(r_min_m: float, duration_s: float) -> tuple[float, int]:
     """15 % of the Rayleigh time of the smallest sphere (as the cases) and the steps of the run, a
     multiple of 6 (dumps at every sixth)."""
     g = CONTACT["E_p"] / (2 * (1 + CONTACT["nu_p"]))
@@ -112,7 +112,7 @@ def clump_travel(work_dir: Path, clump: Clump, v_mps: float, duration_s: float, 
     work_dir = Path(work_dir)
     (work_dir / "raw").mkdir(parents=True, exist_ok=True)
     d_b = 2 * float(np.max(np.linalg.norm(clump.centres_m, axis=1) + clump.radii_m))
-    dt_auto, _ = _timing(float(clump.radii_m.min()), duration_s)
+    dt_auto, _ = time_step(float(clump.radii_m.min()), duration_s)
     dt = dt_s or dt_auto
     steps = 6 * math.ceil(duration_s / dt / 6)
     spacing = 4.0 * d_b
@@ -147,7 +147,7 @@ def sphere_travel(work_dir: Path, d_m: float, v_mps: float, duration_s: float, *
     of fix attrition/log: tilt s.d. ``roughness_deg`` + ``roughness_relative`` x alpha_in."""
     work_dir = Path(work_dir)
     (work_dir / "raw").mkdir(parents=True, exist_ok=True)
-    dt_auto, _ = _timing(0.5 * d_m, duration_s)
+    dt_auto, _ = time_step(0.5 * d_m, duration_s)
     dt = dt_s or dt_auto
     steps = 6 * math.ceil(duration_s / dt / 6)
     spacing = 4.0 * d_m

@@ -30,7 +30,7 @@ RELATIVE_GRID = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0)   # tilt s.d. per unit 
 D_V_M = 0.008                         # the sweep's 7-9 mm class (volume-equivalent diameter)
 
 
-def _minimum(grid, misfit) -> float:
+def parabola_minimum(grid, misfit) -> float:
     """The minimum of a parabola through the best grid point and its neighbours (the grid value at
     an end of the grid)."""
     i = int(np.argmin(misfit))
@@ -67,9 +67,9 @@ def run(work: Path, n_bodies: int, quick: bool) -> dict:
         kmisfit = [roughness_misfit(stats, relative[k]) for k in kgrid]
         shapes[shape] = {"n_spheres": clump.n_spheres, "sphericity": sphericity(clump.centres_m, clump.radii_m),
                          "spheres_m": np.column_stack([clump.centres_m, clump.radii_m]).tolist(),
-                         "stats": stats, "misfit_profile": misfit, "roughness_eff_deg": _minimum(grid, misfit),
+                         "stats": stats, "misfit_profile": misfit, "roughness_eff_deg": parabola_minimum(grid, misfit),
                          "misfit_min_constant": min(misfit), "relative_misfit_profile": kmisfit,
-                         "relative_eff": _minimum(kgrid, kmisfit), "misfit_min_relative": min(kmisfit)}
+                         "relative_eff": parabola_minimum(kgrid, kmisfit), "misfit_min_relative": min(kmisfit)}
         print(f"{shape} clumps done: S_eff = {shapes[shape]['roughness_eff_deg']:.2f} deg (misfit {min(misfit):.2f}), "
               f"K_eff = {shapes[shape]['relative_eff']:.3f} (misfit {min(kmisfit):.2f})", file=sys.stderr)
     s_eff = [v["roughness_eff_deg"] for v in shapes.values()]
@@ -114,6 +114,20 @@ def plot(res: dict, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def new_work_folder(work: Path | None, tool: str) -> Path | None:
+    """The LIGGGHTS runs' work folder: ``work`` if it is new or empty, a new temporary one if not
+    given; None (after saying why on stderr) if it holds files, which the runs would replace."""
+    if work is None:
+        import tempfile
+
+        return Path(tempfile.mkdtemp(prefix=f"{tool}_"))
+    if work.exists() and (not work.is_dir() or any(work.iterdir())):
+        print(f"{tool}: --work {work}: exists and is not an empty folder; give a new one "
+              "(the runs write and replace their subfolders there)", file=sys.stderr)
+        return None
+    return work
+
+
 def main(argv=None) -> int:
     from predictor.provenance import write_json_atomic
 
@@ -123,13 +137,8 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=None,
                     help="new work folder for the LIGGGHTS runs (must not exist or be empty; default: a new temporary one)")
     a = ap.parse_args(argv)
+    a.work = new_work_folder(a.work, "shape_roughness")
     if a.work is None:
-        import tempfile
-
-        a.work = Path(tempfile.mkdtemp(prefix="shape_roughness_"))
-    elif a.work.exists() and (not a.work.is_dir() or any(a.work.iterdir())):
-        print(f"shape_roughness: --work {a.work}: exists and is not an empty folder; give a new one "
-              "(the runs write and replace their subfolders there)", file=sys.stderr)
         return 2
     res = run(a.work, a.bodies, a.quick)
     write_json_atomic(RESULT, res)

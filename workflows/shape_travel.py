@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .shape_roughness import new_work_folder, parabola_minimum
+
 REPO = Path(__file__).resolve().parent.parent
 RESULT = REPO / "bench" / "results" / "shape_travel.json"
 IMPACTS = REPO / "bench" / "results" / "shape_roughness.json"
@@ -35,16 +37,15 @@ S0_GRID_DEG = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
 
 def run(work: Path, n_bodies: int, duration_s: float) -> dict:
     from cfd_dem_cases.particle_shape import SHAPES, clump_for_sphericity
-    from cfd_dem_cases.shape_channel import _timing, clump_travel, sphere_travel, travel_misfit, travel_stats
+    from cfd_dem_cases.shape_channel import clump_travel, sphere_travel, time_step, travel_misfit, travel_stats
     from predictor.provenance import provenance
 
-    from .shape_roughness import _minimum
 
     psi = float(tomllib.loads(MATERIAL.read_text())["sphericity"])
     k_rel = float(json.loads(IMPACTS.read_text())["relative_eff"])
     clumps = {s: clump_for_sphericity(psi, D_V_M, s) for s in SHAPES}
     # the smallest sphere of any clump sets one time step for every run
-    dt_s, _ = _timing(min(float(c.radii_m.min()) for c in clumps.values()), duration_s)
+    dt_s, _ = time_step(min(float(c.radii_m.min()) for c in clumps.values()), duration_s)
     shapes = {}
     for shape, clump in clumps.items():
         shapes[shape] = {"n_spheres": clump.n_spheres, "stats": travel_stats(clump_travel(
@@ -58,7 +59,7 @@ def run(work: Path, n_bodies: int, duration_s: float) -> dict:
         print(f"spheres S0 = {s0:g} deg, K = {k_rel:.3f}: {spheres[f'{s0:g}']}", file=sys.stderr)
     for v in shapes.values():
         v["misfit_profile"] = [travel_misfit(v["stats"], spheres[f"{s:g}"]) for s in S0_GRID_DEG]
-        v["s0_eff_deg"] = _minimum(S0_GRID_DEG, v["misfit_profile"])
+        v["s0_eff_deg"] = parabola_minimum(S0_GRID_DEG, v["misfit_profile"])
     s0 = [v["s0_eff_deg"] for v in shapes.values()]
     return {"format_version": 1, "what": "constant part S0 of the virtual-wall tilt s.d. S0 + K alpha_in that gives "
             "spheres the grazing travel of randomly oriented clumps of the material's sphericity along a floor "
@@ -110,12 +111,8 @@ def main(argv=None) -> int:
     if a.bodies < 4 or not 0.02 <= a.duration <= 2.0:
         print("shape_travel: --bodies must be >= 4 and --duration in [0.02, 2] s", file=sys.stderr)
         return 2
+    a.work = new_work_folder(a.work, "shape_travel")
     if a.work is None:
-        import tempfile
-
-        a.work = Path(tempfile.mkdtemp(prefix="shape_travel_"))
-    elif a.work.exists() and (not a.work.is_dir() or any(a.work.iterdir())):
-        print(f"shape_travel: --work {a.work}: exists and is not an empty folder; give a new one", file=sys.stderr)
         return 2
     res = run(a.work, a.bodies, a.duration)
     write_json_atomic(RESULT, res)
