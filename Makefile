@@ -24,8 +24,8 @@ $(PYSTAMP): pyproject.toml
 	@$(PY) -m pip install -q -e '.[dev]'
 	@touch $@
 # the numba Monte Carlo kernel compiled once into its cache (predictor/_warm.py: a tiny run of each example),
-# again when odba.py changes: the first `predictor run` then loads it (~0.3 s) instead of compiling (~8 s)
-$(NUMBA_STAMP): $(PYSTAMP) predictor/odba.py
+# again when the engine changes: the first `predictor run` then loads it (~0.3 s) instead of compiling (~8 s)
+$(NUMBA_STAMP): $(PYSTAMP) predictor/odba.py predictor/odba_kernel.py predictor/rng_streams.py
 	@$(PY) -m predictor._warm
 	@touch $@
 

@@ -3,7 +3,9 @@
 not pay the compilation (about 8 s on the 2-core machine; a cached load is about 0.3 s).
 
 ``make setup`` runs it (``python -m predictor._warm``) after installing the package and again
-whenever predictor/odba.py changes (numba invalidates its cache when the source file changes).
+whenever the engine's files change. numba invalidates a cached function when its own source file
+changes, not when a function it calls from another file does (the kernel in odba_kernel.py calls
+the streams of rng_streams.py), so the warm-up first deletes the engine's cached files.
 It runs a tiny forecast of each shipped example (a few particles, one seed, no files written),
 so the kernel is compiled for the argument types the examples' machine functions give it.
 """
@@ -15,6 +17,21 @@ import warnings
 from pathlib import Path
 
 EXAMPLES = ("demo_elbow.toml", "gangue_plant_line.toml", "long_line_1km.toml")
+
+
+ENGINE_MODULES = ("odba", "odba_kernel", "rng_streams")
+
+
+def clear_engine_cache() -> int:
+    """Delete numba's cached files (``__pycache__/<module>.*.nbi|nbc``) of the engine's modules; returns
+    how many. Must run before anything imports the engine in this process."""
+    cache = Path(__file__).resolve().parent / "__pycache__"
+    gone = 0
+    for mod in ENGINE_MODULES:
+        for p in list(cache.glob(f"{mod}.*.nbi")) + list(cache.glob(f"{mod}.*.nbc")):
+            p.unlink(missing_ok=True)
+            gone += 1
+    return gone
 
 
 def warm(examples_dir: Path | None = None, n_particles: int = 20) -> dict:
@@ -48,6 +65,7 @@ def warm(examples_dir: Path | None = None, n_particles: int = 20) -> dict:
 
 def main() -> int:
     t0 = time.perf_counter()
+    clear_engine_cache()
     try:
         took = warm()
     except Exception as exc:  # noqa: BLE001 - a failed warm-up only means the first run compiles

@@ -86,9 +86,9 @@ def predict_scheme(rig: str, s: Scheme, material: Material, mf: MachineFunctions
 
     layout = scheme_layout(rig, s, rig_params)
     # quiet: out-of-range sizes are the rig's known extrapolation, and single-seed calibration runs have
-    # no band; no warnings also because schemes run in threads (map_threads)
+    # no band; no warnings also because schemes run in threads (map_threads), hence one thread each
     fc = forecast(layout, material, mf, n_particles=n_particles, seeds=seeds, breakage=breakage,
-                  override_regime=True, solids_friction_factor=solids_friction_factor, quiet=True)
+                  override_regime=True, solids_friction_factor=solids_friction_factor, quiet=True, threads=1)
     r = fc.summary["result"]
     # the rig's breakage rate is the mass that left the feed size class (sieved): breakage_rate_sieve
     return {"pred_pbr_pct": 100.0 * r[BREAKAGE_DEFINITION]["mean"], "pred_dp_kpa": r["pressure_drop_Pa"] / 1e3,

@@ -207,8 +207,9 @@ def forecast(layout: Layout, material: Material, mf: MachineFunctions, *, n_part
     """Run the predictor on one layout; returns the summary dict, the stations table and the flow.
 
     ``threads``: seeds run side by side in this many threads (default: one per usable core, at
-    most one per seed). Each seed has its own random stream and the compiled engine releases the
-    GIL, so the result does not depend on the thread count. ``quiet``: no OutOfRangeWarning or
+    most one per seed; with fewer seeds than threads each seed's particles run in blocks side by
+    side). Every particle has its own random stream and the compiled engine releases the GIL, so
+    the result does not depend on the thread count. ``quiet``: no OutOfRangeWarning or
     NoisyForecastWarning (the summary records both anyway); for callers that run forecasts in
     threads, where ``warnings.catch_warnings`` is not safe. ``max_events``: refuse (InputError) a
     forecast whose expected collision events over all seeds (``odba.estimate_collision_events``,
@@ -341,14 +342,17 @@ def _run_seeds(layout: Layout, flow, mf: MachineFunctions, material: Material, s
         cl = layout.centreline()
         kw["stations_m"] = np.union1d(np.arange(0.0, cl.length_m, station_spacing_m), cl.s_edges_m)
 
+    total = threads or usable_cores()
+    n_threads = min(len(seeds), total)
+    per_seed = max(1, total // n_threads)   # fewer seeds than threads: particle blocks side by side
+
     def one(i_seed):
         i, seed = i_seed
         return odba.run_odba(layout, flow, mf, material, n_particles=n_particles, seed=seed,
                              breakage=breakage, progress=progress and i == 0, engine=engine,
-                             bend_model=bend_model, **kw)
+                             bend_model=bend_model, threads=per_seed, **kw)
 
-    n_threads = min(len(seeds), threads or usable_cores())
-    return map_threads(one, list(enumerate(seeds)), n_threads), n_threads
+    return map_threads(one, list(enumerate(seeds)), n_threads), n_threads * per_seed
 
 
 def _seed_results(flow, runs: list, t95: float) -> dict:

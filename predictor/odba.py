@@ -83,8 +83,11 @@ Engines. ``engine="numpy"`` processes all particles of a chunk in vectorised rou
 collision per particle per round). ``engine="numba"`` runs the same algorithm compiled, one
 particle at a time through the chunk until it leaves it or breaks (fragments are then made by
 :mod:`predictor.comminution` in Python and marched from their birth point); it is the default
-("auto") when numba is importable. The two draw random numbers in a different order, so they
-agree statistically, not bitwise; the tests run both. Speed: ``make bench`` measures the
+("auto") when numba is importable (predictor.odba_kernel). Every particle there draws from its
+own xoshiro256** stream (predictor.rng_streams), so the compiled result is the same bytes for any
+number of threads (``threads``: particle blocks side by side). The numpy engine draws from one
+numpy Generator: the two agree statistically, not bitwise; the tests run both. Clocks run across
+stations (observation points); they start afresh only under new laws. Speed: ``make bench`` measures the
 1 km example, the scaling in particles and line length, and the Monte Carlo error, into
 ``bench/results/predictor.json``, with the synthetic laws (lognormal, exponential) and with the
 fitted gangue ones (gamma impact velocities, post-bend law), which cost more per event. Cost is
@@ -115,16 +118,13 @@ from .comminution import ComminutionModel, comminution_model, sphere_mass_kg
 from .interrupts import check_stop
 from .layout import Bend, Layout
 
-try:  # optional compiled engine (same algorithm, one particle at a time)
-    import numba as _numba
-
-    _njit = _numba.njit(cache=True, nogil=True)
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - numba is a dependency, but keep the numpy engine usable
-    HAVE_NUMBA = False
-
-    def _njit(f):
-        return f
+# the compiled engine (numba; the same marching per particle, each particle with its own stream)
+from .odba_kernel import HAVE_NUMBA, N_ACC, k_chunk, law_table
+from .odba_kernel import MODEL_CODE as _MODEL_CODE
+from .odba_kernel import V_CODE as _V_CODE  # noqa: F401 - the law family codes, for tests
+from .odba_kernel import W_CODE as _W_CODE  # noqa: F401
+from .odba_kernel import _k_consts, _k_impact  # noqa: F401 - scalar physics, tested against comminution
+from .rng_streams import run_key, seed_streams
 
 _U_P_FLOOR_MPS = 0.05
 _GRID_DS_M = 0.02
@@ -299,11 +299,16 @@ _FIELDS_B = ("alive", "nb")
 
 
 class _Population:
-    """Struct of arrays with amortised growth. ``st`` is the comminution state (n, 2)."""
+    """Struct of arrays with amortised growth. ``st`` is the comminution state (n, 2); ``rs`` the
+    random stream of each entity (n, 4) for the compiled engine (predictor.rng_streams), seeded
+    from ``key`` and its serial number (the order of creation in the run)."""
 
-    def __init__(self, cap: int):
+    def __init__(self, cap: int, key=None):
         cap = max(cap, 16)
         self.n = 0
+        self.key = np.uint64(run_key(0) if key is None else key)
+        self.serial = 0
+        self.rs = np.zeros((cap, 4), dtype=np.uint64)
         for f in _FIELDS_F:
             setattr(self, f, np.zeros(cap))
         for f in _FIELDS_I:
@@ -329,6 +334,9 @@ class _Population:
         c = np.zeros((new, 8))
         c[:self.n] = self.cache[:self.n]
         self.cache = c
+        r = np.zeros((new, 4), dtype=np.uint64)
+        r[:self.n] = self.rs[:self.n]
+        self.rs = r
 
     def add(self, k: int, **vals) -> np.ndarray:
         """Append k entities; returns their indices. Unnamed fields start at 0/False."""
@@ -336,6 +344,8 @@ class _Population:
         idx = np.arange(self.n, self.n + k)
         for name, v in vals.items():
             getattr(self, name)[idx] = v
+        seed_streams(self.rs, self.n, k, self.key, self.serial)
+        self.serial += k
         self.n += k
         return idx
 
@@ -348,6 +358,7 @@ class _Population:
             a[:keep.size] = a[keep]
         self.st[:keep.size] = self.st[keep]
         self.cache[:keep.size] = self.cache[keep]
+        self.rs[:keep.size] = self.rs[keep]
         self.n = keep.size
 
 
@@ -562,265 +573,6 @@ def _scale_wait(w, g):
 
 
 # --------------------------------------------------------------------------- compiled engine
-# The same marching as the numpy rounds (_numpy_round), written per particle for numba: each
-# tracked particle of the batch is followed through the chunk until it leaves it or breaks
-# (broken ones are handed back to Python for the fragment function). The physics duplicates
-# predictor.comminution and SegmentLaws in scalar form; tests check that both agree.
-_V_CODE = {"lognormal": 0, "weibull": 1, "gamma": 2}
-_W_CODE = {"exponential": 0, "weibull": 1, "gamma": 2}
-_MODEL_CODE = {"none": 0, "kalman_hertz": 1, "kalman_power_law": 2, "vogel_peukert": 3}
-
-
-@_njit
-def _k_lerp(flat, fo, x0, inv_dx, npts, x):
-    """Linear interpolation on a uniform grid (spacing 1/inv_dx from x0), clamped at both ends."""
-    y = (x - x0) * inv_dx
-    if not y > 0.0:  # also NaN
-        y = 0.0
-    i = int(y)
-    if i > npts - 2:
-        i = npts - 2
-    f = y - i
-    if f > 1.0:
-        f = 1.0
-    return flat[fo + i] * (1.0 - f) + flat[fo + i + 1] * f
-
-
-@_njit
-def _k_param(c, eu, u):
-    x = c
-    if eu == 1.0:
-        x = c * u
-    elif eu != 0.0:
-        x = c * u ** eu
-    return x if x > 1e-300 else 1e-300
-
-
-@_njit
-def _k_sample_v(rng, fam, p0, p1):
-    if fam == 0:
-        return p0 * math.exp(p1 * rng.standard_normal())
-    if fam == 1:
-        return p0 * rng.weibull(p1)
-    return rng.gamma(p0, p1)
-
-
-@_njit
-def _k_sample_w(rng, fam, p0, p1):
-    if fam == 0:
-        return rng.standard_exponential() / p0
-    if fam == 1:
-        return p0 * rng.weibull(p1)
-    return rng.gamma(p0, p1)
-
-
-@_njit
-def _k_hertz_K(rho, E, d, pd):
-    """Hertz F_max = K v^1.2 with K = (4/3) E* R*^0.5 [15 m*/(16 E* R*^0.5)]^0.6 (same law as
-    comminution.hertz_max_force_N, rearranged); pd NaN means the wall."""
-    m = rho * math.pi * d ** 3 / 6.0
-    if pd != pd:
-        R = 0.5 * d
-        M = m
-    else:
-        r1, r2 = 0.5 * d, 0.5 * pd
-        R = r1 * r2 / (r1 + r2)
-        m2 = rho * math.pi * pd ** 3 / 6.0
-        M = m * m2 / (m + m2)
-    sR = math.sqrt(R)
-    return 4.0 / 3.0 * E * sR * (15.0 * M / (16.0 * E * sR)) ** 0.6
-
-
-@_njit
-def _k_consts(code, cp, d):
-    """Per-particle constants: (wall Hertz K or power-law size factor, F50(d))."""
-    if code == 1:
-        return _k_hertz_K(cp[0], cp[1], d, np.nan), cp[8] * (d / cp[7]) ** cp[9]
-    if code == 2:
-        return cp[4] * (d / cp[7]) ** cp[6], cp[8] * (d / cp[7]) ** cp[9]
-    return 0.0, 0.0
-
-
-@_njit
-def _k_impact(code, cp, d, st0, st1, v, pd, K1, F50):
-    """One impact: (broke, new st0, new st1, P); P only where broke. cp: see _comminution_params;
-    K1, F50 from _k_consts."""
-    if code == 0:
-        return False, st0, st1, 0.0
-    if code == 3:  # Vogel-Peukert
-        W = 0.5 * v * v
-        if pd == pd:
-            W = W / (1.0 + (d / pd) ** 3)
-        ex = W - cp[14] / d
-        if ex > 0.0:
-            st1 = st1 + ex
-        S = -math.expm1(-cp[13] * d * st1)
-        return S >= st0, st0, st1, S
-    v = max(v, 0.0)
-    if code == 1:
-        K = K1 if pd != pd else _k_hertz_K(cp[0], cp[2], d, pd)
-        F = cp[3] * K * v ** 1.2
-    else:
-        F = K1 * v ** cp[5]
-        if pd == pd:
-            F = F * _k_hertz_K(cp[0], cp[2], d, pd) / _k_hertz_K(cp[0], cp[1], d, np.nan)
-    if F >= st0:
-        # thresholded log-logistic P_b (comminution.loglogistic_breakage_probability): 0 at or below
-        # F_min(d) = F_min,ref (d/d_ref)^n, 1/(1+((F50-F_min)/(F-F_min))^m) above it
-        Fmin = cp[15] * (d / cp[7]) ** cp[9] if cp[15] > 0.0 else 0.0
-        P = 1.0 / (1.0 + ((F50 - Fmin) / (F - Fmin)) ** cp[10]) if F > Fmin else 0.0
-        return True, st0, st1, P
-    if cp[11] > 0.0:
-        ratio = min(max(F / st0, 0.0), 1.0)
-        rp = ratio * ratio if cp[12] == 2.0 else ratio ** cp[12]
-        st0 = st0 * max(1.0 - cp[11] * rp, 0.0)
-    return False, st0, st1, 0.0
-
-
-@_njit
-def _k_chunk(idx, rng, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_arr, lam_arr, st_arr, cw_arr, cp_arr,
-             d_arr, cnt_arr, row_arr, cache_arr, Fflat, Sflat, total, off_k, s0_k, ds_k, npts_k, T0_k, DT_k,
-             b, s1, cpp, lfam, leu, ub, Uflat, Aflat, alpha_ref, pool_d, pool_c, pool_guide,
-             code, cpar, breakage, out_broke, out_P, acc, do_init, init_w, init_p):
-    inf = np.inf
-    npool = pool_d.size
-    nguide = pool_guide.size
-    ctot = pool_c[npool - 1]
-    vfw, wfw, vfp, wfp = lfam[0, 0], lfam[0, 1], lfam[1, 0], lfam[1, 1]
-    e0, e1, e2, e3 = leu[0, 0], leu[0, 1], leu[0, 2], leu[0, 3]
-    e4, e5, e6, e7 = leu[1, 0], leu[1, 1], leu[1, 2], leu[1, 3]
-    const_u = ub == ub
-    ids = 1.0 / ds_k
-    a_imp_w = 0.0
-    a_imp_p = 0.0
-    a_v_w = 0.0
-    a_v_p = 0.0
-    a_ev = 0.0
-    for q in range(idx.size):
-        # everything of particle i in locals; written back once (no aliasing between arrays)
-        i = idx[q]
-        s = s_arr[i]
-        tc = tc_arr[i]
-        tb = tb_arr[i]
-        tw = tw_arr[i]
-        tp = tp_arr[i]
-        lw = lw_arr[i]
-        lp = lp_arr[i]
-        wl = wl_arr[i]
-        lam = lam_arr[i]
-        st0 = st_arr[i, 0]
-        st1 = st_arr[i, 1]
-        cw = cw_arr[i]
-        cpn = cp_arr[i]
-        row = row_arr[i]
-        d = d_arr[i]
-        cnt = cnt_arr[i]
-        c0, c1, c2, c3 = cache_arr[i, 0], cache_arr[i, 1], cache_arr[i, 2], cache_arr[i, 3]
-        c4, c5, c6, c7 = cache_arr[i, 4], cache_arr[i, 5], cache_arr[i, 6], cache_arr[i, 7]
-        t0r = T0_k[row]
-        idt = 1.0 / DT_k[row] if DT_k[row] > 0.0 else 0.0
-        fo = row * total + off_k
-        # the per-particle constants (pure functions of d, a few pow each): computed at the
-        # particle's first impact in this call, not for every particle that crosses the chunk
-        # without one (most of them on short chunks; issue #22)
-        K1 = 0.0
-        F50 = 0.0
-        have_k = False
-        if do_init:  # chunk start: residence times and fresh exponential clocks
-            tc = _k_lerp(Fflat, fo, s0_k, ids, npts_k, s)
-            tb = _k_lerp(Fflat, fo, s0_k, ids, npts_k, b)
-            ug = ub if const_u else _k_lerp(Uflat, off_k, s0_k, ids, npts_k, s)
-            if init_w:
-                tw = tc + _k_sample_w(rng, wfw, _k_param(c2, e2, ug), _k_param(c3, e3, ug))
-            if init_p:
-                g = _k_lerp(Aflat, off_k, s0_k, ids, npts_k, s) / alpha_ref
-                wt = _k_sample_w(rng, wfp, _k_param(c6, e6, ug), _k_param(c7, e7, ug))
-                tp = tc + wt / g if g > 0.0 else inf
-        while True:
-            sw = inf
-            twe = tw  # the rate clock (inf in bends)
-            from_cpp = False
-            if cpp and wl > 0:  # next of wl impacts placed with density ~ exp(-x/lam) (uniform: lam inf)
-                uu = 1.0 - rng.random()
-                qq = 1.0 - uu ** (1.0 / wl)
-                if lam < inf:
-                    sw = s - lam * math.log1p(qq * math.expm1(-(s1 - s) / lam))
-                else:
-                    sw = s + (s1 - s) * qq
-                if sw < b:
-                    tcpp = max(_k_lerp(Fflat, fo, s0_k, ids, npts_k, sw), tc)
-                    if tcpp <= twe:
-                        twe = tcpp
-                        from_cpp = True
-            te = min(twe, tp)
-            if te >= tb:
-                s = b
-                tc = tb
-                break
-            wall = twe <= tp
-            if from_cpp and wall:
-                se = sw
-            else:
-                se = _k_lerp(Sflat, fo, t0r, idt, npts_k, te)
-            se = min(max(se, s), b)
-            s = se
-            tc = te
-            ug = ub if const_u else _k_lerp(Uflat, off_k, s0_k, ids, npts_k, se)
-            a_ev += 1.0
-            pd = np.nan
-            if wall:
-                v = _k_sample_v(rng, vfw, _k_param(c0, e0, ug), _k_param(c1, e1, ug))
-                a_imp_w += cnt
-                a_v_w += cnt * v
-                cw += 1.0
-                lw = te
-                if from_cpp:
-                    wl -= 1
-                else:
-                    tw = te + _k_sample_w(rng, wfw, _k_param(c2, e2, ug), _k_param(c3, e3, ug))
-            else:
-                v = _k_sample_v(rng, vfp, _k_param(c4, e4, ug), _k_param(c5, e5, ug))
-                uq = rng.random()
-                x = uq * ctot
-                lo = pool_guide[min(int(uq * nguide), nguide - 1)]  # guide table: first index with
-                while lo < npool - 1 and pool_c[lo] <= x:              # pool_c > x, found in O(1)
-                    lo += 1
-                pd = pool_d[lo]
-                a_imp_p += cnt
-                a_v_p += cnt * v
-                cpn += 1.0
-                g = _k_lerp(Aflat, off_k, s0_k, ids, npts_k, se) / alpha_ref
-                wt = _k_sample_w(rng, wfp, _k_param(c6, e6, ug), _k_param(c7, e7, ug))
-                tp = te + wt / g if g > 0.0 else inf
-                lp = te
-            if breakage:
-                if not have_k:
-                    K1, F50 = _k_consts(code, cpar, d)
-                    have_k = True
-                br, st0, st1, P = _k_impact(code, cpar, d, st0, st1, v, pd, K1, F50)
-                if br:
-                    out_broke[q] = True
-                    out_P[q] = P
-                    break
-        s_arr[i] = s
-        tc_arr[i] = tc
-        tb_arr[i] = tb
-        tw_arr[i] = tw
-        tp_arr[i] = tp
-        lw_arr[i] = lw
-        lp_arr[i] = lp
-        wl_arr[i] = wl
-        st_arr[i, 0] = st0
-        st_arr[i, 1] = st1
-        cw_arr[i] = cw
-        cp_arr[i] = cpn
-    acc[0] += a_imp_w
-    acc[1] += a_imp_p
-    acc[2] += a_v_w
-    acc[3] += a_v_p
-    acc[4] += a_ev
-
-
 def _comminution_params(model: ComminutionModel) -> tuple[int, np.ndarray]:
     """Model code and parameter vector for :func:`_k_impact` (cp[15]: the strength threshold F_min,ref)."""
     cp = np.zeros(16)
@@ -906,6 +658,7 @@ class _Run:
     station, the station records and the cost counters."""
 
     rng: np.random.Generator
+    seed: int
     model: ComminutionModel
     flow: object
     table: ResidenceTable
@@ -929,6 +682,7 @@ class _Run:
     total_events: int = 0
     total_rounds: int = 0
     kernel_s: float = 0.0
+    threads: int = 1              # compiled engine: particle blocks side by side (same numbers for any count)
 
     @property
     def nb_bins(self) -> int:
@@ -970,6 +724,7 @@ class _Segment:
     laws: SegmentLaws | None = None
     k_lfam: np.ndarray | None = None   # compiled engine: law codes and residence-time rows
     k_leu: np.ndarray | None = None
+    k_LT: np.ndarray | None = None     # compiled engine: the law table of the laws in force (odba_kernel.law_table)
     k_T0: np.ndarray | None = None
     k_DT: np.ndarray | None = None
 
@@ -1003,6 +758,7 @@ class _Segment:
         self.laws = laws
         if use_kernel:
             self.k_lfam, self.k_leu = _law_codes(laws)
+            self.k_LT = None
 
 
 @dataclass
@@ -1069,7 +825,7 @@ def _new_run(layout: Layout, flow, mf, material, line: _Line, *, seed, breakage,
     if engine == "numba" and not use_kernel:
         raise ValueError("engine='numba' needs numba and MachineFunctions with a laws table")
     nb_bins = psd_edges.size - 1
-    run = _Run(rng=rng, model=model, flow=flow, table=table, stations=_Stations.empty(line.stations, nb_bins),
+    run = _Run(rng=rng, seed=int(seed), model=model, flow=flow, table=table, stations=_Stations.empty(line.stations, nb_bins),
                psd_edges=psd_edges, feed_edges=feed_edges, min_frag=max(min_frag, float(fines_d_m)),
                split_max=int(split_fragments_up_to), breakage=breakage, partner_weighting=partner_weighting,
                alpha_ref=float(mf.reference_solids_fraction), use_kernel=use_kernel,
@@ -1154,7 +910,7 @@ def _feed(run: _Run, layout: Layout, material, n_particles: int) -> None:
         nf = f0.sum()
         _add_fines(run, d0[f0], m0[f0], np.ones(nf), np.zeros(nf), np.zeros(nf), np.ones(nf, bool))
     d0t = d0[~f0]
-    run.pop = _Population(4 * d0t.size)
+    run.pop = _Population(4 * d0t.size, key=run_key(run.seed))
     idx = run.pop.add(d0t.size, d=d0t, m=m0[~f0], cnt=1.0, alive=True, nb=True, row=run.table.row(d0t))
     run.pop.st[idx] = run.model.initial_state(run.rng, d0t)
 
@@ -1339,8 +1095,11 @@ def _start_chunk(run: _Run, seg: _Segment, first: bool, a: float, b: float) -> _
         _to_developed_laws(seg, entry_switch, run.use_kernel)
     first_p = first or switch or entry_switch  # a pp clock starts under new laws
     first_w = first or entry_switch            # ... and a wall clock
-    exp_w = seg.wall_clock and seg.fam_w == "exponential"
-    exp_p = seg.has_p and seg.fam_p == "exponential"
+    # fresh exponential clocks only under new laws: the stations are observation points, the
+    # clocks run across them (a redraw there would be the same in law, at an RNG draw and a log
+    # per particle and station)
+    exp_w = first_w and seg.wall_clock and seg.fam_w == "exponential"
+    exp_p = first_p and seg.has_p and seg.fam_p == "exponential"
     # the compiled engine sets tc, tb and the exponential clocks itself, unless a
     # non-exponential clock needs its conditional residual at a segment entry
     k_init = run.use_kernel and not ((first_w and seg.wall_clock and not exp_w) or (first_p and seg.has_p and not exp_p))
@@ -1373,20 +1132,18 @@ def _enter_chunk(run: _Run, seg: _Segment, act, a: float, b: float, first: bool,
         return
     pop.tc[act] = table.tau(pop.row[act], k, s_here)
     pop.tb[act] = table.tau(pop.row[act], k, np.full(act.size, b))
-    # exponential clocks are redrawn at every chunk start; the others keep running inside the
-    # segment and start from their residual given the elapsed time under new laws
+    # the clocks keep running inside the segment; under new laws they start afresh (exponential:
+    # memoryless) or from their residual given the elapsed time (the other families)
     if seg.wall_clock:
-        if seg.fam_w == "exponential":
-            pop.tw[act] = _draw_wall(run, seg, act, s_here)
-        elif first_w:
-            pop.tw[act] = _draw_wall(run, seg, act, s_here, pop.tc[act] - pop.lw[act])
+        if first_w:
+            pop.tw[act] = _draw_wall(run, seg, act, s_here,
+                                     None if seg.fam_w == "exponential" else pop.tc[act] - pop.lw[act])
     else:
         pop.tw[act] = np.inf
     if seg.has_p:
-        if seg.fam_p == "exponential":
-            pop.tp[act] = _draw_pp(run, seg, act, s_here)
-        elif first_p:
-            pop.tp[act] = _draw_pp(run, seg, act, s_here, pop.tc[act] - pop.lp[act])
+        if first_p:
+            pop.tp[act] = _draw_pp(run, seg, act, s_here,
+                                   None if seg.fam_p == "exponential" else pop.tc[act] - pop.lp[act])
     else:
         pop.tp[act] = np.inf
 
@@ -1394,11 +1151,13 @@ def _enter_chunk(run: _Run, seg: _Segment, act, a: float, b: float, first: bool,
 def _kernel_rounds(run: _Run, seg: _Segment, chunk: _Chunk) -> None:
     """Compiled engine: each particle through the chunk until it leaves it or breaks; the broken
     ones' fragments (made here) go through the rest of the chunk in the next call."""
-    pop, table, k, acc = run.pop, run.table, seg.k, run.acc
+    pop, acc = run.pop, run.acc
     pool_c = chunk.pool_c
     pool_guide = np.searchsorted(pool_c, np.arange(pool_c.size) * (pool_c[-1] / pool_c.size),
                                  side="right").astype(np.int64)
-    ub = float(seg.ub) if seg.ub is not None else np.nan
+    if seg.k_LT is None:   # the laws' gas-velocity factors and the solids-fraction ratio on the grid
+        sl = slice(int(run.table.off[seg.k]), int(run.table.off[seg.k] + run.table.npts[seg.k]))
+        seg.k_LT = law_table(run.table.U[sl], run.table.A[sl], seg.k_leu, run.alpha_ref, seg.ub)
     a = chunk.act
     do_init = chunk.k_init
     while a.size:
@@ -1406,16 +1165,17 @@ def _kernel_rounds(run: _Run, seg: _Segment, chunk: _Chunk) -> None:
         run.total_rounds += 1
         ob = np.zeros(a.size, dtype=bool)
         oP = np.zeros(a.size)
-        kacc = np.zeros(5)
+        oacc = np.zeros((a.size, N_ACC))
         t_k = time.perf_counter()
-        _k_chunk(a, run.rng, pop.s, pop.tc, pop.tb, pop.tw, pop.tp, pop.lw, pop.lp, pop.wl, pop.lam, pop.st,
-                 pop.cw, pop.cp, pop.d, pop.cnt, pop.row, pop.cache, table.Fflat, table.Sflat,
-                 table.total, int(table.off[k]), seg.s0, float(table.ds[k]), int(table.npts[k]), seg.k_T0, seg.k_DT,
-                 chunk.b, seg.s1, bool(seg.cpp_pos), seg.k_lfam, seg.k_leu, ub,
-                 table.U, table.A, run.alpha_ref, chunk.pool_d, pool_c, pool_guide, run.k_code, run.k_cpar,
-                 bool(run.breakage), ob, oP, kacc, do_init, chunk.exp_w, chunk.exp_p)
+        args = (pop.rs, pop.s, pop.tc, pop.tb, pop.tw, pop.tp, pop.lw, pop.lp, pop.wl, pop.lam, pop.st,
+                pop.cw, pop.cp, pop.d, pop.cnt, pop.row, pop.cache, run.table.Fflat, run.table.Sflat,
+                run.table.total, int(run.table.off[seg.k]), seg.s0, float(run.table.ds[seg.k]),
+                int(run.table.npts[seg.k]), seg.k_T0, seg.k_DT, chunk.b, seg.s1, bool(seg.cpp_pos), seg.k_lfam,
+                seg.k_LT, chunk.pool_d, pool_c, pool_guide, run.k_code, run.k_cpar, bool(run.breakage))
+        _run_blocks(run.threads, a, args, ob, oP, oacc, (do_init, chunk.exp_w, chunk.exp_p))
         do_init = False  # fragments come with their clocks
         run.kernel_s += time.perf_counter() - t_k
+        kacc = oacc.sum(axis=0)            # per particle, then summed in one fixed order
         acc["imp"] += kacc[0:2]
         acc["vsum"] += kacc[2:4]
         acc["ev"] += int(kacc[4])
@@ -1425,6 +1185,29 @@ def _kernel_rounds(run: _Run, seg: _Segment, chunk: _Chunk) -> None:
             break
         par = a[ib]
         a = _make_fragments(run, seg, par, pop.d[par], pop.s[par].copy(), oP[ib], chunk.b)
+
+
+_BLOCK_MIN = 2048   # particles per block below which a batch is not split across threads
+_POOL = {}          # threads -> ThreadPoolExecutor, shared by the runs of this process
+
+
+def _run_blocks(threads: int, a, args: tuple, ob, oP, oacc, flags: tuple) -> None:
+    """k_chunk on the particles ``a``: in one call, or in ``threads`` contiguous blocks side by side
+    (each particle has its own stream and output row, so the numbers do not depend on the split)."""
+    n_blk = min(int(threads), a.size // _BLOCK_MIN)
+    if n_blk <= 1:
+        k_chunk(a, *args, ob, oP, oacc, *flags)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = _POOL.get(n_blk)
+    if pool is None:
+        pool = _POOL[n_blk] = ThreadPoolExecutor(n_blk, thread_name_prefix="odba-block")
+    cuts = np.linspace(0, a.size, n_blk + 1).astype(np.int64)
+    futures = [pool.submit(k_chunk, a[lo:hi], *args, ob[lo:hi], oP[lo:hi], oacc[lo:hi], *flags)
+               for lo, hi in zip(cuts[:-1], cuts[1:])]
+    for f in futures:
+        f.result()
 
 
 def _numpy_rounds(run: _Run, seg: _Segment, chunk: _Chunk) -> None:
@@ -1595,7 +1378,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
              stations_m=None, station_spacing_m: float | None = None, breakage: bool = True,
              progress: bool = False, psd_edges_m=None, partner_weighting: str = "number",
              fines_d_m: float | None = None, engine: str = "auto",
-             split_fragments_up_to: int = 8, bend_model: str = "fitted") -> OdbaResult:
+             split_fragments_up_to: int = 8, bend_model: str = "fitted", threads: int = 1) -> OdbaResult:
     """Run the Monte Carlo ODBA on one line (see the module docstring for the algorithm).
 
     ``fines_d_m``: fragments smaller than this go to the fines bucket (no further breakage or
@@ -1629,6 +1412,9 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
 
     ``bend_model``: "fitted" (the file's bend wall laws, a power law in deflection) or "geometric"
     (each bend's wall laws from its own geometry and entry state: predictor.bend_laws).
+
+    ``threads``: the compiled engine follows large batches of particles in this many blocks side
+    by side; every particle has its own random stream, so the result is the same for any count.
     """
     t_start = time.perf_counter()
     from .bend_laws import segment_machine_functions
@@ -1637,6 +1423,7 @@ def run_odba(layout: Layout, flow, mf, material, *, n_particles: int = 10000, se
     run = _new_run(layout, flow, mf, material, line, seed=seed, breakage=breakage, psd_edges_m=psd_edges_m,
                    partner_weighting=partner_weighting, fines_d_m=fines_d_m, engine=engine,
                    split_fragments_up_to=split_fragments_up_to)
+    run.threads = max(1, int(threads))
     _feed(run, layout, material, n_particles)
     _record(run, 0, 0)                                               # the inlet station
     mf_of = segment_machine_functions(mf, layout, flow, bend_model)  # each segment's machine functions

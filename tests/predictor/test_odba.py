@@ -142,6 +142,18 @@ def test_same_seed_same_result(line, mf, engine):
     assert a["psd_mass_kg"] != c["psd_mass_kg"]
 
 
+@pytest.mark.skipif(not odba.HAVE_NUMBA, reason="numba not installed")
+def test_same_bytes_for_any_thread_count(line, mf, monkeypatch):
+    """Every particle draws from its own stream and sums into its own output row, so the compiled
+    engine gives the same result whether a batch runs in one block or split across threads."""
+    monkeypatch.setattr(odba, "_BLOCK_MIN", 16)   # split even this small batch
+    kw = dict(n_particles=600, stations_m=[2.0, 7.0], engine="numba", seed=3)
+    runs = [odba.run_odba(line, StubFlow(line), mf, material(F50=100.0), threads=t, **kw) for t in (1, 2, 3)]
+    dicts = [repr(r.to_dict()) for r in runs]
+    assert runs[0].breakage_rate > 0.0
+    assert dicts[0] == dicts[1] == dicts[2]
+
+
 @pytest.mark.parametrize("engine", ENGINES)
 def test_monte_carlo_error_scales_as_inverse_sqrt_n(line, mf, engine):
     """The breakage rate is a mean over independent particles, so its standard deviation over seeds
@@ -226,7 +238,11 @@ def test_bend_wall_impacts_per_passage(line, engine):
     r2 = odba.run_odba(line, StubFlow(line), mf_wait, material(), **kw)
     t_bend = (cl.s_edges_m[2] - cl.s_edges_m[1]) / 10.0
     in_bend2 = r2.collisions_wall_mean[j1] - r2.collisions_wall_mean[j0]
-    assert in_bend2 == pytest.approx(40.0 * t_bend, abs=4 * np.sqrt(40.0 * t_bend / n))
+    # the station means are mass-weighted: a Poisson count's mean over n particles of masses m has
+    # the variance lambda sum m^2 / (sum m)^2 = lambda / n_eff
+    m = odba.feed_sample(np.random.default_rng(0), line.solids.psd.edges_m, line.solids.psd.mass_fractions, n) ** 3
+    n_eff = m.sum() ** 2 / (m ** 2).sum()
+    assert in_bend2 == pytest.approx(40.0 * t_bend, abs=4 * np.sqrt(40.0 * t_bend / n_eff))
 
 
 @pytest.mark.parametrize("engine", ENGINES)
@@ -350,7 +366,7 @@ def test_compiled_impact_matches_comminution_module(model, equivalence):
     assert 0 < broke.sum() < n
     for i in range(n):
         K1, F50 = odba._k_consts(code, cpar, d[i])
-        b, a0, a1, p = odba._k_impact(code, cpar, d[i], st[i, 0], st[i, 1], v[i], pd[i], K1, F50)
+        b, a0, a1, p = odba._k_impact(code, cpar, d[i], st[i, 0], st[i, 1], v[i], np.log(v[i]), pd[i], K1, F50)
         assert b == broke[i]
         assert a0 == pytest.approx(st2[i, 0], rel=1e-12) and a1 == pytest.approx(st2[i, 1], rel=1e-12, abs=1e-300)
         if b:  # P matters (and is computed) only for the event that breaks
