@@ -148,68 +148,79 @@ def _report_time(fc) -> dict:
     return out
 
 
-def _acceptance(res: dict) -> list[dict]:
-    """Issue #22's acceptance goals, judged from this run's numbers (goal, value, met: workflows.targets.target)."""
-    from workflows.targets import target
-
-    wc1, wc5 = res.get("whole_command_1_seed", {}), res.get("whole_command_5_seeds", {})
-    lin = res.get("length_linearity", {})
-    return [
-        target("predictor_whole_command_1_seed", "predictor: whole command `predictor run examples/long_line_1km.toml "
-               "--particles 10000 --seeds 1`, wall (median, subprocess)", "at_most", 2.0, wc1.get("wall_s_median"), "s"),
-        target("predictor_whole_command_5_seeds", "predictor: whole command, default 5 seeds, wall (median, subprocess)",
-               "at_most", 3.0, wc5.get("wall_s_median"), "s"),
-        target("predictor_kernel_events_per_s", "predictor: collision events per second per core in the numba kernel "
-               "(_k_chunk time only) on the 1 km example", "at_least", 5e7,
-               res.get("long_line_1km", {}).get("kernel_events_per_s"), "events/s"),
-        target("predictor_length_linearity", "predictor: runtime per metre of line against the 1 km line's, largest "
-               "deviation over 13 m to 10 km", "at_most", 20.0, lin.get("max_deviation_from_proportional_pct"), "%"),
-    ]
-
-
 def bench_predictor(quick: bool = False) -> dict:
-    """1 km line with 20 bends at 10,000 particles; lengths 10 m-10 km; N 1e3-1e5; MC error against N;
-    the whole command, its import time and its pictures (issue #22)."""
-    from predictor.layout import load_layout, parse_layout
+    """1 km line with 20 bends at 10,000 particles against the machine's cost floor; lengths 13 m-10 km;
+    N 1e2-1e5 with the MC error; seeds side by side; the whole command, its import time and its
+    pictures (issue #22)."""
+    from predictor.layout import load_layout
     from predictor.machine_functions import load_machine_functions
     from predictor.material import load_material
-    import tomllib
 
     load_start = _load()
     reps = 1 if quick else 3
     # the command as a user runs it, first, before this process warms anything (the numba cache is on disk)
-    whole = {"whole_command_1_seed": _whole_command(1, reps), "whole_command_5_seeds": _whole_command(None, reps),
-             # the existing option that leaves the page's interactive 3D view out (every file still written)
-             "whole_command_1_seed_no_interactive_3d": _whole_command(1, reps, ("--no-interactive-3d",))}
-    import_time = _import_time(3 if quick else 7)
+    res = {"whole_command_1_seed": _whole_command(1, reps), "whole_command_5_seeds": _whole_command(None, reps),
+           # the existing option that leaves the page's interactive 3D view out (every file still written)
+           "whole_command_1_seed_no_interactive_3d": _whole_command(1, reps, ("--no-interactive-3d",))}
+    res["import_time"] = _import_time(3 if quick else 7)
     material = load_material(REPO / "data/materials/gangue.toml")
     mf = load_machine_functions(REPO / "data/machine_functions/demo_synthetic.json")
     lay_path = REPO / "examples/long_line_1km.toml"
     layout = load_layout(lay_path)
-    _timed_forecast(layout, material, mf, 1000, [0])  # warm-up (imports, caches)
-    fc, t1 = _timed_forecast(layout, material, mf, 10000, [0])
-    kernel_s = float(sum(r.perf.get("kernel_s", 0.0) for r in fc.runs))
-    events = fc.summary["cost"]["collision_events"]
-    res = {"long_line_1km": {"particles": 10000, "runtime_s": t1, "flow_s": fc.summary["cost"]["flow_s"],
-                             "monte_carlo_s": fc.summary["cost"]["monte_carlo_s"],
-                             "collision_events": events,
-                             "events_per_s": fc.summary["cost"]["events_per_s"],
-                             "threads": 1, "events_per_s_per_core": fc.summary["cost"]["events_per_s"],
-                             "kernel_s": kernel_s, "kernel_events_per_s": events / kernel_s if kernel_s > 0 else None,
-                             "kernel_share_of_monte_carlo": kernel_s / fc.summary["cost"]["monte_carlo_s"],
-                             "breakage_rate": fc.summary["result"]["breakage_rate"]["mean"]}}
-    # its targets are judged in _run_part from workflows/targets.py, the one place of the aims
-    res.update(whole)
-    res["import_time"] = import_time
+    fc = _bench_1km(res, layout, material, mf)
     fc.summary["provenance"] = {"bench": "predictor"}
     res["report_time"] = _report_time(fc)
+    res["long_line_1km_fitted_machine_functions"] = _bench_fitted_1km(material)
+    res["seed_threads"] = _bench_seed_threads(layout, material, mf, 2000 if quick else 10000)
+    res["length_scaling"], res["length_linearity"] = _bench_length(lay_path, layout, material, mf, quick)
+    res.update(_bench_particles(layout, material, mf, quick))
+    res["load"] = {"start": load_start, "end": _load(),
+                   "note": "os.getloadavg() at the start and end of this part; the machine's other jobs share its "
+                           "cores, so wall times above a load of about 1 per core are those of a loaded machine"}
+    # issue #22's acceptance goals are among the `targets` that _run_part adds (workflows/targets.py: PREDICTOR_AIMS)
+    return res
 
-    # a 1 km line inside the fitted range of the gangue machine functions (gamma impact velocities,
-    # post-bend law): the demo elbow section (50 mm, 7-9 mm, 25 m/s) repeated 20 times with 50 m
-    # straights, in a uniform stand-in flow with the demo's mean velocities: the cost per event of
-    # fitted laws (a 1 km line at these conditions is not conveyable: the gas would choke)
+
+def _bench_1km(res: dict, layout, material, mf):
+    """The 1 km example, one seed, one thread: runtime, kernel events/s and their distance to the floor
+    (measured right after, in this process), and the same seed in one thread per core (blocks of
+    particles side by side: the same numbers)."""
+    from bench.predictor_floor import floor_ns_per_event
+    from predictor.forecast import usable_cores
+
+    _timed_forecast(layout, material, mf, 1000, [0])  # warm-up (imports, caches)
+    fc, t1 = _timed_forecast(layout, material, mf, 10000, [0])
+    floor = floor_ns_per_event()
+    kernel_s = float(sum(r.perf.get("kernel_s", 0.0) for r in fc.runs))
+    events = fc.summary["cost"]["collision_events"]
+    k_ns = 1e9 * kernel_s / events if events else None
+    fc_t, t_t = _timed_forecast(layout, material, mf, 10000, [0], threads=None)
+    res["long_line_1km"] = {
+        "particles": 10000, "runtime_s": t1, "flow_s": fc.summary["cost"]["flow_s"],
+        "monte_carlo_s": fc.summary["cost"]["monte_carlo_s"], "collision_events": events,
+        "events_per_s": fc.summary["cost"]["events_per_s"], "threads": 1,
+        "events_per_s_per_core": fc.summary["cost"]["events_per_s"], "kernel_s": kernel_s,
+        "kernel_events_per_s": events / kernel_s if kernel_s > 0 else None, "kernel_ns_per_event": k_ns,
+        "kernel_share_of_monte_carlo": kernel_s / fc.summary["cost"]["monte_carlo_s"],
+        "floor": floor, "kernel_over_floor": k_ns / floor["floor_ns_per_event"] if k_ns else None,
+        "breakage_rate": fc.summary["result"]["breakage_rate"]["mean"],
+        "one_seed_all_cores": {"threads": usable_cores(), "runtime_s": t_t,
+                               "monte_carlo_s": fc_t.summary["cost"]["monte_carlo_s"],
+                               "same_result": fc_t.summary["result"] == fc.summary["result"]}}
+    return fc
+
+
+def _bench_fitted_1km(material) -> dict:
+    """A 1 km line inside the fitted range of the gangue machine functions (gamma impact velocities,
+    post-bend law): the demo elbow section (50 mm, 7-9 mm, 25 m/s) repeated 20 times with 50 m
+    straights, in a uniform stand-in flow with the demo's mean velocities: the cost per event of
+    fitted laws (a 1 km line at these conditions is not conveyable: the gas would choke)."""
+    import tomllib
+
     from predictor import odba
     from predictor.flow1d import solve_flow
+    from predictor.layout import load_layout, parse_layout
+    from predictor.machine_functions import load_machine_functions
 
     mf_fit = load_machine_functions(REPO / "data/machine_functions/gangue_elbow.json")
     demo_path = REPO / "examples/demo_elbow.toml"
@@ -227,69 +238,93 @@ def bench_predictor(quick: bool = False) -> dict:
     r = odba.run_odba(lay_fit, flow_fit, mf_fit, material, n_particles=10000, seed=0)
     t_fit = time.perf_counter() - t0
     ev = int(np.sum(r.collisions_total))
-    res["long_line_1km_fitted_machine_functions"] = {
-        "particles": 10000, "runtime_s": t_fit, "collision_events": ev, "events_per_s": ev / t_fit,
-        "breakage_rate": r.breakage_rate, "machine_functions": "gangue_elbow.json",
-        "layout": "demo elbow section (50 mm, 7-9 mm, 25 m/s, R/D 1, 120 deg) x 20 with 50 m straights, uniform stand-in flow"}
+    return {"particles": 10000, "runtime_s": t_fit, "collision_events": ev, "events_per_s": ev / t_fit,
+            "kernel_s": r.perf.get("kernel_s"), "breakage_rate": r.breakage_rate,
+            "machine_functions": "gangue_elbow.json",
+            "layout": "demo elbow section (50 mm, 7-9 mm, 25 m/s, R/D 1, 120 deg) x 20 with 50 m straights, uniform stand-in flow"}
 
-    # seeds side by side: the default 5-seed forecast in one thread and in one thread per core
+
+def _bench_seed_threads(layout, material, mf, n: int) -> dict:
+    """The default 5-seed forecast in one thread and in one thread per core."""
     from predictor.forecast import usable_cores
 
-    n_thr = 2000 if quick else 10000
-    _, t_one = _timed_forecast(layout, material, mf, n_thr, [0, 1, 2, 3, 4], threads=1)
-    fc5, t_all = _timed_forecast(layout, material, mf, n_thr, [0, 1, 2, 3, 4], threads=None)
+    _, t_one = _timed_forecast(layout, material, mf, n, [0, 1, 2, 3, 4], threads=1)
+    fc5, t_all = _timed_forecast(layout, material, mf, n, [0, 1, 2, 3, 4], threads=None)
     n_cores = min(5, usable_cores())
-    res["seed_threads"] = {"particles": n_thr, "seeds": 5, "threads": n_cores,
-                           "runtime_1_thread_s": t_one, "runtime_threads_s": t_all, "speedup": t_one / t_all,
-                           "collision_events": fc5.summary["cost"]["collision_events"],
-                           "events_per_s_per_core": fc5.summary["cost"]["collision_events"] / (t_all * n_cores)}
+    return {"particles": n, "seeds": 5, "threads": n_cores, "runtime_1_thread_s": t_one, "runtime_threads_s": t_all,
+            "speedup": t_one / t_all, "collision_events": fc5.summary["cost"]["collision_events"],
+            "events_per_s_per_core": fc5.summary["cost"]["collision_events"] / (t_all * n_cores)}
 
-    # line length: the Monte Carlo cost on the 1 km layout with its straights scaled. One pipe of
-    # 10 km is not conveyable at these conditions (the gas would reach sonic speed), so every
-    # length runs through a uniform stand-in flow with the 1 km solution's mean velocities:
-    # this measures the cost of the ODBA alone, which is what scales with length.
+
+def _unit_line(table: dict, n_units: int, unit_m: float):
+    """A line of ``n_units`` repeats of a horizontal straight and a horizontal 90 deg bend of the 1 km
+    layout's R/D (turning left and right in turn: no fold-back), the straight cut so that one unit
+    is ``unit_m`` long: the same composition per metre at every length."""
+    from predictor.layout import parse_layout
+
+    t = json.loads(json.dumps(table))
+    t.pop("material"), t.pop("machine_functions")
+    rd = next(s for s in t["segments"] if s["kind"] == "bend")["radius_over_D"]
+    straight = {"kind": "straight", "inclination_deg": 0.0}
+    bend = {"kind": "bend", "deflection_deg": 90.0, "radius_over_D": rd, "plane": "horizontal"}
+    probe = parse_layout({**t, "segments": [{**bend, "turn": "left"}]}, "bend")
+    L_bend = probe.centreline().length_m
+    seg = []
+    for i in range(n_units):
+        seg += [{**straight, "length_m": unit_m - L_bend}, {**bend, "turn": "left" if i % 2 else "right"}]
+    return parse_layout({**t, "segments": seg}, f"{n_units} x {unit_m:g} m units")
+
+
+def _bench_length(lay_path: Path, layout, material, mf, quick: bool) -> tuple[list, dict]:
+    """Runtime against line length, 13 m to 10 km, at a fixed composition (repeated 13 m units of a
+    straight and a bend of the 1 km layout's R/D, stations every 5 m) in a uniform stand-in flow with the 1 km solution's mean
+    velocities (a 10 km pipe is not conveyable at these conditions: the gas would reach sonic speed).
+    Linearity is judged without breakage, where the events per metre are the same at every length;
+    with breakage the fragments multiply along the line (physics, not cost): runtime per event."""
+    import tomllib
+
     from predictor import flow1d, odba
 
     table = tomllib.loads(lay_path.read_text())
     ref_flow = flow1d.solve_flow(layout, material)
-    lengths = [10.0, 100.0, 1000.0] if quick else [10.0, 100.0, 1000.0, 10000.0]
+    unit_m = 13.0
+    units = [1, 8, 77] if quick else [1, 8, 77, 770]
     rows = []
-    base_len = layout.centreline().length_m
-    for L in lengths:
-        t = json.loads(json.dumps(table))
-        t.pop("material"), t.pop("machine_functions")
-        k = L / base_len
-        for s in t["segments"]:
-            if s["kind"] == "straight":
-                s["length_m"] = max(s["length_m"] * k, 0.05)
-            else:
-                s["radius_over_D"] = max(1.0, s["radius_over_D"] * min(k, 1.0))
-        lay = parse_layout(t, f"scaled to {L:g} m")
+    # stations every 5 m at every length (the default spacing depends on the length, and every
+    # station is a chunk end); a first run warms this process's caches
+    odba.run_odba(_unit_line(table, 1, unit_m), uniform_flow(_unit_line(table, 1, unit_m), ref_flow), mf, material,
+                  n_particles=1000, seed=0, station_spacing_m=5.0)
+    for n_u in units:
+        lay = _unit_line(table, n_u, unit_m)
         fl = uniform_flow(lay, ref_flow)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            t0 = time.perf_counter()
-            r = odba.run_odba(lay, fl, mf, material, n_particles=10000, seed=0)
-            dt = time.perf_counter() - t0
-        ev = int(np.sum(r.collisions_total))
-        rows.append({"length_m": lay.centreline().length_m, "runtime_s": dt, "events": ev,
-                     "events_per_s": ev / dt, "kernel_s": r.perf.get("kernel_s"),
-                     "runtime_per_km_s": dt / (lay.centreline().length_m / 1e3),
-                     "flow": "uniform stand-in (1 km mean velocities)"})
-    res["length_scaling"] = rows
-    # linear in length: runtime per metre against the 1 km line's (issue #22: within 20 % over 13 m to 10 km)
+        row = {"length_m": lay.centreline().length_m, "units": n_u,
+               "flow": "uniform stand-in (1 km mean velocities)"}
+        for br in (False, True):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                t0 = time.perf_counter()
+                r = odba.run_odba(lay, fl, mf, material, n_particles=10000, seed=0, breakage=br, station_spacing_m=5.0)
+                dt = time.perf_counter() - t0
+            ev = int(np.sum(r.collisions_total))
+            key = "breakage" if br else "no_breakage"
+            row[key] = {"runtime_s": dt, "events": ev, "ns_per_event": 1e9 * dt / ev, "kernel_s": r.perf.get("kernel_s"),
+                        "runtime_per_km_s": dt / (row["length_m"] / 1e3)}
+        rows.append(row)
     ref = min(rows, key=lambda q: abs(math.log(q["length_m"] / 1e3)))
-    dev = [100.0 * (q["runtime_per_km_s"] / ref["runtime_per_km_s"] - 1.0) for q in rows]
-    res["length_linearity"] = {
-        "reference_length_m": ref["length_m"], "deviation_from_proportional_pct": dev,
-        "max_deviation_from_proportional_pct": float(max(abs(x) for x in dev)),
-        "runtime_slope_loglog": float(np.polyfit(np.log([q["length_m"] for q in rows]),
-                                                 np.log([q["runtime_s"] for q in rows]), 1)[0])}
+    dev = [100.0 * (q["no_breakage"]["runtime_per_km_s"] / ref["no_breakage"]["runtime_per_km_s"] - 1.0) for q in rows]
+    lin = {"reference_length_m": ref["length_m"], "deviation_from_proportional_pct": dev,
+           "max_deviation_from_proportional_pct": float(max(abs(x) for x in dev)),
+           "runtime_slope_loglog": float(np.polyfit(np.log([q["length_m"] for q in rows]),
+                                                    np.log([q["no_breakage"]["runtime_s"] for q in rows]), 1)[0]),
+           "with_breakage_ns_per_event": [q["breakage"]["ns_per_event"] for q in rows]}
+    return rows, lin
 
-    # particle count: runtime and Monte Carlo error (spread over seeds) on the 1 km line
-    # more seeds where they are cheap: the spread of k seeds is itself uncertain by about 1/sqrt(2(k-1))
-    # (27 % with 8 seeds), so 32 seeds up to N = 1000; the 90 % interval of the standard deviation
-    # comes from the chi-square distribution with k - 1 degrees of freedom
+
+def _bench_particles(layout, material, mf, quick: bool) -> dict:
+    """Runtime and Monte Carlo error (spread over seeds) against the particle count on the 1 km line.
+    More seeds where they are cheap: the spread of k seeds is itself uncertain by about
+    1/sqrt(2(k-1)) (27 % with 8 seeds), so 32 seeds up to N = 1000; the 90 % interval of the standard
+    deviation comes from the chi-square distribution with k - 1 degrees of freedom."""
     from scipy.stats import chi2
 
     ns = [100, 1000, 10000] if quick else [100, 300, 1000, 3000, 10000, 30000, 100000]
@@ -302,19 +337,14 @@ def bench_predictor(quick: bool = False) -> dict:
         ci = [sd * math.sqrt(dof / chi2.ppf(0.95, dof)), sd * math.sqrt(dof / chi2.ppf(0.05, dof))]
         rows.append({"particles": n, "runtime_per_seed_s": dt / n_seeds, "breakage_rate_mean": float(per.mean()),
                      "mc_error_abs": sd, "mc_error_abs_ci90": ci, "seeds": n_seeds})
-    res["particle_scaling"] = rows
+    out = {"particle_scaling": rows}
     if len(rows) >= 3:
         x = np.log([r["particles"] for r in rows])
         y = np.log([max(r["mc_error_abs"], 1e-300) for r in rows])
-        res["mc_error_slope"] = float(np.polyfit(x, y, 1)[0])  # -0.5 expected
+        out["mc_error_slope"] = float(np.polyfit(x, y, 1)[0])  # -0.5 expected
         yt = np.log([r["runtime_per_seed_s"] for r in rows[-3:]])
-        res["runtime_slope_large_n"] = float(np.polyfit(x[-3:], yt, 1)[0])  # 1 expected (linear in N)
-    res["load"] = {"start": load_start, "end": _load(),
-                   "note": "os.getloadavg() at the start and end of this part; the machine's other jobs share its "
-                           "cores, so wall times above a load of about 1 per core are those of a loaded machine"}
-    # issue #22's acceptance goals; workflows/targets.py judges `targets` (its PREDICTOR_AIMS), these sit beside them
-    res["acceptance_issue_22"] = _acceptance(res)
-    return res
+        out["runtime_slope_large_n"] = float(np.polyfit(x[-3:], yt, 1)[0])  # 1 expected (linear in N)
+    return out
 
 
 def uniform_flow(layout, ref):
@@ -432,9 +462,15 @@ def draw_charts(results: dict, docs: Path) -> None:
 
     if "length_scaling" in p:
         fig, ax = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-        ls = [r for r in p["length_scaling"] if "runtime_s" in r]
-        ax[0].loglog([r["length_m"] for r in ls], [r["runtime_s"] for r in ls], "o-")
-        ax[0].set_xlabel("line length (m)")
+        ls = [r for r in p["length_scaling"] if "no_breakage" in r]
+        L = np.array([r["length_m"] for r in ls])
+        for key, lab in (("no_breakage", "no breakage"), ("breakage", "with breakage (fragments multiply)")):
+            ax[0].loglog(L, [r[key]["runtime_s"] for r in ls], "o-", label=lab)
+        if ls:
+            ref = min(ls, key=lambda q: abs(math.log(q["length_m"] / 1e3)))
+            ax[0].loglog(L, ref["no_breakage"]["runtime_per_km_s"] * L / 1e3, "k:", lw=0.8, label="proportional")
+        ax[0].legend(fontsize=7)
+        ax[0].set_xlabel("line length (m), repeated 13 m straight + bend units")
         ax[0].set_ylabel("Monte Carlo runtime, 10,000 particles (s)")
         ps = p["particle_scaling"]
         ax[1].loglog([r["particles"] for r in ps], [r["runtime_per_seed_s"] for r in ps], "o-")

@@ -39,8 +39,12 @@ PREDICTOR_AIMS = (
      "at_most", 3.0, "s", ("whole_command_5_seeds", "wall_s_median")),
     ("predictor_kernel_events_per_s", "predictor: collision events per second per core in the numba kernel alone",
      "at_least", 5e7, "events/s", ("long_line_1km", "kernel_events_per_s")),
-    ("predictor_length_linearity", "predictor: runtime per metre against the 1 km line's, largest deviation over "
-     "13 m to 10 km", "at_most", 20.0, "%", ("length_linearity", "max_deviation_from_proportional_pct")),
+    ("predictor_kernel_over_floor", "predictor: kernel time per event over this machine's floor (the generator's "
+     "normal, 2 exp and 1 log per event, measured in the same run), the alternative of issue #22", "at_most", 2.0, "x",
+     ("long_line_1km", "kernel_over_floor")),
+    ("predictor_length_linearity", "predictor: runtime per metre of repeated 13 m straight + bend units (no breakage) "
+     "against the 1 km line's, largest deviation over 13 m to 10 km", "at_most", 20.0, "%",
+     ("length_linearity", "max_deviation_from_proportional_pct")),
 )
 VALIDATION_AIMS = (
     # key, name, limit (mean relative deviation, %), what is compared
