@@ -28,7 +28,7 @@ def _inputs(args):
     from .machine_functions import load_machine_functions
     from .material import load_material
 
-    layout = load_layout(args.layout)
+    layout = getattr(args, "parsed_layout", None) or load_layout(args.layout)   # parsed once (_input_paths)
     mat_path = Path(args.material) if args.material else layout.material_path
     if mat_path is None:
         raise InputError(str(args.layout), "material", None, "give --material or a 'material' key in the layout")
@@ -311,7 +311,8 @@ def _input_paths(args) -> list[Path]:
     if getattr(args, "layout", None) and Path(args.layout).is_file():
         from .layout import load_layout
 
-        layout = load_layout(args.layout)           # cheap; a bad layout is reported here as it would be later
+        layout = load_layout(args.layout)           # a bad layout is reported here as it would be later
+        args.parsed_layout = layout                 # the command reuses it: one parse, one centreline
         paths += [layout.material_path, layout.machine_functions_path]
     if getattr(args, "rig", None):
         from .calibrate import RIG_DEFAULTS

@@ -156,7 +156,15 @@ class Layout:
         return self.gas.superficial_velocity_mps * self.gas.density_kgpm3(p) * self.pipe.area_m2
 
     def centreline(self) -> "Centreline":
-        return build_centreline(self)
+        """The 3D centreline (:func:`build_centreline`), built once per layout object and kept: the layout
+        is frozen, so its geometry cannot change, and one ``predictor run`` asks for it a dozen times
+        (each build and fold-back check about 15 ms on the 1 km line). It travels with the layout when
+        pickled (the picture workers need no rebuild); ``dataclasses.replace`` gives a new, empty cache."""
+        cl = self.__dict__.get("_centreline")
+        if cl is None:
+            cl = build_centreline(self)
+            object.__setattr__(self, "_centreline", cl)   # a cache beside the frozen fields (not one of them)
+        return cl
 
 
 # --------------------------------------------------------------------------- centreline
