@@ -44,6 +44,17 @@ def _inputs(args):
 
 
 def cmd_run(args) -> int:
+    """``predictor run``: the picture workers start first (predictor.picture_workers: they import
+    matplotlib and pyvista while the forecast runs), unless PREDICTOR_PICTURE_WORKERS=0."""
+    from contextlib import nullcontext
+
+    from . import picture_workers
+
+    with picture_workers.PictureWorkers() if picture_workers.enabled() else nullcontext() as workers:
+        return _run(args, workers)
+
+
+def _run(args, workers) -> int:
     from .forecast import (EnvelopeWarning, NearPickupWarning, NoisyForecastWarning, OutOfRangeWarning, forecast,
                            write_forecast)
 
@@ -74,7 +85,7 @@ def cmd_run(args) -> int:
               f"(95 % CI, {len(seeds)} seeds x {args.particles} particles); pressure drop "
               f"{r['pressure_drop_Pa']:.0f} Pa; runtime {fc.summary['cost']['runtime_s']:.2f} s", flush=True)
 
-    write_forecast(fc, Path(args.out), inputs, on_numbers=numbers)
+    write_forecast(fc, Path(args.out), inputs, on_numbers=numbers, workers=workers)
     if mf.synthetic:
         print("note: machine functions are synthetic: this forecast is illustrative", file=sys.stderr)
     for note in fc.summary["machine_functions"].get("extrapolated") or []:   # softer than a range warning

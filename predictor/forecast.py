@@ -409,11 +409,13 @@ def _stations_columns(layout: Layout, flow, runs: list) -> dict:
     return cols
 
 
-def write_forecast(fc: Forecast, out: Path, inputs: dict[str, Path], on_numbers=None) -> None:
+def write_forecast(fc: Forecast, out: Path, inputs: dict[str, Path], on_numbers=None, workers=None) -> None:
     """Write summary.json, stations.parquet, report.png, report_3d.png, line.vtm (+ line/) and
     report.html atomically into ``out``, the numbers first: ``on_numbers(fc)`` (the CLI prints the
     breakage rate) is called once summary.json and stations.parquet are written, before the pictures,
-    which take most of the writing time (issue #22)."""
+    which take most of the writing time (issue #22). ``workers``: a started
+    :class:`~predictor.picture_workers.PictureWorkers` draws the pictures in its processes (as
+    ``predictor run`` does); without it they are drawn here, one after the other."""
     from .provenance import atomic_output_dir, provenance, write_json_atomic
 
     seeds = fc.summary["settings"]["seeds"]
@@ -423,26 +425,46 @@ def write_forecast(fc: Forecast, out: Path, inputs: dict[str, Path], on_numbers=
         _write_stations(tmp / "stations.parquet", fc, inputs, seeds)
         if on_numbers is not None:
             on_numbers(fc)
-        from .report import draw_extras, draw_report
+        from .picture_workers import draw_pictures
 
-        draw_report(tmp / "report.png", fc.stations, fc.flow, fc.summary, fc.summary["machine_functions"]["synthetic"],
-                    layout=fc.layout)
-        draw_extras(tmp, fc.layout, fc.stations, fc.summary)   # report_3d.png, line.vtm, report.html
+        draw_pictures(tmp, fc, workers)   # report.png, report_3d.png, line.vtm, report.html
 
 
 def _write_stations(path: Path, fc: Forecast, inputs: dict[str, Path], seeds) -> None:
-    """stations.parquet: the stations table (built once from the numpy columns) with its units and provenance."""
-    import pyarrow as pa
+    """stations.parquet: the stations table, straight from the numpy columns, with its units and provenance."""
     import pyarrow.parquet as pq
 
     from .provenance import provenance
 
-    table = pa.Table.from_pandas(fc.stations, preserve_index=False)
-    meta = {"format_version": 1, "units": {c: _unit(c) for c in fc.stations.columns},
+    table = stations_table(fc.stations_columns)
+    meta = {"format_version": 1, "units": {c: _unit(c) for c in fc.stations_columns},
             "provenance": provenance("predictor", inputs=inputs, seed=seeds, deterministic=True)}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}),
                                            b"attrition": json.dumps(meta, sort_keys=True).encode()})
     pq.write_table(table, path)
+
+
+def stations_table(columns: dict):
+    """The pyarrow table of the stations columns ({name: (S,) numeric array}), as
+    ``pa.Table.from_pandas(pd.DataFrame(columns), preserve_index=False)`` makes it (same schema, same
+    ``pandas`` metadata, so the file is the same to the byte and pandas reads it back as before), without
+    importing pandas (about 0.4 s of the command, issue #22). Other column types take the pandas path."""
+    import pyarrow as pa
+
+    arrays = {n: np.asarray(c) for n, c in columns.items()}
+    if not all(a.ndim == 1 and a.dtype.kind in "fiub" for a in arrays.values()):
+        import pandas as pd
+
+        return pa.Table.from_pandas(pd.DataFrame(columns), preserve_index=False)
+    from importlib.metadata import version
+
+    table = pa.table({n: pa.array(a, from_pandas=True) for n, a in arrays.items()})   # NaN -> null, as pandas gives
+    pandas_meta = {"index_columns": [], "column_indexes": [],
+                   "columns": [{"name": n, "field_name": n, "pandas_type": "bool" if a.dtype.kind == "b" else str(a.dtype),
+                                "numpy_type": str(a.dtype), "metadata": None} for n, a in arrays.items()],
+                   "attributes": {}, "creator": {"library": "pyarrow", "version": pa.__version__},
+                   "pandas_version": version("pandas")}
+    return table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
 
 
 def _unit(col: str) -> str:

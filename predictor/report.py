@@ -180,7 +180,8 @@ def draw_report(path: Path, stations, flow, summary: dict, synthetic: bool, layo
     """Write ``report.png``: banners, PSD along the line, pressure profile, gas and particle
     velocities, the segments named (with ``layout``) and the per-bend table (``result.segments``).
 
-    ``stations`` is the pandas table written to stations.parquet.
+    ``stations`` is the table written to stations.parquet: a pandas DataFrame or its columns,
+    {name: (S,) array} (``Forecast.stations_columns``; no pandas needed to draw).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure   # the Agg canvas directly: no pyplot, no backend switch (issue #22)
@@ -227,11 +228,11 @@ def _png_metadata(summary: dict) -> dict:
 
 
 def _draw_profiles(axes, stations, flow, summary: dict) -> None:
-    s = stations["s_m"].to_numpy()
-    cols = [c for c in stations.columns if c.startswith("mass_frac_")]
+    s = np.asarray(stations["s_m"], dtype=float)
+    cols = [c for c in stations if c.startswith("mass_frac_")]    # a DataFrame iterates its column names too
     ax = axes[0]
     if cols:
-        frac = stations[cols].to_numpy()
+        frac = np.column_stack([np.asarray(stations[c], dtype=float) for c in cols])
         labels = [c.replace("mass_frac_", "").removesuffix("mm") for c in cols]
         ax.stackplot(s, frac.T, labels=labels, alpha=0.85)
         ax.set_ylim(0, 1)
@@ -259,7 +260,18 @@ def draw_extras(out: Path, layout, stations, summary: dict) -> list[str]:
     and in the page, never fatal. Returns the names written."""
     from .report_html import write_report_html
 
-    written, notes = [], []
+    written, notes, warnings = draw_3d(out, layout, stations, summary)
+    for w in warnings:
+        print(w, file=sys.stderr)
+    write_report_html(out / "report.html", summary, out, notes=notes)
+    return written + ["report.html"]
+
+
+def draw_3d(out: Path, layout, stations, summary: dict) -> tuple[list[str], list[str], list[str]]:
+    """``report_3d.png`` and ``line.vtm`` (plus ``line/``) into ``out`` (nothing without a layout):
+    (names written, notes for report.html, warnings for stderr). A failure (no OpenGL) removes what
+    it left and becomes a note and a warning: a picture must not lose the forecast."""
+    written, notes, warnings = [], [], []
     if layout is not None:
         try:
             from .scene3d import draw_line_3d
@@ -271,6 +283,25 @@ def draw_extras(out: Path, layout, stations, summary: dict) -> list[str]:
                 p.unlink(missing_ok=True)
             shutil.rmtree(out / "line", ignore_errors=True)
             notes.append(f"no 3D view: {type(e).__name__}: {e}")
-            print(f"warning: report_3d.png not drawn ({type(e).__name__}: {e})", file=sys.stderr)
-    write_report_html(out / "report.html", summary, out, notes=notes)
-    return written + ["report.html"]
+            warnings.append(f"warning: report_3d.png not drawn ({type(e).__name__}: {e})")
+    return written, notes, warnings
+
+
+def draw_3d_and_view(out: Path, layout, stations, summary: dict, interactive: bool):
+    """:func:`draw_3d`, then the interactive view of report.html from the line.vtm it wrote
+    (``report_html.interactive_view``; "" when ``interactive`` is off or line.vtm is missing):
+    (names written, notes, warnings, view). The 3D half of the pictures, for one worker process."""
+    from .report_html import interactive_view
+
+    written, notes, warnings = draw_3d(out, layout, stations, summary)
+    return written, notes, warnings, interactive_view(out, notes, enabled=interactive)
+
+
+def flow_profiles(flow):
+    """The arrays of the 1D flow that report.png draws (s_m, P_Pa, u_g_mps, u_p_mps, d_class_m,
+    segment_index) in a plain namespace: picklable and drawable without importing predictor.flow1d
+    (and its scipy) in a picture worker."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(**{k: np.asarray(getattr(flow, k)) for k in
+                              ("s_m", "P_Pa", "u_g_mps", "u_p_mps", "d_class_m", "segment_index")})

@@ -150,11 +150,11 @@ def _notes(summary: dict, extra: list[str]) -> str:
     return "".join(parts)
 
 
-def _interactive(folder: Path, notes: list[str]) -> str:
+def interactive_view(folder: Path, notes: list[str], enabled: bool | None = None) -> str:
     """The interactive view of ``folder/line.vtm`` in an ``<iframe srcdoc>`` (empty without
-    line.vtm or with ``INTERACTIVE_3D`` off; a failure becomes a note of the page)."""
+    line.vtm or when not ``enabled``, default ``INTERACTIVE_3D``; a failure becomes a note of the page)."""
     vtm = folder / "line.vtm"
-    if not INTERACTIVE_3D or not vtm.is_file():
+    if not (INTERACTIVE_3D if enabled is None else enabled) or not vtm.is_file():
         return ""
     try:
         from .scene3d import interactive_html
@@ -170,8 +170,9 @@ def _interactive(folder: Path, notes: list[str]) -> str:
             "black at the outlet; the bends are named in the table above</figcaption></figure>")
 
 
-def report_html(summary: dict, folder: Path, notes: list[str] | None = None) -> str:
-    """The page's text; pictures and the 3D scene (``line.vtm``) are read from ``folder``."""
+def report_html(summary: dict, folder: Path, notes: list[str] | None = None, view: str | None = None) -> str:
+    """The page's text; pictures and the 3D scene (``line.vtm``) are read from ``folder``. ``view``:
+    the interactive view made already (:func:`interactive_view`, by a picture worker), else made here."""
     notes = list(notes or [])
     name = summary["layout"]["name"]
     ban = "".join(f'<div class=banner style="background:{c}">{_e(t)}</div>' for c, t in banners(summary))
@@ -179,7 +180,7 @@ def report_html(summary: dict, folder: Path, notes: list[str] | None = None) -> 
     seg_html = ("<h2>Breakage per segment</h2>" + _table(SEGMENT_COLUMNS, seg, "segments")) if seg else ""
     figs = _img(folder / "report.png", "breakage-figure", "breakage figure: size classes, pressure and velocities along the line")
     figs += _img(folder / "report_3d.png", "line-3d", "the line in 3D, coloured by the cumulative breakage (mass below the feed sizes)")
-    figs += _interactive(folder, notes if notes is not None else [])
+    figs += interactive_view(folder, notes) if view is None else view
     prov = json.dumps(summary.get("provenance"), indent=1, sort_keys=True)
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>Forecast: {_e(name)}</title>'
             f"<style>{CSS}</style></head><body>{ban}<h1>{_e(name)}</h1>"
@@ -189,8 +190,10 @@ def report_html(summary: dict, folder: Path, notes: list[str] | None = None) -> 
             f'<h2>Provenance</h2><pre id="provenance">{_e(prov)}</pre></body></html>\n')
 
 
-def write_report_html(path: Path, summary: dict, folder: Path, notes: list[str] | None = None) -> None:
-    """Write ``report.html`` (atomically) from the summary and the pictures in ``folder``."""
+def write_report_html(path: Path, summary: dict, folder: Path, notes: list[str] | None = None,
+                      view: str | None = None) -> None:
+    """Write ``report.html`` (atomically) from the summary and the pictures in ``folder`` (``view``:
+    as :func:`report_html`)."""
     from .provenance import write_text_atomic
 
-    write_text_atomic(path, report_html(summary, folder, notes))
+    write_text_atomic(path, report_html(summary, folder, notes, view))

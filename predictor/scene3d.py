@@ -33,12 +33,13 @@ def offscreen_pyvista():
 
 def feed_loss_along(stations, feed_lo_m: float) -> np.ndarray:
     """Mass fraction no longer in the feed's size classes (classes whose upper edge is at or below
-    the feed's lower edge ``feed_lo_m``) at each station of ``stations`` (stations.parquet)."""
-    below = np.zeros(len(stations))
-    for col in stations.columns:
+    the feed's lower edge ``feed_lo_m``) at each station of ``stations`` (stations.parquet: a pandas
+    DataFrame or its columns, {name: (S,) array})."""
+    below = np.zeros(len(np.asarray(stations["s_m"])))
+    for col in stations:                   # column names, of a DataFrame as of a dict
         m = _CLASS.match(col)
         if m and float(m.group(2)) * 1e-3 <= feed_lo_m * (1 + 1e-9):
-            below += stations[col].to_numpy(dtype=float)
+            below += np.asarray(stations[col], dtype=float)
     return below
 
 
@@ -75,12 +76,12 @@ def line_scene(layout, stations, provenance: dict | None = None):
     D = float(layout.pipe.diameter_m)
     s = line_samples(cl, ds_m=max(D, cl.length_m / 1500.0))
     xyz = cl.point(s)
-    st_s = stations["s_m"].to_numpy(dtype=float)
+    st_s = np.asarray(stations["s_m"], dtype=float)
     line = pv.lines_from_points(xyz)
     line.point_data["s_m"] = s
     line.point_data[FEED_LOSS] = np.interp(s, st_s, feed_loss_along(stations, layout.solids.psd.edges_m[0]))
     if "collisions_wall_mean" in stations:
-        line.point_data["collisions_wall_per_particle"] = np.interp(s, st_s, stations["collisions_wall_mean"].to_numpy(float))
+        line.point_data["collisions_wall_per_particle"] = np.interp(s, st_s, np.asarray(stations["collisions_wall_mean"], dtype=float))
     line.point_data["segment_index"] = cl.segment_index(s).astype(np.int32)
     wall = line.tube(radius=D / 2.0, n_sides=24, capping=False)
     labels = bend_labels(cl)
