@@ -447,24 +447,37 @@ def _write_stations(path: Path, fc: Forecast, inputs: dict[str, Path], seeds) ->
 def stations_table(columns: dict):
     """The pyarrow table of the stations columns ({name: (S,) numeric array}), as
     ``pa.Table.from_pandas(pd.DataFrame(columns), preserve_index=False)`` makes it (same schema, same
-    ``pandas`` metadata, so the file is the same to the byte and pandas reads it back as before), without
-    importing pandas (about 0.4 s of the command, issue #22). Other column types take the pandas path."""
+    ``pandas`` metadata, NaN as null: the file is the same to the byte and pandas reads it back as
+    before), without importing pandas (about 0.4 s of the command, issue #22). Other column types
+    take the pandas path."""
     import pyarrow as pa
 
     arrays = {n: np.asarray(c) for n, c in columns.items()}
-    if not all(a.ndim == 1 and a.dtype.kind in "fiub" for a in arrays.values()):
+    if not all(a.ndim == 1 and a.dtype.kind in "fiu" and a.dtype.isnative for a in arrays.values()):
         import pandas as pd
 
         return pa.Table.from_pandas(pd.DataFrame(columns), preserve_index=False)
     from importlib.metadata import version
 
-    table = pa.table({n: pa.array(a, from_pandas=True) for n, a in arrays.items()})   # NaN -> null, as pandas gives
+    table = pa.Table.from_arrays([_arrow_array(a) for a in arrays.values()], names=list(arrays))
     pandas_meta = {"index_columns": [], "column_indexes": [],
-                   "columns": [{"name": n, "field_name": n, "pandas_type": "bool" if a.dtype.kind == "b" else str(a.dtype),
-                                "numpy_type": str(a.dtype), "metadata": None} for n, a in arrays.items()],
+                   "columns": [{"name": n, "field_name": n, "pandas_type": str(a.dtype), "numpy_type": str(a.dtype),
+                                "metadata": None} for n, a in arrays.items()],
                    "attributes": {}, "creator": {"library": "pyarrow", "version": pa.__version__},
                    "pandas_version": version("pandas")}
     return table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
+
+
+def _arrow_array(a: np.ndarray):
+    """A numeric numpy column as a pyarrow array, NaN as null, built from its buffers (``pa.array``
+    on a numpy array imports pandas to look for its types)."""
+    import pyarrow as pa
+
+    a = np.ascontiguousarray(a)
+    missing = np.isnan(a) if a.dtype.kind == "f" else np.zeros(len(a), dtype=bool)
+    n_missing = int(missing.sum())
+    valid = pa.py_buffer(np.packbits(~missing, bitorder="little")) if n_missing else None
+    return pa.Array.from_buffers(pa.from_numpy_dtype(a.dtype), len(a), [valid, pa.py_buffer(a)], null_count=n_missing)
 
 
 def _unit(col: str) -> str:
