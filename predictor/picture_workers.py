@@ -36,19 +36,35 @@ def enabled() -> bool:
 
 
 def _warm(kind: str) -> None:
-    """Import what the worker's pictures need (and nothing is drawn, so no output changes)."""
+    """Import what the worker's pictures need and draw a throw-away picture of each kind (the fonts
+    and the text layout of matplotlib; VTK's EGL context and shaders): work that does not depend on
+    the forecast, done while it runs. Nothing is written; the real pictures are unchanged to the pixel."""
     if kind == "report":
-        import matplotlib.backends.backend_agg  # noqa: F401
-        import matplotlib.figure  # noqa: F401
+        import io
+
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
         from . import report  # noqa: F401
+
+        fig = Figure(figsize=(1, 1), dpi=30, layout="constrained")
+        ax = fig.add_subplot()
+        ax.plot([0.0, 1.0])
+        ax.set_title("warm-up", fontsize=7)
+        ax.text(0.0, 0.0, "warm-up", fontweight="bold")
+        FigureCanvasAgg(fig).print_png(io.BytesIO())
     elif kind == "scene3d":
         import matplotlib.image  # noqa: F401
 
         from . import report_html, scene3d
 
         pv = scene3d.offscreen_pyvista()
-        pv.Plotter  # noqa: B018 - pyvista.plotting is imported on first use (about 0.6 s)
+        p = pv.Plotter(off_screen=True, window_size=(8, 8))    # imports pyvista.plotting (about 0.6 s)
+        try:
+            p.add_mesh(pv.Sphere())
+            p.screenshot(return_img=True)
+        finally:
+            p.close()
         if report_html.INTERACTIVE_3D:
             import trame_vtk.modules.vtk.serializers  # noqa: F401
 

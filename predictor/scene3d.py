@@ -144,10 +144,10 @@ def interactive_html(vtm: Path, window_size=(1000, 700)) -> str:
         p.add_mesh(tube, scalars=INTERACTIVE_SCALARS, cmap="viridis", clim=[0.0, max(float(loss.max()), 1e-3)],
                    scalar_bar_args={"title": INTERACTIVE_SCALARS, "color": "black", "fmt": "%.2f"})
         ends = line.points[[0, -1]]
+        ball = pv.Sphere(radius=1.6 * r_draw, theta_resolution=16, phi_resolution=12)
         for name, pts in (("bends", blocks["bends"].points.reshape(-1, 3)), ("feed", ends[:1]), ("outlet", ends[1:])):
             for c in pts:
-                p.add_mesh(pv.Sphere(radius=1.6 * r_draw, center=c, theta_resolution=16, phi_resolution=12),
-                           color=MARKERS[name])
+                p.add_mesh(_moved(ball, c), color=MARKERS[name])
         p.view_isometric()
         p.camera.zoom(0.9)
         p.render()
@@ -171,6 +171,16 @@ def interactive_html(vtm: Path, window_size=(1000, 700)) -> str:
     loader = ("<script>function loadDataSet(){var c=document.querySelector('.content')||document.body;"
               f'OfflineLocalView.load(c,{{base64Str:"{data}"}});}}</script>\n')
     return viewer.replace("</body>", loader + "</body>", 1)
+
+
+def _moved(mesh, centre):
+    """A copy of ``mesh`` (made at the origin) moved to ``centre``: the points pv.Sphere(center=...)
+    gives (its transform, the identity plus the shift, is done in the points' own precision: the same
+    floats), without a transform filter per marker (about 7 ms each, 22 markers on the 1 km line)."""
+    out = mesh.copy()
+    pts = np.asarray(mesh.points)
+    out.points = pts + np.asarray(centre, dtype=float).astype(pts.dtype)
+    return out
 
 
 _FAVICON = re.compile(r"`https://kitware\.github\.io/vtk-js/icon/favicon-\$\{\w+\}x\$\{\w+\}\.png`")

@@ -214,3 +214,13 @@ def test_the_page_with_the_view_loads_without_errors_in_headless_chromium(riser_
     assert m, res.stdout[-2000:]
     canvases, errors = html.unescape(m.group(1)).split("|errors:")
     assert errors == "" and canvases != "canvases:", m.group(1)
+
+
+def test_the_markers_are_the_spheres_pyvista_would_make_there():
+    """scene3d._moved (one sphere, moved) gives the points, faces and normals of pv.Sphere(center=...)."""
+    pv = scene3d.offscreen_pyvista()
+    ball = pv.Sphere(radius=0.6, theta_resolution=16, phi_resolution=12)
+    for c in np.random.default_rng(1).uniform(-300.0, 300.0, (20, 3)):
+        a, b = pv.Sphere(radius=0.6, center=c, theta_resolution=16, phi_resolution=12), scene3d._moved(ball, c)
+        assert a.points.dtype == b.points.dtype and np.array_equal(a.points, b.points)
+        assert np.array_equal(a.faces, b.faces) and np.array_equal(a.point_data["Normals"], b.point_data["Normals"])
