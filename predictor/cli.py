@@ -46,11 +46,9 @@ def _inputs(args):
 def cmd_run(args) -> int:
     """``predictor run``: the picture workers start first (predictor.picture_workers: they import
     matplotlib and pyvista while the forecast runs), unless PREDICTOR_PICTURE_WORKERS=0."""
-    from contextlib import nullcontext
+    from .picture_workers import maybe_workers
 
-    from . import picture_workers
-
-    with picture_workers.PictureWorkers() if picture_workers.enabled() else nullcontext() as workers:
+    with maybe_workers() as workers:
         return _run(args, workers)
 
 

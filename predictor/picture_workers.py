@@ -15,6 +15,7 @@ whose main process died sees its pipe close and exits. No process outlives the c
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import signal
@@ -25,6 +26,8 @@ from pathlib import Path
 # what each worker imports before its first job (while the forecast runs)
 WARM = ("report", "scene3d")
 JOIN_S = 5.0          # the wait for a worker to leave on its own, then for SIGTERM, before SIGKILL
+
+_HELD = {signal.SIGINT, signal.SIGTERM}   # blocked while the workers start
 
 # PREDICTOR_PICTURE_WORKERS=0: draw in the main process (library callers always do)
 ENV = "PREDICTOR_PICTURE_WORKERS"
@@ -82,7 +85,7 @@ def _worker_main(conn, kind: str) -> None:
     """A worker's loop: warm up, then run each job ``(fn, args)`` received and send back
     ``("ok", result)`` or ``("error", exception, traceback text)``; ``None`` or a closed pipe ends it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})   # blocked by the parent while starting us
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)   # blocked by the parent while starting us
     try:
         _warm(kind)
     except Exception:  # noqa: BLE001 - the job itself reports what is missing
@@ -105,6 +108,10 @@ def _worker_main(conn, kind: str) -> None:
             return
 
 
+class WorkerDied(RuntimeError):
+    """A picture worker ended without replying (killed, or crashed in a native library)."""
+
+
 class PictureWorkers:
     """Worker processes, one per entry of ``kinds`` (see :data:`WARM`), started on ``__enter__``.
     ``submit(i, fn, *args)`` sends a job (a module-level function and picklable arguments) to worker
@@ -119,9 +126,14 @@ class PictureWorkers:
 
     def __enter__(self) -> "PictureWorkers":
         import multiprocessing
+        from multiprocessing import resource_tracker
 
         ctx = multiprocessing.get_context("spawn")
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})   # the children start with it blocked
+        resource_tracker.ensure_running()   # first: starting it unblocks SIGINT and SIGTERM again
+        # a signal while a worker starts would cut the data spawn sends it (a traceback from the worker)
+        # or leave a started worker unrecorded: held until all have started; the workers inherit the
+        # mask and unblock once they run their loop
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
         try:
             for kind in self.kinds:
                 mine, theirs = ctx.Pipe(duplex=True)
@@ -134,7 +146,7 @@ class PictureWorkers:
             self.stop()
             raise
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)   # a Ctrl-C received meanwhile is delivered here
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)   # a signal received meanwhile is delivered here
         return self
 
     def submit(self, i: int, fn, *args) -> None:
@@ -150,7 +162,7 @@ class PictureWorkers:
             if STOP.is_set():
                 check_stop()
             code = self._procs[i].exitcode if self._procs[i].exitcode is not None else "unknown"
-            raise RuntimeError(f"the {self.kinds[i]} picture worker ended unexpectedly (exit code {code})") from None
+            raise WorkerDied(f"the {self.kinds[i]} picture worker ended unexpectedly (exit code {code})") from None
         if reply[0] == "ok":
             return reply[1]
         exc = reply[1]
@@ -184,6 +196,25 @@ class PictureWorkers:
         self.stop()
 
 
+@contextlib.contextmanager
+def maybe_workers():
+    """Started :class:`PictureWorkers` for ``predictor run``, or None (draw in the main process) when
+    ``PREDICTOR_PICTURE_WORKERS=0`` or when they cannot be started (the pictures then cost time, not the run)."""
+    workers = None
+    if enabled():
+        try:
+            workers = PictureWorkers().__enter__()
+        except OSError as exc:
+            print(f"note: pictures drawn in this process (no worker processes: {exc})", file=sys.stderr)
+    if workers is None:
+        yield None
+        return
+    try:
+        yield workers
+    finally:
+        workers.stop()       # idle after a finished run; stopped mid-drawing after an exception
+
+
 def draw_pictures(out: Path, fc, workers: PictureWorkers | None = None) -> None:
     """report.png, report_3d.png + line.vtm (+ line/) and report.html of the forecast ``fc`` into the
     folder ``out``: here, or with ``workers`` (a started :class:`PictureWorkers`) report.png in the
@@ -205,7 +236,11 @@ def draw_pictures(out: Path, fc, workers: PictureWorkers | None = None) -> None:
             workers.submit(0, report.draw_report, *png)
             workers.submit(1, report.draw_3d_and_view, *extras)
             workers.result(0)
-            written, notes, warnings, view = workers.result(1)
+            try:
+                written, notes, warnings, view = workers.result(1)
+            except WorkerDied as exc:           # as any 3D failure: a warning and a note, never fatal
+                written, view = [], ""
+                notes, warnings = report.no_3d(out, exc)
         except BaseException:
             workers.stop()
             raise

@@ -279,12 +279,16 @@ def draw_3d(out: Path, layout, stations, summary: dict) -> tuple[list[str], list
             draw_line_3d(out / "report_3d.png", out / "line.vtm", layout, stations, summary)
             written += ["report_3d.png", "line.vtm"]
         except Exception as e:  # noqa: BLE001 - a picture must not lose the forecast
-            for p in (out / "report_3d.png", out / "line.vtm"):
-                p.unlink(missing_ok=True)
-            shutil.rmtree(out / "line", ignore_errors=True)
-            notes.append(f"no 3D view: {type(e).__name__}: {e}")
-            warnings.append(f"warning: report_3d.png not drawn ({type(e).__name__}: {e})")
+            notes, warnings = no_3d(out, e)
     return written, notes, warnings
+
+
+def no_3d(out: Path, e: BaseException) -> tuple[list[str], list[str]]:
+    """After a failed 3D picture: remove what it left in ``out``; (its note for report.html, its warning)."""
+    for p in (out / "report_3d.png", out / "line.vtm"):
+        p.unlink(missing_ok=True)
+    shutil.rmtree(out / "line", ignore_errors=True)
+    return [f"no 3D view: {type(e).__name__}: {e}"], [f"warning: report_3d.png not drawn ({type(e).__name__}: {e})"]
 
 
 def draw_3d_and_view(out: Path, layout, stations, summary: dict, interactive: bool):

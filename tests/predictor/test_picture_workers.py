@@ -137,6 +137,25 @@ def test_a_3d_failure_in_the_worker_is_a_warning_and_a_note(tmp_path):
     assert _none_left(tag)
 
 
+CRASH_3D = """import os, predictor.scene3d as s
+def crash(*a, **k):
+    os._exit(3)               # as a crash in VTK's native code would end the worker
+s.draw_line_3d = crash
+"""
+
+
+def test_a_crashed_3d_worker_is_a_3d_failure_not_a_lost_run(tmp_path):
+    tag, out = uuid.uuid4().hex, tmp_path / "out"
+    res = subprocess.run(_command(out), env=_env(tmp_path, tag, CRASH_3D), capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "warning: report_3d.png not drawn (WorkerDied: the scene3d picture worker ended unexpectedly" in res.stderr
+    assert (out / "report.png").is_file() and not (out / "report_3d.png").exists()
+    page = (out / "report.html").read_text()
+    assert "no 3D view: WorkerDied" in page and "line-3d-view" not in page
+    assert _none_left(tag)
+
+
 def test_a_report_png_failure_in_the_worker_loses_the_run_as_before(tmp_path):
     tag, out = uuid.uuid4().hex, tmp_path / "out"
     res = subprocess.run(_command(out), env=_env(tmp_path, tag, BREAK_PNG), capture_output=True, text=True,
@@ -181,6 +200,6 @@ def test_a_signal_stops_the_workers_and_writes_nothing(tmp_path, sig, when):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 128 + sig, err
-    assert "Traceback" not in err and f"interrupted by {sig.name}" in err
-    assert list(tmp_path.iterdir()) == []
-    assert _none_left(tag)
+    assert "Traceback" not in err and f"interrupted by {sig.name}" in err, err
+    assert list(tmp_path.iterdir()) == [], err
+    assert _none_left(tag), [Path(f"/proc/{p}/cmdline").read_bytes() for p in _tagged(tag)]
