@@ -28,7 +28,7 @@ def _inputs(args):
     from .machine_functions import load_machine_functions
     from .material import load_material
 
-    layout = load_layout(args.layout)
+    layout = getattr(args, "parsed_layout", None) or load_layout(args.layout)   # parsed once (_input_paths)
     mat_path = Path(args.material) if args.material else layout.material_path
     if mat_path is None:
         raise InputError(str(args.layout), "material", None, "give --material or a 'material' key in the layout")
@@ -44,6 +44,15 @@ def _inputs(args):
 
 
 def cmd_run(args) -> int:
+    """``predictor run``: the picture workers start first (predictor.picture_workers: they import
+    matplotlib and pyvista while the forecast runs), unless PREDICTOR_PICTURE_WORKERS=0."""
+    from .picture_workers import maybe_workers
+
+    with maybe_workers() as workers:
+        return _run(args, workers)
+
+
+def _run(args, workers) -> int:
     from .forecast import (EnvelopeWarning, NearPickupWarning, NoisyForecastWarning, OutOfRangeWarning, forecast,
                            write_forecast)
 
@@ -74,7 +83,7 @@ def cmd_run(args) -> int:
               f"(95 % CI, {len(seeds)} seeds x {args.particles} particles); pressure drop "
               f"{r['pressure_drop_Pa']:.0f} Pa; runtime {fc.summary['cost']['runtime_s']:.2f} s", flush=True)
 
-    write_forecast(fc, Path(args.out), inputs, on_numbers=numbers)
+    write_forecast(fc, Path(args.out), inputs, on_numbers=numbers, workers=workers)
     if mf.synthetic:
         print("note: machine functions are synthetic: this forecast is illustrative", file=sys.stderr)
     for note in fc.summary["machine_functions"].get("extrapolated") or []:   # softer than a range warning
@@ -311,7 +320,8 @@ def _input_paths(args) -> list[Path]:
     if getattr(args, "layout", None) and Path(args.layout).is_file():
         from .layout import load_layout
 
-        layout = load_layout(args.layout)           # cheap; a bad layout is reported here as it would be later
+        layout = load_layout(args.layout)           # a bad layout is reported here as it would be later
+        args.parsed_layout = layout                 # the command reuses it: one parse, one centreline
         paths += [layout.material_path, layout.machine_functions_path]
     if getattr(args, "rig", None):
         from .calibrate import RIG_DEFAULTS

@@ -33,12 +33,13 @@ def offscreen_pyvista():
 
 def feed_loss_along(stations, feed_lo_m: float) -> np.ndarray:
     """Mass fraction no longer in the feed's size classes (classes whose upper edge is at or below
-    the feed's lower edge ``feed_lo_m``) at each station of ``stations`` (stations.parquet)."""
-    below = np.zeros(len(stations))
-    for col in stations.columns:
+    the feed's lower edge ``feed_lo_m``) at each station of ``stations`` (stations.parquet: a pandas
+    DataFrame or its columns, {name: (S,) array})."""
+    below = np.zeros(len(np.asarray(stations["s_m"])))
+    for col in stations:                   # column names, of a DataFrame as of a dict
         m = _CLASS.match(col)
         if m and float(m.group(2)) * 1e-3 <= feed_lo_m * (1 + 1e-9):
-            below += stations[col].to_numpy(dtype=float)
+            below += np.asarray(stations[col], dtype=float)
     return below
 
 
@@ -75,12 +76,12 @@ def line_scene(layout, stations, provenance: dict | None = None):
     D = float(layout.pipe.diameter_m)
     s = line_samples(cl, ds_m=max(D, cl.length_m / 1500.0))
     xyz = cl.point(s)
-    st_s = stations["s_m"].to_numpy(dtype=float)
+    st_s = np.asarray(stations["s_m"], dtype=float)
     line = pv.lines_from_points(xyz)
     line.point_data["s_m"] = s
     line.point_data[FEED_LOSS] = np.interp(s, st_s, feed_loss_along(stations, layout.solids.psd.edges_m[0]))
     if "collisions_wall_mean" in stations:
-        line.point_data["collisions_wall_per_particle"] = np.interp(s, st_s, stations["collisions_wall_mean"].to_numpy(float))
+        line.point_data["collisions_wall_per_particle"] = np.interp(s, st_s, np.asarray(stations["collisions_wall_mean"], dtype=float))
     line.point_data["segment_index"] = cl.segment_index(s).astype(np.int32)
     wall = line.tube(radius=D / 2.0, n_sides=24, capping=False)
     labels = bend_labels(cl)
@@ -143,10 +144,10 @@ def interactive_html(vtm: Path, window_size=(1000, 700)) -> str:
         p.add_mesh(tube, scalars=INTERACTIVE_SCALARS, cmap="viridis", clim=[0.0, max(float(loss.max()), 1e-3)],
                    scalar_bar_args={"title": INTERACTIVE_SCALARS, "color": "black", "fmt": "%.2f"})
         ends = line.points[[0, -1]]
+        ball = pv.Sphere(radius=1.6 * r_draw, theta_resolution=16, phi_resolution=12)
         for name, pts in (("bends", blocks["bends"].points.reshape(-1, 3)), ("feed", ends[:1]), ("outlet", ends[1:])):
             for c in pts:
-                p.add_mesh(pv.Sphere(radius=1.6 * r_draw, center=c, theta_resolution=16, phi_resolution=12),
-                           color=MARKERS[name])
+                p.add_mesh(_moved(ball, c), color=MARKERS[name])
         p.view_isometric()
         p.camera.zoom(0.9)
         p.render()
@@ -170,6 +171,16 @@ def interactive_html(vtm: Path, window_size=(1000, 700)) -> str:
     loader = ("<script>function loadDataSet(){var c=document.querySelector('.content')||document.body;"
               f'OfflineLocalView.load(c,{{base64Str:"{data}"}});}}</script>\n')
     return viewer.replace("</body>", loader + "</body>", 1)
+
+
+def _moved(mesh, centre):
+    """A copy of ``mesh`` (made at the origin) moved to ``centre``: the points pv.Sphere(center=...)
+    gives (its transform, the identity plus the shift, is done in the points' own precision: the same
+    floats), without a transform filter per marker (about 7 ms each, 22 markers on the 1 km line)."""
+    out = mesh.copy()
+    pts = np.asarray(mesh.points)
+    out.points = pts + np.asarray(centre, dtype=float).astype(pts.dtype)
+    return out
 
 
 _FAVICON = re.compile(r"`https://kitware\.github\.io/vtk-js/icon/favicon-\$\{\w+\}x\$\{\w+\}\.png`")
