@@ -226,8 +226,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "docs/bend_model.md), fitted (the machine functions' bend laws, a power law in deflection "
                         "at the fitted R/D), or auto (default: geometric when the file records its DEM contact law)")
     r.add_argument("--threads", type=int, default=None,
-                   help="seeds run side by side in this many threads (default: one per core); the result does not "
-                        "depend on it")
+                   help="threads of the Monte Carlo (default: one per core): seeds side by side, and with fewer "
+                        "seeds than threads each seed's particles in blocks side by side; every particle has its "
+                        "own random stream, so the result does not depend on it")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--no-interactive-3d", action="store_true",
                    help="leave the interactive 3D view (vtk.js, 1.2-1.8 MB and 0.1-0.4 s per run) out of report.html; "
