@@ -206,7 +206,8 @@ def _bench_1km(res: dict, layout, material, mf):
         "breakage_rate": fc.summary["result"]["breakage_rate"]["mean"],
         "one_seed_all_cores": {"threads": usable_cores(), "runtime_s": t_t,
                                "monte_carlo_s": fc_t.summary["cost"]["monte_carlo_s"],
-                               "same_result": fc_t.summary["result"] == fc.summary["result"]}}
+                               # as JSON: a one-seed band is NaN, and NaN != NaN
+                               "same_result": json.dumps(fc_t.summary["result"]) == json.dumps(fc.summary["result"])}}
     return fc
 
 
