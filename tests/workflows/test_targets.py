@@ -114,6 +114,7 @@ def test_rerender_keeps_the_measurements_and_says_so(tmp_path):
     assert [t["value"] for t in new["targets"]][2:] == [d["whole_command_1_seed"]["wall_s_median"],
                                                        d["whole_command_5_seeds"]["wall_s_median"],
                                                        d["long_line_1km"]["kernel_events_per_s"],
+                                                       d["long_line_1km"]["kernel_over_floor"],
                                                        d["length_linearity"]["max_deviation_from_proportional_pct"]]
     assert "nothing measured again" in new["targets_rendered"]["from"]
     assert tg.rerender_json(tmp_path) == []   # unchanged targets: the file is left alone
