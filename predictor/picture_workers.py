@@ -20,6 +20,7 @@ import os
 import pickle
 import signal
 import sys
+import threading
 import traceback
 from pathlib import Path
 
@@ -131,9 +132,15 @@ class PictureWorkers:
         ctx = multiprocessing.get_context("spawn")
         resource_tracker.ensure_running()   # first: starting it unblocks SIGINT and SIGTERM again
         # a signal while a worker starts would cut the data spawn sends it (a traceback from the worker)
-        # or leave a started worker unrecorded: held until all have started; the workers inherit the
-        # mask and unblock once they run their loop
+        # or leave a started worker unrecorded: held until all have started. Blocking it in this
+        # thread is not enough: another thread of the process (OpenBLAS's, say) may take it, and
+        # Python then runs the handler here at the next bytecode, inside Process.start. So the
+        # handlers only note it meanwhile, and it is raised again once every worker has started.
+        # The workers inherit the mask and unblock once they run their loop.
         old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+        held: list[int] = []
+        main = threading.current_thread() is threading.main_thread()   # handlers are the main thread's
+        handlers = {s: signal.signal(s, lambda n, _f: held.append(n)) for s in _HELD} if main else {}
         try:
             for kind in self.kinds:
                 mine, theirs = ctx.Pipe(duplex=True)
@@ -146,7 +153,15 @@ class PictureWorkers:
             self.stop()
             raise
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)   # a signal received meanwhile is delivered here
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)   # one blocked meanwhile comes now: noted too
+            for s, h in handlers.items():
+                signal.signal(s, h)
+        try:
+            for n in held[:1]:
+                signal.raise_signal(n)   # one taken by another thread meanwhile: to the command's own handler
+        except BaseException:
+            self.stop()
+            raise
         return self
 
     def submit(self, i: int, fn, *args) -> None:

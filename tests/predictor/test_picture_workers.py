@@ -203,3 +203,46 @@ def test_a_signal_stops_the_workers_and_writes_nothing(tmp_path, sig, when):
     assert "Traceback" not in err and f"interrupted by {sig.name}" in err, err
     assert list(tmp_path.iterdir()) == [], err
     assert _none_left(tag), [Path(f"/proc/{p}/cmdline").read_bytes() for p in _tagged(tag)]
+
+
+def test_a_signal_taken_by_another_thread_while_the_workers_start_waits_for_them(monkeypatch):
+    """A process-directed signal may land on another thread (OpenBLAS's, say) while the workers
+    start; Python then runs its handler in the main thread at the next bytecode, inside
+    Process.start, which would cut the data spawn sends the new worker (a traceback from it). The
+    handler must run once every worker has started, and the workers must then be stopped."""
+    import multiprocessing
+    import threading
+
+    from predictor import picture_workers as pw
+
+    got = []
+
+    def handler(n, _f):
+        got.append(n)
+        raise KeyboardInterrupt   # stands for the command's Interrupted
+
+    fire = threading.Event()
+    killer = threading.Thread(target=lambda: (fire.wait(), os.kill(os.getpid(), signal.SIGTERM)))
+    killer.start()                # started before the mask is set: this thread takes the signal
+    orig_start = multiprocessing.context.SpawnProcess.start
+    starts = []
+
+    def start(self):
+        if not starts:
+            fire.set()
+            killer.join()
+            time.sleep(0.05)      # bytecodes of the main thread: a pending handler would run here
+        starts.append(self)
+        orig_start(self)
+
+    monkeypatch.setattr(multiprocessing.context.SpawnProcess, "start", start)
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with pw.PictureWorkers():
+                pytest.fail("the block ran although a signal came while the workers started")
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert got == [signal.SIGTERM]
+    assert len(starts) == len(pw.WARM)          # every worker started before the handler ran
+    assert all(not p.is_alive() for p in starts) and multiprocessing.active_children() == []
