@@ -74,8 +74,8 @@ def law_table(U_seg: np.ndarray, A_seg: np.ndarray, leu: np.ndarray, alpha_ref: 
 
 
 @_inline
-def _k_lerp(flat, fo, x0, inv_dx, npts, x):
-    """Linear interpolation on a uniform grid (spacing 1/inv_dx from x0), clamped at both ends."""
+def _k_cell(x0, inv_dx, npts, x):
+    """Cell i and weight f of x on the uniform grid from x0 (clamped): value = t[i] (1 - f) + t[i+1] f."""
     y = (x - x0) * inv_dx
     if not y > 0.0:  # also NaN
         y = 0.0
@@ -85,22 +85,14 @@ def _k_lerp(flat, fo, x0, inv_dx, npts, x):
     f = y - i
     if f > 1.0:
         f = 1.0
-    return flat[fo + i] * (1.0 - f) + flat[fo + i + 1] * f
+    return i, f
 
 
 @_inline
-def _k_cell(x0, inv_dx, npts, x):
-    """Cell i and weight f of x on the uniform grid from x0 (clamped): value = t[i] (1 - f) + t[i+1] f."""
-    y = (x - x0) * inv_dx
-    if not y > 0.0:
-        y = 0.0
-    i = int(y)
-    if i > npts - 2:
-        i = npts - 2
-    f = y - i
-    if f > 1.0:
-        f = 1.0
-    return i, f
+def _k_lerp(flat, fo, x0, inv_dx, npts, x):
+    """Linear interpolation on a uniform grid (spacing 1/inv_dx from x0) stored from flat[fo], clamped at both ends."""
+    i, f = _k_cell(x0, inv_dx, npts, x)
+    return flat[fo + i] * (1.0 - f) + flat[fo + i + 1] * f
 
 
 @_inline

@@ -180,29 +180,17 @@ def next_gamma(shape, scale, s0, s1, s2, s3):
 
 
 @_njit
-def fill_uniform(state, i, n, out):
-    """n uniforms of particle i's stream into out[:n] (tests and benches), advancing its state."""
+def fill(state, i, n, out, kind, shape=1.0):
+    """n draws of particle i's stream into out[:n], advancing its state (tests and benches): kind 0
+    uniforms, 1 standard normals, 2 Gamma(shape, 1)."""
     s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
     for q in range(n):
-        out[q], s0, s1, s2, s3 = next_u01(s0, s1, s2, s3)
-    state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
-
-
-@_njit
-def fill_normal(state, i, n, out):
-    """n standard normals of particle i's stream into out[:n] (tests and benches)."""
-    s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-    for q in range(n):
-        out[q], s0, s1, s2, s3 = next_normal(s0, s1, s2, s3)
-    state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
-
-
-@_njit
-def fill_gamma(state, i, shape, n, out):
-    """n Gamma(shape, 1) draws of particle i's stream into out[:n] (tests)."""
-    s0, s1, s2, s3 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
-    for q in range(n):
-        out[q], s0, s1, s2, s3 = next_gamma(shape, 1.0, s0, s1, s2, s3)
+        if kind == 0:
+            out[q], s0, s1, s2, s3 = next_u01(s0, s1, s2, s3)
+        elif kind == 1:
+            out[q], s0, s1, s2, s3 = next_normal(s0, s1, s2, s3)
+        else:
+            out[q], s0, s1, s2, s3 = next_gamma(shape, 1.0, s0, s1, s2, s3)
     state[i, 0], state[i, 1], state[i, 2], state[i, 3] = s0, s1, s2, s3
 
 

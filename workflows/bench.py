@@ -462,24 +462,32 @@ def draw_charts(results: dict, docs: Path) -> None:
     plt.close(fig)
 
     if "length_scaling" in p:
-        fig, ax = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-        ls = [r for r in p["length_scaling"] if "no_breakage" in r]
-        L = np.array([r["length_m"] for r in ls])
-        for key, lab in (("no_breakage", "no breakage"), ("breakage", "with breakage (fragments multiply)")):
-            ax[0].loglog(L, [r[key]["runtime_s"] for r in ls], "o-", label=lab)
-        if ls:
-            ref = min(ls, key=lambda q: abs(math.log(q["length_m"] / 1e3)))
-            ax[0].loglog(L, ref["no_breakage"]["runtime_per_km_s"] * L / 1e3, "k:", lw=0.8, label="proportional")
-        ax[0].legend(fontsize=7)
-        ax[0].set_xlabel("line length (m), repeated 13 m straight + bend units")
-        ax[0].set_ylabel("Monte Carlo runtime, 10,000 particles (s)")
-        ps = p["particle_scaling"]
-        ax[1].loglog([r["particles"] for r in ps], [r["runtime_per_seed_s"] for r in ps], "o-")
-        ax[1].set_xlabel("representative particles N")
-        ax[1].set_ylabel("runtime per seed (s)")
-        fig.suptitle(f"predictor cost scaling on {m['cpu']}", fontsize=10)
-        fig.savefig(docs / "predictor_scaling.png", dpi=110)
-        plt.close(fig)
+        _draw_scaling(p, m, docs)
+
+
+def _draw_scaling(p: dict, m: dict, docs: Path) -> None:
+    """docs/predictor_scaling.png: Monte Carlo runtime against line length (repeated units, with and
+    without breakage) and against the particle count."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    ls = [r for r in p["length_scaling"] if "no_breakage" in r]
+    L = np.array([r["length_m"] for r in ls])
+    for key, lab in (("no_breakage", "no breakage"), ("breakage", "with breakage (fragments multiply)")):
+        ax[0].loglog(L, [r[key]["runtime_s"] for r in ls], "o-", label=lab)
+    if ls:
+        ref = min(ls, key=lambda q: abs(math.log(q["length_m"] / 1e3)))
+        ax[0].loglog(L, ref["no_breakage"]["runtime_per_km_s"] * L / 1e3, "k:", lw=0.8, label="proportional")
+    ax[0].legend(fontsize=7)
+    ax[0].set_xlabel("line length (m), repeated 13 m straight + bend units")
+    ax[0].set_ylabel("Monte Carlo runtime, 10,000 particles (s)")
+    ps = p["particle_scaling"]
+    ax[1].loglog([r["particles"] for r in ps], [r["runtime_per_seed_s"] for r in ps], "o-")
+    ax[1].set_xlabel("representative particles N")
+    ax[1].set_ylabel("runtime per seed (s)")
+    fig.suptitle(f"predictor cost scaling on {m['cpu']}", fontsize=10)
+    fig.savefig(docs / "predictor_scaling.png", dpi=110)
+    plt.close(fig)
 
 
 # The shipped inputs each part measures with (hashed into its provenance: workflows.targets marks a

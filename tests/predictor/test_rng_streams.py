@@ -48,14 +48,14 @@ def test_uniforms_are_the_published_xoshiro256starstar_outputs():
     st = R.new_streams(3, 1)
     ref = _xoshiro_reference([int(x) for x in st[0]], 1000)
     out = np.empty(1000)
-    R.fill_uniform(st, 0, 1000, out)
+    R.fill(st, 0, 1000, out, 0)
     np.testing.assert_array_equal(out, [((r >> 11) + 0.5) / 2.0 ** 53 for r in ref])
 
 
 def test_uniform_statistics_and_open_interval():
     st = R.new_streams(11, 2)
     u = np.empty(1_000_000)
-    R.fill_uniform(st, 0, u.size, u)
+    R.fill(st, 0, u.size, u, 0)
     assert 0.0 < u.min() and u.max() < 1.0
     assert stats.kstest(u, "uniform").pvalue > 1e-3
     # serial correlation of consecutive draws: 0 within 5 standard errors (1/sqrt(n))
@@ -68,7 +68,7 @@ def test_streams_of_different_particles_and_seeds_are_uncorrelated():
     for seed, i in ((0, 0), (0, 1), (1, 0)):
         st = R.new_streams(seed, 2)
         u = np.empty(n)
-        R.fill_uniform(st, i, n, u)
+        R.fill(st, i, n, u, 0)
         draws.append(u)
     for a in range(3):
         for b in range(a + 1, 3):
@@ -81,7 +81,7 @@ def test_ziggurat_closes_and_normals_follow_the_law():
     assert R._ZIG_X[255] * (1.0 - R._ZIG_F[255]) == pytest.approx(R._ZIG_V, rel=1e-9)
     st = R.new_streams(5, 1)
     z = np.empty(2_000_000)
-    R.fill_normal(st, 0, z.size, z)
+    R.fill(st, 0, z.size, z, 1)
     assert stats.kstest(z, "norm").pvalue > 1e-3
     se = 1 / np.sqrt(z.size)
     assert abs(z.mean()) < 5 * se and abs(z.std() - 1.0) < 5 * se / np.sqrt(2)
@@ -95,6 +95,6 @@ def test_ziggurat_closes_and_normals_follow_the_law():
 def test_gamma_variates_follow_the_law(shape):
     st = R.new_streams(9, 1)
     g = np.empty(500_000)
-    R.fill_gamma(st, 0, shape, g.size, g)
+    R.fill(st, 0, g.size, g, 2, shape)
     assert stats.kstest(g, "gamma", args=(shape,)).pvalue > 1e-3
     assert g.mean() == pytest.approx(shape, abs=5 * np.sqrt(shape / g.size))
