@@ -188,26 +188,36 @@ def cmd_validate(args) -> int:
     return validate_cli(args)
 
 
+def _replace_opt(sp) -> None:
+    sp.add_argument("--replace", action="store_true",
+                    help="replace --out if it is an earlier output of this toolchain (it holds the marker "
+                         ".attrition-output.json and nothing else); without it an existing non-empty --out is "
+                         "refused")
+
+
+def _common(sp) -> None:
+    sp.add_argument("layout", help="layout TOML (docs/formats.md section 1)")
+    sp.add_argument("--material", help="material TOML (default: the layout's 'material')")
+    sp.add_argument("--machine-functions", help="machine-function JSON (default: the layout's 'machine_functions')")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="predictor", description=__doc__.split("\n\n")[0], epilog=EPILOG,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"predictor {PROJECT_VERSION}")
     sub = p.add_subparsers(dest="command", required=True)
+    for add in (_add_run, _add_check, _add_calibrate, _add_validate):
+        add(sub)
+    from .design_cli import add_subcommands
 
-    def replace_opt(sp):
-        sp.add_argument("--replace", action="store_true",
-                        help="replace --out if it is an earlier output of this toolchain (it holds the marker "
-                             ".attrition-output.json and nothing else); without it an existing non-empty --out is "
-                             "refused")
+    add_subcommands(sub, _common, _replace_opt)   # compare, optimise
+    return p
 
-    def common(sp):
-        sp.add_argument("layout", help="layout TOML (docs/formats.md section 1)")
-        sp.add_argument("--material", help="material TOML (default: the layout's 'material')")
-        sp.add_argument("--machine-functions", help="machine-function JSON (default: the layout's 'machine_functions')")
 
+def _add_run(sub) -> None:
     r = sub.add_parser("run", help="forecast the size distribution along the line", epilog=EPILOG,
                        description="Forecast breakage and the size distribution along the line (1D flow + ODBA).")
-    common(r)
+    _common(r)
     r.add_argument("--out", required=True, help="new output folder (summary.json, stations.parquet, report.png); never an input's folder")
     r.add_argument("--particles", type=int, default=10000, help="representative particles per seed (default 10000)")
     r.add_argument("--seed", type=int, default=0, help="first random seed (default 0)")
@@ -244,18 +254,22 @@ def build_parser() -> argparse.ArgumentParser:
                         "range over them in summary.json (result.strength_uncertainty)")
     r.add_argument("--strength-draws", type=int, default=8,
                    help="parameter sets drawn for --strength-uncertainty (default 8; each costs one forecast)")
-    replace_opt(r)
+    _replace_opt(r)
     r.set_defaults(func=cmd_run)
 
+
+def _add_check(sub) -> None:
     c = sub.add_parser("check", help="run only the regime checks (pick-up, saltation, loading, choking)", epilog=EPILOG,
                        description="Regime checks on the solved 1D flow (pick-up, saltation, solids loading, choking) "
                                    "and the machine functions' fitted range; exit 2 when a check fails.")
-    common(c)
+    _common(c)
     c.add_argument("--strict", action="store_true",
                    help="exit 2 when the line leaves the machine functions' validity envelope (pipe diameter, R/D, "
                         "bend planes, inclinations, gas density, Stokes number, loading, solids fraction, material)")
     c.set_defaults(func=cmd_check)
 
+
+def _add_calibrate(sub) -> None:
     cal = sub.add_parser("calibrate", help="fit comminution parameters to measured breakage rates", epilog=RIG_EPILOG,
                          description="Fit the rig's pressure-drop values on the measured pressure drops, then the "
                                      "comminution parameters on the measured breakage rates (least squares on the "
@@ -285,9 +299,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="first of the common random-number seeds of every evaluation (default 0)")
     cal.add_argument("--loo", action="store_true", help="also run leave-one-out cross-validation")
     cal.add_argument("--out", required=True, help="output folder (calibration.json, material TOML, residuals.csv)")
-    replace_opt(cal)
+    _replace_opt(cal)
     cal.set_defaults(func=cmd_calibrate)
 
+
+def _add_validate(sub) -> None:
     v = sub.add_parser("validate", help="predict every scheme of a rig CSV and compare with measurements", epilog=RIG_EPILOG,
                        description="Predict the breakage rate and pressure drop of every row of a schemes CSV "
                                    "(measured columns may be empty) and, where measured, their deviations.")
@@ -301,12 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", required=True,
                    help="output folder: predictions.csv with pred_pbr_pct (%%), pred_dp_kpa (kPa), the deviations (%%), "
                         "u_over_pickup (gas / pick-up velocity, lowest along the line) and regime (failed regime checks)")
-    replace_opt(v)
+    _replace_opt(v)
     v.set_defaults(func=cmd_validate)
-    from .design_cli import add_subcommands
-
-    add_subcommands(sub, common, replace_opt)   # compare, optimise
-    return p
 
 
 # numeric options and their allowed ranges (checked once, before any work starts)
