@@ -218,8 +218,17 @@ def fragment_split(rng: np.random.Generator, d_parent_m, t10, tn_family, d_floor
     d = np.atleast_1d(np.asarray(d_parent_m, dtype=float))
     t10 = np.broadcast_to(np.asarray(t10, dtype=float), d.shape)
     ns = np.asarray(tn_family, dtype=float)
-    npar, k = d.size, ns.size
     S_max = max(int(kinds_per_band), 1)
+    bands = _tn_bands(d, t10, ns, d_floor_m)
+    x, vol_each, counts = _fragment_kinds(rng, t10, ns, S_max, *bands)
+    return _fragments_of(d, x, vol_each, counts, ns.size, S_max)
+
+
+def _tn_bands(d, t10, ns, d_floor_m):
+    """The t_n bands of each parent (fragment_split): band masses (npar, k), their edges x_lo, x_hi
+    in x = d_frag/d, and the t_n curve at those edges, T_lo and T_hi (the last band's lower edge at
+    the floor)."""
+    npar, k = d.size, ns.size
     tn = tn_from_t10(t10[:, None], ns[None, :])  # (npar, k): mass passing d/n_j
     nxt = np.concatenate([tn[:, 1:], np.zeros((npar, 1))], axis=1)
     band = np.maximum(tn - nxt, 0.0)                               # band masses
@@ -234,7 +243,14 @@ def fragment_split(rng: np.random.Generator, d_parent_m, t10, tn_family, d_floor
     T_hi = tn
     T_lo = np.concatenate([tn[:, 1:], tn_from_t10(t10[:, None], 1.0 / np.maximum(x_lo[:, -1:], 1e-300))],
                           axis=1)
-    T_lo = np.minimum(T_lo, T_hi)
+    return band, x_lo, x_hi, np.minimum(T_lo, T_hi), T_hi
+
+
+def _fragment_kinds(rng, t10, ns, S_max, band, x_lo, x_hi, T_lo, T_hi):
+    """The fragment kinds of each parent (fragment_split): sub-band sizes x, the volume fraction of
+    one fragment on the 2^-53 grid and the stochastically rounded counts, coarse to fine, each
+    (npar, k S_max); the residual keeps at least _MIN_RESIDUAL_VOLUME_FRACTION."""
+    npar, k = band.shape
     S = np.clip(np.ceil(band * ns[None, :] ** 3), 1, S_max)        # kinds per band
     # sub-bands, coarse to fine inside each band: i = 0 is the top one
     i = np.arange(S_max)[None, None, :]
@@ -259,15 +275,21 @@ def fragment_split(rng: np.random.Generator, d_parent_m, t10, tn_family, d_floor
     vol_each = vol_each.reshape(npar, k * S_max)
     counts = np.empty_like(cnt)
     remaining = np.ones(npar)
-    for j in range(k * S_max):  # coarse to fine (see the docstring); k S_max is small
+    for j in range(k * S_max):  # coarse to fine (see fragment_split); k S_max is small
         allowed = np.floor(np.maximum(remaining - _MIN_RESIDUAL_VOLUME_FRACTION, 0.0) / vol_each[:, j])
         c = np.minimum(cnt[:, j], allowed)
         counts[:, j] = c
         remaining = remaining - c * vol_each[:, j]
-    # residual fragment: parent minus the sum of the others (recomputed in one expression)
+    return x.reshape(npar, k * S_max), vol_each, counts
+
+
+def _fragments_of(d, x, vol_each, counts, k: int, S_max: int) -> Fragments:
+    """Fragments of every parent, ordered by parent: its residual first (parent minus the sum of the
+    others, recomputed in one expression), then its kinds with at least one fragment."""
+    npar = d.size
     residual = 1.0 - (counts * vol_each).sum(axis=1)
     pidx = np.repeat(np.arange(npar), k * S_max)
-    d_frag = (d[:, None] * x.reshape(npar, k * S_max)).ravel()
+    d_frag = (d[:, None] * x).ravel()
     bidx = np.broadcast_to(np.repeat(np.arange(k), S_max), (npar, k * S_max)).ravel()
     mult = counts.ravel()
     frac = vol_each.ravel()

@@ -126,11 +126,17 @@ r.draw_report = broken
 """
 
 
-def test_a_3d_failure_in_the_worker_is_a_warning_and_a_note(tmp_path):
+def _run_patched(tmp_path, patch: str):
+    """The command with ``patch`` run in every interpreter (the workers too): (result, out, tag); it must succeed."""
     tag, out = uuid.uuid4().hex, tmp_path / "out"
-    res = subprocess.run(_command(out), env=_env(tmp_path, tag, BREAK_3D), capture_output=True, text=True,
+    res = subprocess.run(_command(out), env=_env(tmp_path, tag, patch), capture_output=True, text=True,
                          timeout=300, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
+    return res, out, tag
+
+
+def test_a_3d_failure_in_the_worker_is_a_warning_and_a_note(tmp_path):
+    res, out, tag = _run_patched(tmp_path, BREAK_3D)
     assert "warning: report_3d.png not drawn (RuntimeError: no OpenGL here)" in res.stderr
     assert (out / "report.png").is_file() and not (out / "report_3d.png").exists() and not (out / "line").exists()
     assert "no 3D view: RuntimeError: no OpenGL here" in (out / "report.html").read_text()
@@ -145,10 +151,7 @@ s.draw_line_3d = crash
 
 
 def test_a_crashed_3d_worker_is_a_3d_failure_not_a_lost_run(tmp_path):
-    tag, out = uuid.uuid4().hex, tmp_path / "out"
-    res = subprocess.run(_command(out), env=_env(tmp_path, tag, CRASH_3D), capture_output=True, text=True,
-                         timeout=300, cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
+    res, out, tag = _run_patched(tmp_path, CRASH_3D)
     assert "warning: report_3d.png not drawn (WorkerDied: the scene3d picture worker ended unexpectedly" in res.stderr
     assert (out / "report.png").is_file() and not (out / "report_3d.png").exists()
     page = (out / "report.html").read_text()
