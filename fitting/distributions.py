@@ -323,3 +323,44 @@ def bootstrap_statistic(rng: np.random.Generator, x: np.ndarray, stat, n_boot: i
 def ci95(reps: np.ndarray) -> list[float]:
     lo, hi = np.nanpercentile(reps, [2.5, 97.5])
     return [float(lo), float(hi)]
+
+
+def moment_params(family: str, mean, var) -> dict:
+    """The named parameters of an impact-velocity family with this mean and variance (method of
+    moments; formats.md section 3 names): lognormal sigma_ln^2 = ln(1 + cv^2), median = mean
+    exp(-sigma_ln^2 / 2); gamma shape = mean^2 / var, scale = var / mean; Weibull shape k from
+    Gamma(1 + 2/k) / Gamma(1 + 1/k)^2 - 1 = cv^2 (cv^2 clipped to [1e-4, 50]), scale = mean /
+    Gamma(1 + 1/k). Arrays broadcast; mean and var must be positive."""
+    mean = np.asarray(mean, float)
+    cv2 = np.asarray(var, float) / mean ** 2
+    if family == "lognormal":
+        s2 = np.log1p(cv2)
+        return {"median_mps": mean * np.exp(-0.5 * s2), "sigma_ln": np.sqrt(s2)}
+    if family == "gamma":
+        return {"shape": 1.0 / cv2, "scale_mps": mean * cv2}
+    if family != "weibull":
+        raise ValueError(f"unknown impact-velocity family {family!r}")
+
+    def k_of(c2):
+        return optimize.brentq(lambda k: special.gamma(1 + 2 / k) / special.gamma(1 + 1 / k) ** 2 - 1 - c2,
+                               0.11, 99.0)
+
+    k = np.vectorize(k_of)(np.clip(cv2, 1e-4, 50.0))
+    return {"scale_mps": mean / special.gamma(1 + 1 / k), "shape": k}
+
+
+def excess_moments(x: np.ndarray, known_fraction: float, known_m1: float, known_m2: float) -> tuple[float, float]:
+    """Mean and variance of the unknown component of a two-component mixture whose other component
+    (share ``known_fraction`` of the sample, raw moments known_m1, known_m2) is known:
+    m_k = (M_k - w m_k,known) / (1 - w) for the sample's raw moments M_k; (nan, nan) when the
+    result is not a distribution (mean or variance not positive)."""
+    x = np.asarray(x, float)
+    w = float(known_fraction)
+    if x.size == 0 or not 0.0 <= w < 1.0:
+        return float("nan"), float("nan")
+    m1 = (x.mean() - w * known_m1) / (1.0 - w)
+    m2 = ((x * x).mean() - w * known_m2) / (1.0 - w)
+    var = m2 - m1 * m1
+    if not (m1 > 0.0 and var > 0.0):
+        return float("nan"), float("nan")
+    return float(m1), float(var)

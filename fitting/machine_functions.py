@@ -19,7 +19,10 @@ deflection), collision kind (wall, particle) and size class ("group"):
   share of uniform upstream-rate impacts as a mixture component); reported as
   N_inf = N_L / (1 - exp(-L/lambda)),
   the count of an unbounded straight. The straight wall *rate* (and waiting times) then come
-  from the straights not downstream of a bend; impact velocities from all straights;
+  from the straights not downstream of a bend; impact velocities from all straights. The excess
+  impacts get a normal-velocity law of their own (format 6): their mean and variance from the
+  mixture's raw moments with the upstream impacts' (share w_up) taken out,
+  m_k = (M_k - w_up m_k,up) / (1 - w_up), the straight wall family matched to them by moments;
 * bends: ``velocity_ratio`` = mean exit speed / mean entry speed over all bend passages when
   residence.parquet carries ``v_enter_mps``/``v_exit_mps``; for older logs, mean particle speed
   in the first 10 D of the straight after the bend / in the last 10 D before it (speeds from
@@ -69,8 +72,9 @@ from fitting.logs import COLLISION_KINDS, SEGMENT_KINDS, CaseLog, read_log
 from predictor.provenance import PROJECT_VERSION, provenance
 from predictor.validation import InputError
 
-MF_FORMAT_VERSION = 5  # 2: correlations.straight.post_bend; 3: correlations.post_bend.particle; 4: exp_theta2;
-#                        5: correlations.straight.developed_from_m and segment kind entry
+MF_FORMAT_VERSION = 6  # 2: correlations.straight.post_bend; 3: correlations.post_bend.particle; 4: exp_theta2;
+#                        5: correlations.straight.developed_from_m and segment kind entry;
+#                        6: correlations.straight.post_bend.impact_velocity (the excess impacts' own law)
 
 
 def _has_curvature(node) -> bool:
@@ -83,8 +87,11 @@ def _has_curvature(node) -> bool:
 
 
 def format_version_of(corr: dict) -> int:
-    """Lowest format that holds these correlations: 5 with developed-straight laws, 4 with a
-    deflection curvature, 3 with post-bend particle-particle laws, else 2."""
+    """Lowest format that holds these correlations: 6 with an impact-velocity law of the post-bend
+    excess impacts, 5 with developed-straight laws, 4 with a deflection curvature, 3 with post-bend
+    particle-particle laws, else 2."""
+    if "impact_velocity" in corr.get("straight", {}).get("post_bend", {}):
+        return 6
     if "developed_from_m" in corr.get("straight", {}):
         return 5
     return 4 if _has_curvature(corr) else 3 if "post_bend" in corr else 2
@@ -146,6 +153,7 @@ class Group:
     partner_d_mean_m: float | None = None
     lengths_m: tuple = ()       # lengths of the segments whose passages made the group (straights)
     axial_speeds: np.ndarray | None = field(default=None, repr=False)  # post_bend: L / residence per passage
+    vn_upstream: np.ndarray | None = field(default=None, repr=False)  # straight wall: impacts not after a bend
     imp: dict = field(default_factory=dict)
     wait: dict = field(default_factory=dict)
     boot_cache: dict = field(default_factory=dict, repr=False)
@@ -448,6 +456,7 @@ def _split_post_bend(cd: _CaseData, g: Group, k: int, idx_k: np.ndarray, pmask: 
         idx_k = idx_k[~e_pb]
         pmask &= ~r_pb
         g.n_impacts = int(idx_k.size)
+        g.vn_upstream = cd.c["vn_mps"][idx_k].astype(float)
         return idx_k, pmask, True
     return idx_k, pmask, False
 
@@ -542,23 +551,24 @@ def _contact_groups(cd: _CaseData, valid: np.ndarray) -> tuple[list[Group], list
     return groups, skipped, pb_rows, handled
 
 
-def _case_post_bend(cd: _CaseData, groups: list[Group], pb_rows: list, developed_rates: dict | None) -> list[dict]:
-    """The case's post-bend records: excess over its straight wall rate (or the developed one at its velocity)."""
+def _case_post_bend(cd: _CaseData, groups: list[Group], pb_rows: list, developed: dict | None) -> list[dict]:
+    """The case's post-bend records: excess over its straight wall rate and impact velocities (or the
+    developed ones at its velocity)."""
     log, c, edges, opts = cd.log, cd.c, cd.edges, cd.opts
     post_bend = []
     by_cls = {g.cls: g for g in groups if g.segment_kind == "straight" and g.collision_kind == "wall"}
     for k, idx_pb, pm in pb_rows:
         if opts.developed_from_m is not None:
             key = (float(log.u_gas_mps), int(k))
-            if developed_rates is None or key not in developed_rates:
+            if developed is None or key not in developed:
                 raise InputError(str(log.path), "u_gas_mps", log.u_gas_mps,
                                  f"--developed-from-m: no developed straight of size class "
                                  f"[{edges[k]:g}, {edges[k + 1]:g}] m at this gas velocity among the logs, "
                                  "which the post-bend excess needs: add a straight case at this velocity")
             if idx_pb.size:
                 d_rep = float(np.exp(np.log(c["d_i_m"][idx_pb]).mean()))
-                up = SimpleNamespace(rate_per_s=developed_rates[key], cls=int(k), d_lo_m=float(edges[k]),
-                                     d_hi_m=float(edges[k + 1]), d_rep_m=d_rep)
+                up = SimpleNamespace(rate_per_s=developed[key].rate_per_s, vn_upstream=developed[key].vn, cls=int(k),
+                                     d_lo_m=float(edges[k]), d_hi_m=float(edges[k + 1]), d_rep_m=d_rep)
                 post_bend += _post_bend_records(log, c, cd.passage, idx_pb, pm & cd.complete, up, cd.pb_segs, opts)
         elif k in by_cls:
             post_bend += _post_bend_records(log, c, cd.passage, idx_pb, pm & cd.complete, by_cls[k], cd.pb_segs,
@@ -586,10 +596,10 @@ def _groups_without_contacts(cd: _CaseData, groups: list[Group], skipped: list[d
 
 
 def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
-                developed_rates: dict | None = None) -> tuple[list[Group], list[dict], list, list]:
+                developed: dict | None = None) -> tuple[list[Group], list[dict], list, list]:
     """Groups of one case, the skipped groups, the bend velocity ratios and the post-bend records.
-    ``developed_rates`` ((u_gas_mps, class) -> straight wall rate, 1/s, of developed straights)
-    is the upstream rate of the post-bend excess with ``FitOptions.developed_from_m``."""
+    ``developed`` ((u_gas_mps, class) -> the straight wall group of developed straights) gives the
+    upstream rate and impact velocities of the post-bend excess with ``FitOptions.developed_from_m``."""
     ratios = _velocity_ratios(log, edges, opts)
     cd = _case_data(log, edges, opts)   # frees log.ev
     # particle-particle contacts after a bend form their own segment kind (post_bend, with the deflection
@@ -601,7 +611,7 @@ def case_groups(log: CaseLog, edges: np.ndarray, opts: FitOptions,
     if opts.developed_from_m is not None:
         valid = _entry_kind(cd, entry, valid)
     groups, skipped, pb_rows, handled = _contact_groups(cd, valid)
-    post_bend = _case_post_bend(cd, groups, pb_rows, developed_rates)
+    post_bend = _case_post_bend(cd, groups, pb_rows, developed)
     # classes that passed through a segment kind but had no contact at all: report them too
     skipped += _groups_without_contacts(cd, groups, skipped, handled)
     return groups, skipped, ratios, post_bend
@@ -658,18 +668,40 @@ def _post_bend_records(log: CaseLog, c: dict, passage: np.ndarray, idx: np.ndarr
         boot_frac = np.where(np.isfinite(boot_lam), -np.expm1(-L / boot_lam), 1.0)
         boot_ninf = np.clip(boot_n, 0.0, None) / boot_frac
         th = log.deflection_by_segment[j - 1]
+        vel = _excess_velocity(rng, c["vn_mps"][e].astype(float), w_up, g, opts)
         out.append({"case": log.name, "u_gas_mps": log.u_gas_mps, "deflection_deg": th, "segment_index": int(j),
                     "d_lo_m": g.d_lo_m, "d_hi_m": g.d_hi_m, "d_rep_m": g.d_rep_m, "length_m": L,
                     "n_passages": int(rows.size), "n_impacts": int(e.size),
                     "impacts_per_passage_in_segment": float(counts.mean()), "upstream_rate_per_s": r_up,
                     "impacts_per_passage": n_L / frac, "impacts_per_passage_ci95": dist.ci95(boot_ninf),
                     "decay_length_m": lam, "decay_length_ci95_m": dist.ci95(boot_lam),
-                    "_boot_n": boot_ninf, "_boot_lam": boot_lam})
+                    "_boot_n": boot_ninf, "_boot_lam": boot_lam, **vel})
     return out
 
 
-def _post_bend_correlation(records: list[dict]) -> dict | None:
-    """Power laws of N_inf and lambda in u, d and the upstream bend's deflection."""
+def _excess_velocity(rng, vn: np.ndarray, w_up: float, g, opts: FitOptions) -> dict:
+    """Mean and variance of the normal velocity of the post-bend *excess* impacts: the straight's
+    impacts there are a mixture of the upstream (developed) ones, share w_up, whose velocities are
+    the upstream group's, and the excess ones thrown from the bend (fitting.distributions.excess_moments);
+    bootstrap over the post-bend impacts. Empty without an upstream velocity sample."""
+    known = getattr(g, "vn_upstream", None)
+    if known is None or np.asarray(known).size < opts.min_samples:
+        known = getattr(g, "vn", None)
+    if known is None or np.asarray(known).size == 0 or vn.size < opts.min_samples:
+        return {}
+    k1, k2 = float(np.mean(known)), float(np.mean(np.square(known)))
+    mean, var = dist.excess_moments(vn, w_up, k1, k2)
+    if not np.isfinite(mean):
+        return {}
+    boot = np.array([dist.excess_moments(vn[rng.integers(0, vn.size, vn.size)], w_up, k1, k2)
+                     for _ in range(opts.n_boot)])
+    return {"excess_vn_mean_mps": mean, "excess_vn_var_mps2": var, "upstream_vn_mean_mps": k1,
+            "excess_vn_mean_ci95_mps": dist.ci95(boot[:, 0]), "_boot_vm": boot[:, 0], "_boot_vv": boot[:, 1]}
+
+
+def _post_bend_correlation(records: list[dict], family: str | None = None) -> dict | None:
+    """Power laws of N_inf and lambda in u, d and the upstream bend's deflection, and of the excess
+    impacts' velocity law in ``family`` (the straight wall law's)."""
     recs = [r for r in records if np.isfinite(r["decay_length_m"]) and r["impacts_per_passage"] > 0]
     if not recs:
         return None
@@ -683,9 +715,39 @@ def _post_bend_correlation(records: list[dict]) -> dict | None:
                         np.array([r["_boot_lam"] for r in recs]))
     if n is None or lam is None:
         return None
-    return {"impacts_per_passage": n, "decay_length_m": lam,
-            "fitted_length_m": [min(r["length_m"] for r in recs), max(r["length_m"] for r in recs)],
-            "n_records": len(recs)}
+    out = {"impacts_per_passage": n, "decay_length_m": lam,
+           "fitted_length_m": [min(r["length_m"] for r in recs), max(r["length_m"] for r in recs)],
+           "n_records": len(recs)}
+    vel = _excess_velocity_correlation(recs, family)
+    if vel is not None:
+        out["impact_velocity"] = vel
+    return out
+
+
+def _excess_velocity_correlation(recs: list[dict], family: str | None) -> dict | None:
+    """Power laws in u, d and the upstream deflection of the excess impacts' velocity law, in the
+    straight wall law's family, its parameters matched to each record's mean and variance
+    (fitting.distributions.moment_params); None when a record lacks them or there is no family."""
+    recs = [r for r in recs if "excess_vn_mean_mps" in r]
+    if family is None or len(recs) < 2:
+        return None
+    u = np.array([r["u_gas_mps"] for r in recs])
+    d = np.array([r["d_rep_m"] for r in recs])
+    th = np.array([r["deflection_deg"] for r in recs], float)
+    w = np.array([r["n_impacts"] for r in recs], float)
+    pars = dist.moment_params(family, [r["excess_vn_mean_mps"] for r in recs], [r["excess_vn_var_mps2"] for r in recs])
+    vm = np.array([r["_boot_vm"] for r in recs])
+    vv = np.array([r["_boot_vv"] for r in recs])
+    ok = np.isfinite(vm) & np.isfinite(vv) & (vm > 0) & (vv > 0)
+    boot = dist.moment_params(family, np.where(ok, vm, 1.0), np.where(ok, vv, 1.0))
+    params = {}
+    for name in dist.IMPACT_PARAMS[family]:
+        law = fit_power_law(u, d, th, pars[name], w, np.where(ok, boot[name], np.nan))
+        if law is None:
+            return None
+        params[name] = law
+    return {"family": family, "params": params, "n_records": len(recs),
+            "method": "excess impacts of the post-bend straights: mixture moments over the upstream impacts"}
 
 
 def _velocity_ratios(log: CaseLog, edges: np.ndarray, opts: FitOptions) -> list[dict]:
@@ -1015,18 +1077,18 @@ def _groups_of_logs(logs: list[CaseLog], edges: np.ndarray, opts: FitOptions) ->
     # with developed-straight laws the cases without bends go first: their straight wall rates are
     # the upstream rates of the bend cases' post-bend excess; the output keeps the order of the logs
     order = list(range(len(logs)))
-    developed_rates = None
+    developed = None
     if opts.developed_from_m is not None:
         order.sort(key=lambda i: bool(logs[i].deflection_by_segment))
-        developed_rates = {}
+        developed = {}
     per_log = {}
     for i in order:
         log = logs[i]
-        per_log[i] = case_groups(log, edges, opts, developed_rates)
-        if developed_rates is not None and not log.deflection_by_segment:
+        per_log[i] = case_groups(log, edges, opts, developed)
+        if developed is not None and not log.deflection_by_segment:
             for g in per_log[i][0]:
                 if g.segment_kind == "straight" and g.collision_kind == "wall":
-                    developed_rates[(float(log.u_gas_mps), g.cls)] = g.rate_per_s
+                    developed[(float(log.u_gas_mps), g.cls)] = g
         log.ev = log.res = None  # free memory early
     for i in range(len(logs)):
         g, s, r, pb = per_log.pop(i)
@@ -1076,7 +1138,8 @@ def _correlations(groups: list[Group], ratios: list[dict], post_bend: list[dict]
     elif any(g.segment_kind == "bend" for g in groups):
         warn("fitting: no bend velocity ratio: too few events in the straights before/after the bends")
 
-    pbc = _post_bend_correlation(post_bend)
+    fam = corr.get("straight", {}).get("wall", {}).get("impact_velocity", {}).get("family")
+    pbc = _post_bend_correlation(post_bend, fam)
     if pbc is not None and "wall" in corr.get("straight", {}):
         corr["straight"]["post_bend"] = pbc
     if opts.developed_from_m is not None:

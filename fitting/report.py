@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from fitting.correlations import deflection_factor
-from fitting.distributions import frozen
+from fitting.distributions import frozen, moment_params
 from fitting.machine_functions import DEFLECTED_KINDS
+from predictor.machine_functions import SUPPORTED_FORMATS
 from predictor.validation import InputError, is_supported_version
 
 
@@ -33,8 +34,9 @@ def load_mf(path: str | Path) -> dict:
     if not isinstance(doc, dict) or doc.get("kind") != "machine_functions":
         raise InputError(str(path), "kind", doc.get("kind") if isinstance(doc, dict) else None,
                          "must be 'machine_functions'")
-    if not is_supported_version(doc.get("format_version"), (1, 2, 3, 4, 5)):
-        raise InputError(str(path), "format_version", doc.get("format_version"), "supported versions: 1, 2, 3, 4, 5")
+    if not is_supported_version(doc.get("format_version"), SUPPORTED_FORMATS):
+        raise InputError(str(path), "format_version", doc.get("format_version"),
+                         "supported versions: " + ", ".join(map(str, SUPPORTED_FORMATS)))
     if not isinstance(doc.get("groups"), list):
         raise InputError(str(path), "groups", None, "missing list of groups")
     return doc
@@ -89,6 +91,13 @@ def sheet(doc: dict, out: str | Path) -> None:
         recs = doc.get("post_bend", [])
         panels += [("straight after a bend", name, pb[name], recs, lambda g, name=name: g[name], True)
                    for name in ("impacts_per_passage", "decay_length_m")]
+        if "impact_velocity" in pb:   # format 6: the excess impacts' velocity law, its scale parameter
+            fam = pb["impact_velocity"]["family"]
+            name = "median_mps" if fam == "lognormal" else "scale_mps"
+            panels.append(("post-bend excess impacts", name, pb["impact_velocity"]["params"][name],
+                           [r for r in recs if "excess_vn_mean_mps" in r],
+                           lambda g, fam=fam, name=name: float(moment_params(fam, g["excess_vn_mean_mps"],
+                                                                             g["excess_vn_var_mps2"])[name]), True))
     corr_rows = math.ceil(len(panels) / ncol)
     nrow = corr_rows + math.ceil(n / (ncol // 2))
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False)

@@ -11,7 +11,9 @@ the censor threshold are added in straights and must be ignored by the fit.
 Truth parameters are power laws (coef, exp_u, exp_d, exp_theta) as in docs/formats.md sec. 3.
 An optional ``truth["post_bend"]`` ({"impacts_per_passage", "decay_length_m"} laws; the decay
 length is taken at the smallest class) adds post-bend wall impacts to the second straight:
-Poisson(N_inf (1 - exp(-L/lambda))) per passage at distances from a truncated exponential.
+Poisson(N_inf (1 - exp(-L/lambda))) per passage at distances from a truncated exponential,
+with normal velocities from the straight's wall law, or from ``truth["post_bend"]["impact_velocity"]``
+({"family", "params"}, like the other laws) when given.
 An optional ``truth["post_bend_particle"]`` (laws like ``truth["straight"]["particle"]``, the
 deflection term taken at the case's deflection) replaces the particle-particle laws there.
 ``layout_kind = "straight"`` writes an entry straight and a straight without a bend instead, and
@@ -186,7 +188,7 @@ def _draw_contacts(case: SyntheticCase, pas: _Passages, rng, rows: dict) -> None
     """Wall and particle-particle contacts of every segment from the truth laws (``post_bend``
     wall impacts and ``post_bend_particle`` laws after the bend), and slow resting wall contacts
     below the censor threshold in the straights; appended to ``rows``."""
-    cls, d_cls, n_cls = pas.cls, pas.d_cls, pas.n_cls
+    cls, d_cls = pas.cls, pas.d_cls
     L = case.straight_length_m
     thr_wall = min(group_threshold_mps(SYNTHETIC_MATERIAL, "wall", float(dd))[0] for dd in d_cls)
     for seg in range(len(pas.seg_len)):
@@ -199,26 +201,34 @@ def _draw_contacts(case: SyntheticCase, pas: _Passages, rng, rows: dict) -> None
             lam = law(tr["rate_per_s"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
             if seg == 0:
                 lam = lam * case.feed_rate_factor
-            pars = {k: law(p_, case.u_gas_mps, d_cls, case.deflection_deg) for k, p_ in tr["params"].items()}
-
-            def vn_fn(p, tr=tr, pars=pars):
-                out = np.empty(p.size)
-                for c in range(n_cls):
-                    m = cls[p] == c
-                    out[m] = _draw(rng, tr["family"], {k: float(v_[c]) for k, v_ in pars.items()}, int(m.sum()))
-                return out
-
+            vn_fn = _vn_sampler(rng, tr, case, cls, d_cls)
             _emit(case, pas, rng, rows, seg, ck, lam, vn_fn)
             if after_bend and ck == "wall" and "post_bend" in case.truth:
                 # post-bend: N_inf exp(-x/lam_pb)/lam_pb per passage at distance x from the bend exit
                 pb = case.truth["post_bend"]
                 n_inf = law(pb["impacts_per_passage"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
                 lam_pb = float(law(pb["decay_length_m"], case.u_gas_mps, d_cls[:1], case.deflection_deg)[0])
+                if "impact_velocity" in pb:   # the excess impacts' own velocity law
+                    vn_fn = _vn_sampler(rng, pb["impact_velocity"], case, cls, d_cls)
                 _emit(case, pas, rng, rows, seg, ck, None, vn_fn, mean_count=n_inf * -np.expm1(-L / lam_pb),
                       x_fn=lambda n, lp=lam_pb: -lp * np.log1p(rng.uniform(0.0, 1.0, n) * np.expm1(-L / lp)))
         if sk == "straight" and case.slow_contact_fraction > 0:
             lam = case.slow_contact_fraction * law(case.truth[sk]["wall"]["rate_per_s"], case.u_gas_mps, d_cls)[cls]
             _emit(case, pas, rng, rows, seg, "wall", lam, lambda p: rng.uniform(0.0, 0.5 * thr_wall, p.size))
+
+
+def _vn_sampler(rng, tr: dict, case: SyntheticCase, cls: np.ndarray, d_cls: np.ndarray):
+    """Normal velocities of the contacts of particles p from the truth law ``tr`` ({"family",
+    "params"}) at the case's gas velocity and deflection, per size class."""
+    pars = {k: law(p_, case.u_gas_mps, d_cls, case.deflection_deg) for k, p_ in tr["params"].items()}
+
+    def vn_fn(p):
+        out = np.empty(p.size)
+        for c in range(d_cls.size):
+            m = cls[p] == c
+            out[m] = _draw(rng, tr["family"], {k: float(v_[c]) for k, v_ in pars.items()}, int(m.sum()))
+        return out
+    return vn_fn
 
 
 def _emit(case: SyntheticCase, pas: _Passages, rng, rows: dict, seg: int, kind: str, lam, vn_fn,

@@ -13,8 +13,17 @@ particle-wall, and the wall roughness of its cases). Nothing is fitted.
 The result is a copy of the machine functions in which the bend's wall laws are replaced for that
 bend: impacts per passage and the impact-velocity distribution (the file's family, matched to the
 chain's mean and variance of the normal impact velocity) as power laws in size over the file's size
-classes, at that bend's conditions (exp_u = exp_theta = 0). The particle-particle laws of the bend
-and everything downstream of it (post-bend laws) stay the fitted ones.
+classes, at that bend's conditions (exp_u = exp_theta = 0).
+
+The bend's particle-particle laws stay the fitted ones, scaled for a bend of another R/D than the
+fitting cases' by the chain's mean normal wall-impact velocity here over the one at the fitted R/D
+(same deflection, entry speed, pipe and size): in a bend the particle-particle contacts are between
+particles rebounding off the outer wall and the stream, so their relative velocity goes with the
+rebound velocity, and the binary collision rate n sigma v_rel with it (kinetic theory: the rate per
+particle is the partner number density times the cross-section pi (d_i + d_j)^2 / 4 times the
+relative velocity). The impact-velocity law's scale parameter and the rate are multiplied by that
+ratio; inside the fitted R/D range it is 1 and the laws are the file's. Everything downstream of
+the bend (post-bend laws) stays the fitted one.
 """
 from __future__ import annotations
 
@@ -100,6 +109,50 @@ def _stats(d_m, v_entry_mps, D_m, rd, theta_deg, contact, psi_rms_rad, props_jso
                              contact=contact, psi_rms_rad=psi_rms_rad, material=json.loads(props_json), seed=seed)
 
 
+def _chain_stats(mf, contact, props, bend, D, edges, flow, s0, rd: float, seed: int) -> list:
+    """bend_impact_stats per size class of the file for this bend at R/D ``rd``."""
+    d = np.sqrt(edges[:-1] * edges[1:]) if edges.size > 1 else edges
+    u_g = float(np.asarray(flow.gas_velocity(np.array([s0])), float)[0])
+    stats = []
+    for i, di in enumerate(d):
+        v0 = float(np.asarray(flow.particle_velocity(np.array([di]), np.array([s0])), float)[0])
+        rate = float(np.asarray(mf.collision_rate_per_s("straight", "wall", np.array([di]), u_g), float)[0]) \
+            if mf.has("straight", "wall") else 0.0
+        psi = transverse_angle_rms_rad(rate, v0, D, di)
+        stats.append(_stats(float(di), round(max(v0, 0.1), 2), D, float(rd), float(bend.deflection_deg), contact,
+                            round(psi, 4), json.dumps(props, sort_keys=True), seed + i))
+    return stats
+
+
+def fitted_radius_over_D(mf: MachineFunctions, rd: float) -> float | None:
+    """The R/D of the fitting cases nearest to ``rd`` (the envelope's range, clipped), None without one."""
+    rng = (mf.envelope or {}).get("radius_over_D")
+    if not rng:
+        return None
+    return float(min(max(rd, float(rng[0])), float(rng[-1])))
+
+
+def _scaled(law: PowerLaw, d_m: np.ndarray, factor: np.ndarray, inverse: bool = False) -> PowerLaw:
+    """The power law times (or over) a power law in size through ``factor`` at the sizes ``d_m``."""
+    f = _power_in_d(d_m, factor)
+    c, e = (1.0 / f.coef, -f.exp_d) if inverse else (f.coef, f.exp_d)
+    return dataclasses.replace(law, coef=law.coef * c, exp_d=law.exp_d + e, ci95={})
+
+
+def particle_laws_at_rd(mf: MachineFunctions, d_m: np.ndarray, ratio: np.ndarray) -> CollisionLaws:
+    """The bend's particle-particle laws with relative velocity x ``ratio`` (per size d_m): the
+    impact velocity's scale parameter and the collision rate times it (module docstring)."""
+    old = mf.laws[("bend", "particle")]
+    iv = old.impact_velocity
+    scale = {"lognormal": "median_mps", "weibull": "scale_mps", "gamma": "scale_mps"}[iv.family]
+    vel = DistributionLaw(iv.family, {**iv.params, scale: _scaled(iv.params[scale], d_m, ratio)})
+    wt = old.waiting_time
+    name, inverse = {"exponential": ("rate_per_s", False), "weibull": ("scale_s", True),
+                     "gamma": ("scale_s", True)}[wt.family]
+    wait = DistributionLaw(wt.family, {**wt.params, name: _scaled(wt.params[name], d_m, ratio, inverse)})
+    return CollisionLaws(impact_velocity=vel, waiting_time=wait)
+
+
 def geometric_bend_functions(mf: MachineFunctions, layout, k: int, flow, seed: int = 0) -> MachineFunctions:
     """The machine functions with the wall laws of bend ``k`` of ``layout`` from its geometry
     (module docstring). ``flow``: the solved 1D flow (particle and gas velocity at the bend entry)."""
@@ -109,21 +162,18 @@ def geometric_bend_functions(mf: MachineFunctions, layout, k: int, flow, seed: i
     s0 = float(layout.centreline().s_edges_m[k])
     edges = np.asarray(mf.size_classes_m, float)
     d = np.sqrt(edges[:-1] * edges[1:]) if edges.size > 1 else edges
-    u_g = float(np.asarray(flow.gas_velocity(np.array([s0])), float)[0])
-    stats = []
-    for i, di in enumerate(d):
-        v0 = float(np.asarray(flow.particle_velocity(np.array([di]), np.array([s0])), float)[0])
-        rate = float(np.asarray(mf.collision_rate_per_s("straight", "wall", np.array([di]), u_g), float)[0]) \
-            if mf.has("straight", "wall") else 0.0
-        psi = transverse_angle_rms_rad(rate, v0, D, di)
-        stats.append(_stats(float(di), round(max(v0, 0.1), 2), D, float(bend.radius_m) / D,
-                            float(bend.deflection_deg), contact, round(psi, 4), json.dumps(props, sort_keys=True),
-                            seed + i))
+    rd = float(bend.radius_m) / D
+    stats = _chain_stats(mf, contact, props, bend, D, edges, flow, s0, rd, seed)
     n = np.array([s.impacts_per_passage for s in stats])
     old = mf.laws[("bend", "wall")]
     vel = _velocity_law(old.impact_velocity.family, d, [s.vn_mean_mps for s in stats], [s.vn_var_mps2 for s in stats])
     laws = dict(mf.laws)
     laws[("bend", "wall")] = CollisionLaws(impact_velocity=vel, waiting_time=old.waiting_time)
+    rd_fit = fitted_radius_over_D(mf, rd)
+    if mf.has("bend", "particle") and rd_fit is not None and abs(rd_fit - rd) > 1e-9 * rd:
+        ref = _chain_stats(mf, contact, props, bend, D, edges, flow, s0, rd_fit, seed)
+        ratio = np.array([s.vn_mean_mps / max(r.vn_mean_mps, 1e-9) for s, r in zip(stats, ref)])
+        laws[("bend", "particle")] = particle_laws_at_rd(mf, d, ratio)
     return dataclasses.replace(mf, laws=laws, collisions_per_passage_law=_power_in_d(d, n))
 
 

@@ -159,6 +159,10 @@ class MachineFunctions:
     envelope: dict | None = None
     # the shape share of the wall roughness: tilt s.d. per unit incidence angle (largest of the cases)
     wall_roughness_relative: float = 0.0
+    # format 6: the normal-velocity law of the post-bend excess impacts (particles thrown from the
+    # bend, in the straight wall law's family; a DistributionLaw in u, d and the upstream deflection);
+    # None: they take the straight's own law
+    post_bend_velocity_law: DistributionLaw | None = None
 
     def post_bend_axial_speed_mps(self, d_m, u_gas_mps, deflection_deg) -> np.ndarray | None:
         """Mean axial particle speed over the post_bend length after a bend of this deflection, m/s (CFD-DEM)."""
@@ -189,6 +193,15 @@ class MachineFunctions:
         n_law, lam_law = self.post_bend_laws
         return (np.maximum(n_law(u_gas_mps, d_m, deflection_deg), 0.0),
                 np.maximum(lam_law(u_gas_mps, d_m, deflection_deg), 1e-6))
+
+    def post_bend_velocity_params(self, d_m, u_gas_mps, deflection_deg) -> dict | None:
+        """Parameters (the straight wall family's names) of the normal-velocity law of the excess
+        wall impacts after a bend of this deflection, or None when the file has none (format < 6)."""
+        if self.post_bend_velocity_law is None:
+            return None
+        d = np.asarray(d_m, float)
+        return {k: np.broadcast_to(v, d.shape) for k, v in
+                self.post_bend_velocity_law.values(u_gas_mps, d, deflection_deg).items()}
 
     @property
     def synthetic(self) -> bool:
@@ -487,9 +500,12 @@ def _check_waiting_law(file: str, name: str, law: "DistributionLaw", box,
 COLLISION_LAW_DIAGNOSTICS = {"r2", "n_samples", "censor_threshold_mps", "rate_per_s"}
 
 
+SUPPORTED_FORMATS = (1, 2, 3, 4, 5, 6)  # format_version of machine-function files (docs/formats.md section 3)
+
+
 def parse_machine_functions(data: dict, source: str = "<machine functions>") -> MachineFunctions:
     f = Fields(data, source)
-    check_format_version(f, (1, 2, 3, 4, 5))
+    check_format_version(f, SUPPORTED_FORMATS)
     kind = f.string("kind", default="machine_functions")
     if kind != "machine_functions":
         raise f.error("kind", kind, "must be 'machine_functions'")
@@ -522,6 +538,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     pb_len = None
     lengths = {}
     pb_speed = None
+    pb_vel = None
     developed_from = None
     for sk in SEGMENT_KINDS:
         s = corr.sub(sk, required=False)
@@ -553,12 +570,15 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
                 pb_len = tuple(pb.numbers("fitted_length_m", lo=0.0, hi=1e4, min_len=2, unit="m")[:2])
             if pb.has("n_records"):
                 pb.used.add("n_records")
+            if pb.has("impact_velocity"):
+                pb_vel = _distribution(pb.sub("impact_velocity"), IMPACT_FAMILIES)
             pb.reject_unknown()
         s.reject_unknown()
     corr.reject_unknown()
     if not laws:
         raise f.error("correlations", None, "must hold at least one segment kind / collision kind")
-    _check_bounds(source, fitted, edges, laws, cpp, vr, post_bend, pb_speed, pb_len)
+    _check_post_bend_family(source, laws, pb_vel)
+    _check_bounds(source, fitted, edges, laws, cpp, vr, post_bend, pb_speed, pb_len, pb_vel=pb_vel)
     groups = f.raw("groups", default=[])
     cases = f.raw("cases", default=[])
     rough = [c.get("wall_roughness_deg") for c in cases if isinstance(c, dict)] if isinstance(cases, list) else []
@@ -570,7 +590,18 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
         f.used.add(k)  # other top-level diagnostics (skipped_groups, notes)
     return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len,
                             lengths.get(("straight", "wall")), lengths.get(("post_bend", "particle")), pb_speed,
-                            max(rough, default=0.0), developed_from, envelope, max(rel, default=0.0))
+                            max(rough, default=0.0), developed_from, envelope, max(rel, default=0.0), pb_vel)
+
+
+def _check_post_bend_family(file: str, laws: dict, pb_vel: DistributionLaw | None) -> None:
+    """The excess impacts' law is drawn in the straight wall law's family (the engines share its code)."""
+    if pb_vel is None:
+        return
+    straight = laws.get(("straight", "wall"))
+    fam = straight.impact_velocity.family if straight is not None else None
+    if pb_vel.family != fam:
+        raise InputError(file, "correlations.straight.post_bend.impact_velocity.family", pb_vel.family,
+                         f"must be the straight wall law's family ({fam}: correlations.straight.wall.impact_velocity)")
 
 
 ENVELOPE_RANGES = {"pipe_diameter_m": (1e-3, 2.0), "radius_over_D": (0.5, 1e3), "deflection_deg": (0.0, 180.0),
@@ -610,7 +641,7 @@ def _parse_envelope(f: Fields) -> dict | None:
 
 
 def _check_bounds(file, fitted, edges, laws, cpp, vr, post_bend, pb_speed, pb_len=None,
-                  span: str = "over the fitted range") -> None:
+                  span: str = "over the fitted range", pb_vel=None) -> None:
     """Physical bounds of every law over the fitted range (module docstring), or over ``fitted``-like
     conditions of use (``span`` says which)."""
     boxes = {False: _box(fitted, edges, False), True: _box(fitted, edges, True)}
@@ -640,6 +671,8 @@ def _check_bounds(file, fitted, edges, laws, cpp, vr, post_bend, pb_speed, pb_le
                      IMPACTS_PER_PASSAGE_CEILING, bend_box,
                      f"the post-bend wall impacts per passage of the fitted straight length ({L_fit:g} m), "
                      "N_inf (1 - exp(-L/lambda)),", span=span)
+    if pb_vel is not None:
+        _check_impact_law(file, "correlations.straight.post_bend.impact_velocity", pb_vel, bend_box, span)
     if pb_speed is not None:
         _check_range(file, "correlations.post_bend.particle.axial_speed_mps", _eval(pb_speed, bend_box), 0.0,
                      AXIAL_SPEED_CEILING_FACTOR * bend_box[0], bend_box,
@@ -665,7 +698,8 @@ def check_at_conditions(mf: "MachineFunctions", layout, u_gas_mps) -> None:
     span = (f"at the conditions of {layout.source} (outside the fitted range the power law extrapolates; "
             "there it leaves its physical bound)")
     _check_bounds(mf.source, cond, e, mf.laws, mf.collisions_per_passage_law, mf.velocity_ratio_law,
-                  mf.post_bend_laws, mf.post_bend_axial_speed_law, mf.post_bend_fitted_length_m, span)
+                  mf.post_bend_laws, mf.post_bend_axial_speed_law, mf.post_bend_fitted_length_m, span,
+                  pb_vel=getattr(mf, "post_bend_velocity_law", None))
 
 
 def check_covers_layout(mf: "MachineFunctions", layout) -> None:

@@ -55,7 +55,9 @@ After a bend. With a post-bend law (machine functions format 2), a particle ente
 straight that follows a bend draws Poisson(N_inf (exp(-x0/lam) - exp(-L/lam))) extra wall
 impacts, x0 its distance from the bend exit (0 on entry, larger for a fragment born there),
 placed as successive order statistics of the density exp(-x/lam) on what is left of the
-straight; they compete with the straight's own wall clock, which keeps running. With
+straight; they compete with the straight's own wall clock, which keeps running. With a velocity
+law of their own (format 6: particles thrown from the bend hit harder than the straight's own
+impacts) they draw from it at the straight's entry conditions (cache columns 8, 9). With
 particle-particle laws for that place (``post_bend``, format 3) the first
 ``MachineFunctions.post_bend_particle_length_m()`` of such a straight uses them (rate and impact
 velocity at the deflection of the bend upstream), the rest the straight's own; the pp clock
@@ -119,7 +121,7 @@ from .interrupts import check_stop
 from .layout import Bend, Layout
 
 # the compiled engine (numba; the same marching per particle, each particle with its own stream)
-from .odba_kernel import HAVE_NUMBA, N_ACC, k_chunk, law_table
+from .odba_kernel import HAVE_NUMBA, N_ACC, N_CACHE, k_chunk, law_table
 from .odba_kernel import MODEL_CODE as _MODEL_CODE
 from .odba_kernel import V_CODE as _V_CODE  # noqa: F401 - the law family codes, for tests
 from .odba_kernel import W_CODE as _W_CODE  # noqa: F401
@@ -316,7 +318,7 @@ class _Population:
         for f in _FIELDS_B:
             setattr(self, f, np.zeros(cap, dtype=bool))
         self.st = np.zeros((cap, 2))
-        self.cache = np.zeros((cap, 8))
+        self.cache = np.zeros((cap, N_CACHE))
 
     def _grow(self, need: int) -> None:
         cap = self.d.size
@@ -331,7 +333,7 @@ class _Population:
         st = np.zeros((new, 2))
         st[:self.n] = self.st[:self.n]
         self.st = st
-        c = np.zeros((new, 8))
+        c = np.zeros((new, N_CACHE))
         c[:self.n] = self.cache[:self.n]
         self.cache = c
         r = np.zeros((new, 4), dtype=np.uint64)
@@ -455,7 +457,8 @@ class SegmentLaws:
     particle: p = [coef (d/1 mm)^exp_d f(theta)] (u/1 m/s)^exp_u, f = PowerLaw.deflection_factor, sampled exactly as
     :class:`~predictor.machine_functions.MachineFunctions` samples (same draws, same order).
     Columns of the cache: 4 j + (0, 1) impact-velocity parameters, 4 j + (2, 3) waiting-time
-    parameters, j = 0 wall, 1 particle. Falls back to the MachineFunctions methods when the
+    parameters, j = 0 wall, 1 particle; 8 and 9 the velocity parameters of the post-bend excess
+    wall impacts (at the straight's entry: :meth:`excess_params`). Falls back to the MachineFunctions methods when the
     object has no ``laws`` table."""
 
     _V_ORDER = {"lognormal": ("median_mps", "sigma_ln"), "weibull": ("scale_mps", "shape"),
@@ -484,7 +487,7 @@ class SegmentLaws:
 
     def base(self, d_m) -> np.ndarray:
         d = np.asarray(d_m, float) / 1e-3
-        out = np.ones((d.size, 8))
+        out = np.ones((d.size, N_CACHE))
         # d ** ed once per distinct exponent, none for ed 0 (d ** 0 is 1 exactly, so coef * 1 is coef):
         # the same numbers with fewer pow over the population at every segment entry (issue #22)
         powers = {}
@@ -503,6 +506,26 @@ class SegmentLaws:
             for c, (coef, ed, _eu) in enumerate(wt):
                 out[:, 4 * j + 2 + c] = term(coef, ed)
         return out
+
+    def excess_params(self, base, d_m, u_gas_mps: float, th_up: float) -> None:
+        """Columns 8, 9 of ``base``: the post-bend excess impacts' velocity law (the straight wall
+        family's parameters in the order of ``_V_ORDER``) at the straight's entry gas velocity and the
+        upstream bend's deflection (machine functions format 6). The excess impacts lie within a few
+        decay lengths of the bend exit, where the gas velocity is the entry one."""
+        fam = self.kinds["wall"][1]
+        p = self.mf.post_bend_velocity_params(d_m, u_gas_mps, th_up)
+        for c, name in enumerate(self._V_ORDER[fam]):
+            base[:, 8 + c] = np.maximum(p[name], 1e-300)
+
+    def velocity_excess(self, rng, base):
+        """Normal velocities of post-bend excess impacts from columns 8, 9 of ``base``."""
+        vf = self.kinds["wall"][1]
+        p0, p1 = base[:, 8], base[:, 9]
+        if vf == "lognormal":
+            return p0 * np.exp(p1 * rng.standard_normal(p0.shape))
+        if vf == "weibull":
+            return p0 * rng.weibull(p1)
+        return rng.gamma(p0, p1)
 
     @staticmethod
     def _param(b, eu, u):
@@ -727,6 +750,7 @@ class _Segment:
     k_LT: np.ndarray | None = None     # compiled engine: the law table of the laws in force (odba_kernel.law_table)
     k_T0: np.ndarray | None = None
     k_DT: np.ndarray | None = None
+    pb_vel: bool = False               # the post-bend excess impacts have their own velocity law (format 6)
 
     @property
     def Lk(self) -> float:
@@ -736,6 +760,12 @@ class _Segment:
     def cpp_pos(self) -> bool:
         """Wall impacts placed along the segment (bend, or post-bend straight)."""
         return self.cpp_law or self.pb_law
+
+    @property
+    def k_cpp(self) -> int:
+        """Compiled engine's code of the placed impacts: 0 none, 1 with the segment's wall law, 2 with
+        the post-bend excess impacts' own law (cache columns 8, 9)."""
+        return 0 if not self.cpp_pos else (2 if self.pb_vel else 1)
 
     @property
     def u_pb(self) -> float | None:
@@ -878,6 +908,8 @@ def _segment(run: _Run, line: _Line, k: int, mf) -> _Segment:
                    sk_w=sk_w, has_w=has_w, fam_w=mf.waiting_family(sk_w, "wall") if has_w else None,
                    sk_p=sk_p, th_p=th_p, has_p=has_p, fam_p=mf.waiting_family(sk_p, "particle") if has_p else None)
     seg.set_laws(SegmentLaws(mf, sk_w, th, particle=(sk_p, th_p)), run.use_kernel)
+    seg.pb_vel = bool(pb_law and seg.laws.fast and "wall" in seg.laws.kinds
+                      and getattr(mf, "post_bend_velocity_law", None) is not None)
     if run.use_kernel:
         seg.k_T0 = np.ascontiguousarray(run.table.T0[:, k])
         seg.k_DT = np.ascontiguousarray(run.table.DT[:, k])
@@ -953,6 +985,8 @@ def _record(run: _Run, j: int, seg: int) -> None:
 def _law_base(run: _Run, seg: _Segment, ix, d) -> np.ndarray:
     """Cached law parameters of entities ix (sizes d), with the post-bend residence correction."""
     b_ = seg.laws.base(d)
+    if seg.pb_vel and ix.size:
+        seg.laws.excess_params(b_, d, seg.u_g0, seg.th_up)
     if seg.pb_speed and seg.sk_p == "post_bend" and "particle" in seg.laws.kinds and ix.size:
         rows, k, table = run.pop.row[ix], seg.k, run.table
         tau_1d = table.tau(rows, k, np.full(ix.size, seg.s_pp_end)) - table.tau(rows, k, np.full(ix.size, seg.s0))
@@ -1170,7 +1204,7 @@ def _kernel_rounds(run: _Run, seg: _Segment, chunk: _Chunk) -> None:
         args = (pop.rs, pop.s, pop.tc, pop.tb, pop.tw, pop.tp, pop.lw, pop.lp, pop.wl, pop.lam, pop.st,
                 pop.cw, pop.cp, pop.d, pop.cnt, pop.row, pop.cache, run.table.Fflat, run.table.Sflat,
                 run.table.total, int(run.table.off[seg.k]), seg.s0, float(run.table.ds[seg.k]),
-                int(run.table.npts[seg.k]), seg.k_T0, seg.k_DT, chunk.b, seg.s1, bool(seg.cpp_pos), seg.k_lfam,
+                int(run.table.npts[seg.k]), seg.k_T0, seg.k_DT, chunk.b, seg.s1, seg.k_cpp, seg.k_lfam,
                 seg.k_LT, chunk.pool_d, pool_c, pool_guide, run.k_code, run.k_cpar, bool(run.breakage))
         _run_blocks(run.threads, a, args, ob, oP, oacc, (do_init, chunk.exp_w, chunk.exp_p))
         do_init = False  # fragments come with their clocks
@@ -1275,6 +1309,9 @@ def _collide(run: _Run, seg: _Segment, a, wall, from_cpp, se, te, chunk: _Chunk)
     ip = np.flatnonzero(~wall)
     if iw.size:
         v[iw] = seg.laws.velocity(rng, "wall", d[iw], pop.cache[a[iw]], ug[iw])
+        if seg.pb_vel and from_cpp is not None and from_cpp[iw].any():
+            ix = iw[from_cpp[iw]]       # the post-bend excess impacts: their own law
+            v[ix] = seg.laws.velocity_excess(rng, pop.cache[a[ix]])
     if ip.size:
         v[ip] = seg.laws.velocity(rng, "particle", d[ip], pop.cache[a[ip]], ug[ip])
         pick = np.searchsorted(chunk.pool_c, rng.random(ip.size) * chunk.pool_c[-1], side="right")

@@ -50,6 +50,7 @@ V_CODE = {"lognormal": 0, "weibull": 1, "gamma": 2}
 W_CODE = {"exponential": 0, "weibull": 1, "gamma": 2}
 MODEL_CODE = {"none": 0, "kalman_hertz": 1, "kalman_power_law": 2, "vogel_peukert": 3}
 N_ACC = 5   # per-particle sums of a call: wall impacts, pp impacts, wall v sum, pp v sum, events
+N_CACHE = 10  # per-particle law parameters (odba.SegmentLaws): 4 j + c of kind j, 8-9 the post-bend excess law
 LT_ROWS = 11  # law table rows: 4 j + c: (u/1 m/s)^exp_u of parameter c of kind j; 8: alpha_s / alpha_ref;
 #               9, 10: exp_u ln(u/1 m/s) of the velocity scale of kind 0, 1 (ln median of a lognormal)
 
@@ -252,8 +253,10 @@ def k_chunk(idx, rs, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_a
             do_init, init_w, init_p):
     """The particles idx through the chunk ending at b, each until it leaves the chunk (s = b) or
     breaks; row q of out_broke, out_P and out_acc belongs to particle i = idx[q]. Each particle
-    touches only its own entries and stream. (One loop body: a compiled call per particle, with
-    its ~30 array arguments, cost more than its ~5 events per chunk.)"""
+    touches only its own entries and stream. cpp: placed wall impacts (0 none, 1 drawn with the
+    segment's wall law, 2 post-bend excess impacts with their own law in cache columns 8, 9). (One
+    loop body: a compiled call per particle, with its ~30 array arguments, cost more than its ~5
+    events per chunk.)"""
     for q in range(idx.size):
         i = idx[q]
         s, tc, tb, tw, tp = s_arr[i], tc_arr[i], tb_arr[i], tw_arr[i], tp_arr[i]
@@ -268,6 +271,7 @@ def k_chunk(idx, rs, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_a
         vfw, wfw, vfp, wfp = lfam[0, 0], lfam[0, 1], lfam[1, 0], lfam[1, 1]
         lcw = math.log(max(cache[i, 0], 1e-300))   # ln of the velocity-scale coefficients (wall, pp)
         lcp = math.log(max(cache[i, 4], 1e-300))
+        lcx = math.log(max(cache[i, 8], 1e-300))   # ... and of the post-bend excess impacts' law (cpp 2)
         iw = ip = vw = vp = ev = 0.0
         K1 = F50 = 0.0
         have_k = False  # the per-particle material constants: at its first impact in this call
@@ -276,7 +280,7 @@ def k_chunk(idx, rs, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_a
                                                       init_w, init_p, tw, tp, s0, s1, s2, s3)
         while True:
             twe, sw, from_cpp = tw, np.inf, False   # twe: the earlier of the rate clock and the placed impact
-            if cpp and wl > 0:
+            if cpp > 0 and wl > 0:
                 sw, tcpp, s0, s1, s2, s3 = _k_placed(s, s1_seg, b, wl, lam, tc, fo, Fflat, s0_k, ids, npts_k,
                                                      s0, s1, s2, s3)
                 if tcpp <= twe:
@@ -292,10 +296,13 @@ def k_chunk(idx, rs, s_arr, tc_arr, tb_arr, tw_arr, tp_arr, lw_arr, lp_arr, wl_a
             ic, f = _k_cell(s0_k, ids, npts_k, s)
             ev += 1.0
             pd = np.nan
-            if wall:
+            if wall and from_cpp and cpp == 2:   # a post-bend excess impact: its own law, at the entry
+                v, lv, s0, s1, s2, s3 = _k_velocity(vfw, lcx, cache[i, 8], cache[i, 9], s0, s1, s2, s3)
+            elif wall:
                 v, lv, s0, s1, s2, s3 = _k_velocity(vfw, lcw + LT[9, ic] * (1.0 - f) + LT[9, ic + 1] * f,
                                                     _k_par(cache[i, 0], LT, 0, ic, f),
                                                     _k_par(cache[i, 1], LT, 1, ic, f), s0, s1, s2, s3)
+            if wall:
                 iw += cnt
                 vw += cnt * v
                 cw += 1.0

@@ -72,7 +72,8 @@ def test_straight_rates_are_the_developed_ones(developed_fit):
     # only the developed 2 m straights of the straight cases gave them
     assert straight["wall"]["fitted_length_m"] == [2.0, 2.0]
     assert straight["developed_from_m"] == ENTRY_M
-    assert doc["format_version"] == 5
+    # the post-bend excess impacts carry their own velocity law (format 6)
+    assert doc["format_version"] == 6
     assert {g["case"] for g in doc["groups"] if g["segment_kind"] == "straight"} == {"s0", "s1"}
     assert [c["entry_straights"] for c in doc["cases"]] == [[0]] * 6
 

@@ -117,3 +117,60 @@ def test_post_bend_particle_laws_are_fitted_apart(tmp_path):
     plain = fit_logs(logs, options=FitOptions(n_boot=50, seed=2, deterministic=True), warn=lambda m: None)
     assert "post_bend" not in plain["correlations"] and plain["format_version"] == 2
     assert plain["correlations"]["straight"]["particle"]["rate_per_s"]["coef"] > 1.5 * st["coef"]
+
+
+@pytest.fixture(scope="module")
+def excess_velocity_fit(tmp_path_factory):
+    """Post-bend excess impacts twice as fast as the straight's own (and more spread), on top of the
+    straight's uniform impacts."""
+    root = tmp_path_factory.mktemp("post_bend_velocity")
+    truth = default_truth()
+    truth["post_bend"] = {"impacts_per_passage": (30.0, -0.5, 0.0, 0.0), "decay_length_m": (0.3, 0.0, 0.0, 0.0),
+                          "impact_velocity": {"family": "lognormal",
+                                              "params": {"median_mps": (0.3, 1.0, 0.0, 0.0),
+                                                         "sigma_ln": (0.4, 0.0, 0.0, 0.0)}}}
+    logs = [write_case(root / f"c{i}", SyntheticCase(name=f"c{i}", u_gas_mps=u, deflection_deg=90.0,
+                                                     particles_per_class=600, truth=truth), seed=40 + i)
+            for i, u in enumerate((15.0, 30.0))]
+    doc = fit_logs(logs, options=FitOptions(n_boot=60, seed=2, deterministic=True), warn=lambda m: None)
+    return doc, truth
+
+
+def test_excess_impacts_velocity_law_recovered(excess_velocity_fit):
+    """The mixture moments give the excess impacts' mean normal velocity of the truth (lognormal:
+    median exp(sigma^2 / 2)) in every record, within its bootstrap interval widened by 10 %, although
+    the straight's own impacts (about a third of them) are slower; the file is format 6."""
+    doc, truth = excess_velocity_fit
+    assert doc["format_version"] == 6
+    p = truth["post_bend"]["impact_velocity"]["params"]
+    for r in doc["post_bend"]:
+        d = r["d_rep_m"]
+        median = p["median_mps"][0] * r["u_gas_mps"] * (d / 1e-3) ** p["median_mps"][2]
+        expect = median * np.exp(0.5 * p["sigma_ln"][0] ** 2)
+        lo, hi = r["excess_vn_mean_ci95_mps"]
+        assert 0.9 * lo <= expect <= 1.1 * hi, (r["case"], r["excess_vn_mean_mps"], expect)
+        assert r["upstream_vn_mean_mps"] < 0.6 * expect
+    law = doc["correlations"]["straight"]["post_bend"]["impact_velocity"]
+    assert law["family"] == doc["correlations"]["straight"]["wall"]["impact_velocity"]["family"]
+    scale = "median_mps" if law["family"] == "lognormal" else "scale_mps"   # linear in u_gas in the truth
+    assert law["params"][scale]["exp_u"] == pytest.approx(1.0, abs=0.1)
+
+
+def test_excess_moments_of_a_known_mixture():
+    """excess_moments inverts a mixture: 30 % of a known gamma, 70 % of another; the unknown one's mean
+    and variance come back within sampling error (n = 2e5)."""
+    from fitting.distributions import excess_moments, moment_params
+
+    rng = np.random.default_rng(3)
+    n = 200_000
+    known = rng.gamma(4.0, 0.1, int(0.3 * n))          # mean 0.4, var 0.04
+    other = rng.gamma(2.0, 0.6, n - known.size)          # mean 1.2, var 0.72
+    m, v = excess_moments(np.concatenate([known, other]), 0.3, 0.4, 0.04 + 0.16)
+    assert m == pytest.approx(1.2, rel=0.01)
+    assert v == pytest.approx(0.72, rel=0.03)
+    for fam in ("lognormal", "weibull", "gamma"):   # the matched family has that mean and variance
+        from fitting.distributions import frozen
+        dist = frozen(fam, {k: float(x) for k, x in moment_params(fam, 1.2, 0.72).items()})
+        assert dist.mean() == pytest.approx(1.2, rel=1e-6)
+        assert dist.var() == pytest.approx(0.72, rel=1e-4)
+    assert np.isnan(excess_moments(known, 0.3, 1.0, 2.0)[0])   # no positive remainder: not a distribution

@@ -86,3 +86,41 @@ def test_deflection_note_says_which_laws_are_interpolated():
     geometric = mf.deflection_notes([60.0], bend_model="geometric")
     assert "their bend and post-bend laws are interpolated" in fitted[0]
     assert "geometric bend model" in geometric[0] and "their bend particle-particle and post-bend laws" in geometric[0]
+
+
+def test_bend_particle_laws_scale_with_the_chains_rebound_velocity():
+    """At the fitted R/D (1) the bend's particle-particle laws are the file's; at R/D 3 and 5 their
+    impact-velocity scale and their rate are the file's times the chain's mean normal wall-impact
+    velocity there over the one at R/D 1 (predictor.bend_model, same bend otherwise): the relative
+    velocity of the rebounding particles, which sets both (binary collision rate n sigma v_rel).
+    The chain's impacts are shallower in wider bends, so the ratio is below 1 and falls with R/D."""
+    from predictor.bend_laws import _chain_stats, contact_of
+
+    mf = load_machine_functions(MF)
+    d = np.array([0.006, 0.008])
+    edges = np.asarray(mf.size_classes_m, float)
+    contact, props = contact_of(mf)
+    got = {}
+    for rd in (1.0, 3.0, 5.0):
+        lay = _layout(rd)
+        flow, _ = _flow(lay)
+        m = segment_machine_functions(mf, lay, flow, "geometric")[1]
+        if rd == 1.0:
+            assert m.laws[("bend", "particle")] is mf.laws[("bend", "particle")]
+            continue
+        s0 = float(lay.centreline().s_edges_m[1])
+        here = _chain_stats(mf, contact, props, lay.segments[1], 0.05, edges, flow, s0, rd, 1)
+        ref = _chain_stats(mf, contact, props, lay.segments[1], 0.05, edges, flow, s0, 1.0, 1)
+        ratio = np.array([a.vn_mean_mps / b.vn_mean_mps for a, b in zip(here, ref)])
+        old, new = mf.laws[("bend", "particle")], m.laws[("bend", "particle")]
+        name = "median_mps" if old.impact_velocity.family == "lognormal" else "scale_mps"
+        v_old = old.impact_velocity.values(25.0, d, 90.0)[name]
+        v_new = new.impact_velocity.values(25.0, d, 90.0)[name]
+        # two classes: the power law in size through the two ratios is exact at their centres
+        centres = np.sqrt(edges[:-1] * edges[1:])
+        np.testing.assert_allclose(new.impact_velocity.values(25.0, centres, 90.0)[name],
+                                   old.impact_velocity.values(25.0, centres, 90.0)[name] * ratio, rtol=1e-9)
+        np.testing.assert_allclose(m.collision_rate_per_s("bend", "particle", centres, 25.0, 90.0),
+                                   mf.collision_rate_per_s("bend", "particle", centres, 25.0, 90.0) * ratio, rtol=1e-9)
+        got[rd] = v_new / v_old
+    assert np.all(got[3.0] < 0.9) and np.all(got[5.0] < got[3.0])

@@ -104,7 +104,7 @@ def test_segment_law_cache_equals_the_direct_powers(elbow):
     for sk, th in (("straight", 90.0), ("bend", 90.0), ("bend", 45.0)):
         laws = odba.SegmentLaws(mf, sk, th)
         got = laws.base(d)
-        want = np.ones((d.size, 8))
+        want = np.ones((d.size, odba.N_CACHE))
         x = d / 1e-3
         for j, _vf, vt, _wf, wt in laws.kinds.values():
             for c, (coef, ed, _eu) in enumerate(vt):

@@ -192,3 +192,28 @@ def test_misspelled_law_and_unordered_classes_are_refused(repo):
     bad["size_classes_m"] = sorted(bad["size_classes_m"], reverse=True)
     with pytest.raises(InputError, match="must increase"):
         parse_machine_functions(bad, "mf.json")
+
+
+def test_post_bend_excess_velocity_law_is_read_and_checked(demo):
+    """Format 6: correlations.straight.post_bend.impact_velocity is read as a law in u, d and the
+    upstream deflection; it must be in the straight wall law's family and inside the physical bounds
+    of an impact-velocity law (mean below min(3 u_gas, 200 m/s)); each refusal names the field."""
+    fam = demo["correlations"]["straight"]["wall"]["impact_velocity"]["family"]
+    assert fam == "lognormal"
+    demo["format_version"] = 6
+    law = {"family": "lognormal", "params": {"median_mps": {"coef": 0.05, "exp_u": 1.0, "exp_theta": -0.3},
+                                             "sigma_ln": {"coef": 0.5}}}
+    demo["correlations"]["straight"]["post_bend"] = {"impacts_per_passage": {"coef": 5.0},
+                                                     "decay_length_m": {"coef": 0.3}, "impact_velocity": law}
+    mf = parse_machine_functions(demo, "mf6.json")
+    p = mf.post_bend_velocity_params(np.array([0.005, 0.008]), 20.0, 45.0)
+    np.testing.assert_allclose(p["median_mps"], 0.05 * 20.0 * 0.5 ** -0.3)
+    np.testing.assert_allclose(p["sigma_ln"], 0.5)
+    law["family"] = "gamma"
+    law["params"] = {"shape": {"coef": 2.0}, "scale_mps": {"coef": 0.5}}
+    with pytest.raises(InputError, match="post_bend.impact_velocity.family"):
+        parse_machine_functions(demo, "mf6.json")
+    law["family"] = "lognormal"
+    law["params"] = {"median_mps": {"coef": 50.0, "exp_u": 1.0}, "sigma_ln": {"coef": 0.5}}
+    with pytest.raises(InputError, match="post_bend.impact_velocity"):
+        parse_machine_functions(demo, "mf6.json")

@@ -517,6 +517,37 @@ def test_post_bend_wall_impacts_decay_from_the_bend_exit(line, engine):
     assert abs(rb.mass_balance_rel_error) < 1e-12
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_post_bend_excess_impacts_take_their_own_velocity_law(line, engine):
+    """Format 6: the post-bend excess impacts draw their normal velocity from
+    correlations.straight.post_bend.impact_velocity (lognormal, mean 9 e^0.045 m/s), the straight's
+    rate-clock impacts from its own law (mean 3 e^0.125 m/s): between distances a and b from the
+    bend exit the mean is the mixture's, weighted by N_inf (exp(-a/lam) - exp(-b/lam)) excess and
+    rate x residence own impacts. Without the law (format 2) every impact there has the straight's."""
+    n_inf, lam, n = 6.0, 0.8, 4000
+    tab = mf_table(cpp=1.5)
+    tab["format_version"] = 6
+    tab["correlations"]["straight"]["post_bend"] = {
+        "impacts_per_passage": _law(n_inf), "decay_length_m": _law(lam),
+        "impact_velocity": {"family": "lognormal", "params": {"median_mps": _law(9.0), "sigma_ln": _law(0.3)}}}
+    mf6 = parse_machine_functions(tab, "mf.json")
+    s_exit = line.centreline().s_edges_m[2]
+    x = np.array([0.0, 0.4, 1.0, 2.0, 5.0])
+    v_ex, v_own = 9.0 * np.exp(0.045), 3.0 * np.exp(0.125)
+    n_ex = n_inf * (np.exp(-x[:-1] / lam) - np.exp(-x[1:] / lam))
+    n_own = 3.0 * np.diff(x) / 10.0
+    for mf_, expect in ((mf6, (n_ex * v_ex + n_own * v_own) / (n_ex + n_own)),
+                        (parse_machine_functions({**tab, "format_version": 2, "correlations": {
+                            **tab["correlations"], "straight": {**tab["correlations"]["straight"], "post_bend": {
+                                "impacts_per_passage": _law(n_inf), "decay_length_m": _law(lam)}}}}, "mf2.json"),
+                         np.full(x.size - 1, v_own))):
+        r = odba.run_odba(line, StubFlow(line), mf_, material(), n_particles=n, seed=8, breakage=False,
+                          engine=engine, stations_m=s_exit + x)
+        j = [int(np.flatnonzero(np.isclose(r.stations_m, s))[0]) for s in s_exit + x]
+        got = r.mean_impact_velocity_wall_mps[j[1:]]
+        np.testing.assert_allclose(got, expect, rtol=0.03)
+
+
 def _entry_mf(wait="exponential", entry_m=2.0):
     """Format 5: entry laws (wall 12/s at median 1 m/s, pp 4/s) over the first ``entry_m`` of a line,
     the developed straight laws (wall 3/s at 3 m/s, pp 1/s) beyond."""
