@@ -50,7 +50,10 @@ so logs written with one row per contact or one row per particle give the same r
 Across groups, one family per (segment kind, collision kind) - the one with the least total
 AIC - is correlated with power laws (fitting.correlations). Particle-particle rates are
 scaled to ``reference_solids_fraction`` (the mean of the cases' solids fractions) before
-correlating: rate_ref = rate * phi_ref / phi_case. Bootstrap: ``n_boot`` resamples of the
+correlating: rate_ref = rate * phi_ref / phi_local, phi_local the solids fraction of the group's
+own segments (the case mean times the residence table's particle volume per metre there over its
+line mean; the case mean when the log lacks segment lengths). In the
+sweep's elbows phi_local is 1.2-1.6 times the case mean in and after the bends, 0.75 in the feed straights. Bootstrap: ``n_boot`` resamples of the
 events within every group, one seeded generator per group (seed and group key).
 """
 from __future__ import annotations
@@ -107,6 +110,7 @@ DEFLECTED_KINDS = ("bend", "post_bend")   # laws that depend on a deflection (po
 DEFLECTED = tuple(FIT_SEGMENT_KINDS.index(k) for k in DEFLECTED_KINDS)   # their codes
 RENEWAL_RATE_TOLERANCE = 0.1  # |1 / mean fitted wait / count rate - 1| allowed in every group
 VELOCITY_WINDOW_DIAMETERS = 10.0
+MIN_EXCESS_SHARE = 0.2   # post-bend excess impacts' share below which they get no velocity law of their own
 QUANTILE_P = tuple((i - 0.5) / 100.0 for i in range(1, 101))
 
 
@@ -154,6 +158,7 @@ class Group:
     lengths_m: tuple = ()       # lengths of the segments whose passages made the group (straights)
     axial_speeds: np.ndarray | None = field(default=None, repr=False)  # post_bend: L / residence per passage
     vn_upstream: np.ndarray | None = field(default=None, repr=False)  # straight wall: impacts not after a bend
+    solids_fraction_local: float | None = None  # of all particles in the group's segments (residence)
     imp: dict = field(default_factory=dict)
     wait: dict = field(default_factory=dict)
     boot_cache: dict = field(default_factory=dict, repr=False)
@@ -465,6 +470,7 @@ def _exposure(cd: _CaseData, g: Group, pidx: np.ndarray) -> None:
     """A group's residence time (s), its segments' lengths (m) and, after a bend, its axial speeds (m/s)."""
     log = cd.log
     g.exposure_s = float((cd.end[pidx] - cd.start[pidx]).sum())
+    g.solids_fraction_local = _local_solids_fraction(cd, np.unique(cd.r_seg[pidx]).astype(int))
     if g.segment_kind != "bend" and log.segment_s_edges_m is not None:
         seg_of = cd.r_seg[pidx].astype(int)
         seg_len = np.diff(log.segment_s_edges_m)
@@ -472,6 +478,24 @@ def _exposure(cd: _CaseData, g: Group, pidx: np.ndarray) -> None:
         if g.segment_kind == "post_bend":  # the mean axial speed there: 1D models get it wrong after a bend
             comp = cd.complete[pidx]
             g.axial_speeds = seg_len[seg_of[comp]] / (cd.t_exit[pidx][comp] - cd.t_enter[pidx][comp])
+
+
+def _local_solids_fraction(cd: _CaseData, segs: np.ndarray) -> float | None:
+    """Solids volume fraction in these segments: the case's ``solids_fraction_mean`` times the
+    residence table's particle volume per unit pipe length there over its line mean (sum over every
+    passage, all sizes, of (pi/6) d^3 x its residence in the logging window, per metre of centreline).
+    The table gives the profile, the metadata the level (for the CFD-DEM logs the two agree: the
+    table's line mean is the metadata's within 1 %). None without the layout's lengths."""
+    log = cd.log
+    if log.segment_s_edges_m is None or segs.size == 0:
+        return None
+    seg_len = np.diff(np.asarray(log.segment_s_edges_m, float))
+    vol = np.pi / 6.0 * np.asarray(log.res["d_m"], float) ** 3 * np.clip(cd.end - cd.start, 0.0, None)
+    per_seg = np.bincount(cd.r_seg.astype(int), weights=vol, minlength=seg_len.size)[:seg_len.size]
+    here, line = per_seg[segs].sum() / seg_len[segs].sum(), per_seg.sum() / seg_len.sum()
+    if not (line > 0 and np.isfinite(here)):
+        return None
+    return float(log.solids_fraction * here / line)
 
 
 def _passage_statistics(cd: _CaseData, g: Group, idx_k: np.ndarray, pidx: np.ndarray) -> None:
@@ -683,7 +707,10 @@ def _excess_velocity(rng, vn: np.ndarray, w_up: float, g, opts: FitOptions) -> d
     """Mean and variance of the normal velocity of the post-bend *excess* impacts: the straight's
     impacts there are a mixture of the upstream (developed) ones, share w_up, whose velocities are
     the upstream group's, and the excess ones thrown from the bend (fitting.distributions.excess_moments);
-    bootstrap over the post-bend impacts. Empty without an upstream velocity sample."""
+    bootstrap over the post-bend impacts. Empty without an upstream velocity sample, or when the
+    excess is less than a fifth of the impacts there (its moments would be the noise of the rest)."""
+    if w_up > 1.0 - MIN_EXCESS_SHARE:
+        return {}
     known = getattr(g, "vn_upstream", None)
     if known is None or np.asarray(known).size < opts.min_samples:
         known = getattr(g, "vn", None)
@@ -904,6 +931,7 @@ def _group_json(g: Group, opts: FitOptions, ratio: dict | None) -> dict:
     out = {"case": g.case, "u_gas_mps": g.u_gas_mps, "deflection_deg": g.deflection_deg,
            "segment_kind": g.segment_kind, "collision_kind": g.collision_kind,
            "d_lo_m": g.d_lo_m, "d_hi_m": g.d_hi_m, "d_rep_m": g.d_rep_m, "solids_fraction": g.solids_fraction,
+           "solids_fraction_local": g.solids_fraction_local,
            "n_samples": g.n, "n_impacts": g.n_impacts, "n_contacts": g.n_contacts,
            "n_censored": g.n_contacts - g.n_impacts,
            "censor_threshold_mps": g.threshold_mps, "censor_threshold_source": g.threshold_source,
@@ -933,8 +961,12 @@ def _group_json(g: Group, opts: FitOptions, ratio: dict | None) -> dict:
 
 # ----------------------------------------------------------------------------- correlations
 def _phi_scale(g: Group, phi_ref: float) -> float:
-    """Particle-particle rates are proportional to the solids fraction (formats.md section 3)."""
-    return phi_ref / g.solids_fraction if g.collision_kind == "particle" else 1.0
+    """Particle-particle rates are proportional to the local solids fraction, that of the group's own
+    segments (the case mean would count the concentration in and after bends twice: once in the
+    rate, once in the predictor's local alpha_s; formats.md section 3)."""
+    if g.collision_kind != "particle":
+        return 1.0
+    return phi_ref / (g.solids_fraction_local or g.solids_fraction)
 
 
 def _correlate(groups: list[Group], getter, boots, deflected: bool) -> dict | None:

@@ -4,7 +4,8 @@ A line straight (L) - bend (R, deflection) - straight (L) is crossed by particle
 a constant speed v = slip * u_gas (times the bend velocity ratio after the bend). Collisions
 of every passage are a Poisson process with the true rate (wall: per particle; particle-
 particle: each particle initiates contacts at half the rate with a random partner of its
-class present in the same segment, so each particle takes part at the true rate).
+class present in the same segment, so each particle takes part at the true rate times the
+segment's solids fraction over the line mean: binary collisions, as the fit assumes).
 Normal impact velocities are drawn from the true family; slow "resting" wall contacts below
 the censor threshold are added in straights and must be ignored by the fit.
 
@@ -190,6 +191,7 @@ def _draw_contacts(case: SyntheticCase, pas: _Passages, rng, rows: dict) -> None
     below the censor threshold in the straights; appended to ``rows``."""
     cls, d_cls = pas.cls, pas.d_cls
     L = case.straight_length_m
+    phi_rel = _solids_fraction_profile(pas)
     thr_wall = min(group_threshold_mps(SYNTHETIC_MATERIAL, "wall", float(dd))[0] for dd in d_cls)
     for seg in range(len(pas.seg_len)):
         sk = pas.kinds[seg]
@@ -201,6 +203,8 @@ def _draw_contacts(case: SyntheticCase, pas: _Passages, rng, rows: dict) -> None
             lam = law(tr["rate_per_s"], case.u_gas_mps, d_cls, case.deflection_deg)[cls]
             if seg == 0:
                 lam = lam * case.feed_rate_factor
+            if ck == "particle":   # binary collisions: rate proportional to the local solids fraction
+                lam = lam * phi_rel[seg]
             vn_fn = _vn_sampler(rng, tr, case, cls, d_cls)
             _emit(case, pas, rng, rows, seg, ck, lam, vn_fn)
             if after_bend and ck == "wall" and "post_bend" in case.truth:
@@ -215,6 +219,15 @@ def _draw_contacts(case: SyntheticCase, pas: _Passages, rng, rows: dict) -> None
         if sk == "straight" and case.slow_contact_fraction > 0:
             lam = case.slow_contact_fraction * law(case.truth[sk]["wall"]["rate_per_s"], case.u_gas_mps, d_cls)[cls]
             _emit(case, pas, rng, rows, seg, "wall", lam, lambda p: rng.uniform(0.0, 0.5 * thr_wall, p.size))
+
+
+def _solids_fraction_profile(pas: _Passages) -> list[float]:
+    """Solids fraction of every segment over the line mean: particle volume per metre, sum of
+    d^3 / speed over the particles (all fed at the same rate)."""
+    d3 = pas.d ** 3
+    per_m = [float(np.sum(d3 / sp)) for sp in pas.speeds]
+    line = float(np.dot(per_m, pas.seg_len) / np.sum(pas.seg_len))
+    return [x / line for x in per_m]
 
 
 def _vn_sampler(rng, tr: dict, case: SyntheticCase, cls: np.ndarray, d_cls: np.ndarray):

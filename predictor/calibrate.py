@@ -108,10 +108,12 @@ def predict_dp_kpa(rig: str, s: Scheme, material: Material, solids_friction_fact
                    mf: MachineFunctions | None = None) -> float:
     """Pressure drop of one scheme from the 1D flow model alone, kPa."""
     from . import flow1d
+    from .forecast import post_bend_impacts_of
 
     layout = scheme_layout(rig, s, rig_params)
     vr = mf.velocity_ratio if mf is not None and mf.velocity_ratio_law is not None else None
-    flow = flow1d.solve_flow(layout, material, solids_friction_factor=solids_friction_factor, bend_velocity_ratio=vr)
+    flow = flow1d.solve_flow(layout, material, solids_friction_factor=solids_friction_factor, bend_velocity_ratio=vr,
+                             post_bend_impacts=post_bend_impacts_of(mf) if mf is not None else None)
     return flow.pressure_drop_Pa / 1e3
 
 

@@ -45,6 +45,16 @@ Assumptions (paper's list plus ours, [S] = our choice):
    solids mass (suspension work, Weber 1981; with ``"by_regime_strand"`` also the sliding layer below the
    pick-up velocity) and replace u_t in Yang's friction; ``"homogeneous"`` (default, as calibrated) adds
    nothing. With ``"by_regime"`` bends without a given velocity ratio use the sliding-with-drag closure. ``FlowSolution.settings["closures"]`` records each straight's.
+11. After a bend (``post_bend_impacts``, from the machine functions: :func:`predictor.forecast.post_bend_impacts_of`):
+   the particles thrown against the wall by the bend keep bouncing along the straight after it,
+   N_inf exp(-x/lambda) / lambda excess impacts per metre at distance x from the bend exit, and each
+   takes axial momentum from the particle: at a sliding contact the tangential velocity falls by
+   dv = mu (1 + e) v_n, at most 2/7 of it (rolling without slip; Crowe, Sommerfeld & Tsuji 1998,
+   eq. 7.40-7.43, the rebound of predictor.bend_model), with e, mu the DEM's particle-wall contact
+   law and v_n the mean normal velocity of those impacts. The loss per unit solids mass,
+   N_inf exp(-x/lambda) / lambda u_i dv_i, adds to the wall friction (and so to the pressure drop).
+   Without it the 1D particles re-accelerate after a bend as if nothing hit them: 12-13 m/s mean
+   axial speed over the first metre at 20 m/s, where the CFD-DEM's are at 6.4-7.9 m/s.
 
 Numerics: every straight is integrated on its own, so every segment start and end is a
 station, with ``scipy.integrate.odeint`` (LSODA, stiff/non-stiff switching; its Fortran loop
@@ -246,16 +256,23 @@ def _class_setup(layout: Layout, d_class_m) -> tuple[np.ndarray, np.ndarray]:
     return d, m
 
 
+ROLLING_SHARE = 2.0 / 7.0   # tangential velocity a sphere loses at most in a contact (rolling without slip)
+
+
 def solve_flow(layout: Layout, material, *, bend_velocity_ratio: Callable | None = None,
                solids_friction_factor: float = 1.0, d_class_m=None, max_step_m: float | None = None,
                voidage_exponent: float = 2.65, inlet_particle_velocity_ratio: float | None = None,
                max_inlet_solids_fraction: float = 0.2, bend_loss_method: str = "Rennels",
                station_spacing_m: float | None = None, method: str = "odeint", rtol: float = 1e-5,
-               closures="homogeneous") -> FlowSolution:
+               closures="homogeneous", post_bend_impacts: Callable | None = None) -> FlowSolution:
     """Solve the steady 1D gas-solid flow of ``layout`` (see the module docstring for the model).
 
     ``closures`` picks the closure of each straight from its regime (:mod:`predictor.closures`:
     ``"homogeneous"``, the default the rig is calibrated with, or ``"by_regime"``; or a selector object).
+    ``post_bend_impacts(d_m (m,), u_gas_mps, deflection_deg) -> (N_inf, lambda_m, dv_mps)`` (each (m,)):
+    the excess wall impacts of a straight after a bend of that deflection and the axial velocity each
+    takes when sliding, mu (1 + e) v_n (assumption 11; capped at 2/7 of the particle velocity in the
+    march); None: no such loss.
     ``material`` may be None only when there are no size classes (gas-only line). Raises
     :class:`FlowError` (a :class:`~predictor.regime.RegimeError`) when particles stall or the
     gas reaches the isothermal sonic limit.
@@ -277,7 +294,7 @@ def solve_flow(layout: Layout, material, *, bend_velocity_ratio: Callable | None
                 r0=layout.solids.feed_velocity_ratio if inlet_particle_velocity_ratio is None else inlet_particle_velocity_ratio,
                 a0=max_inlet_solids_fraction, bend_method=bend_loss_method, method=method, rtol=rtol,
                 max_step=max_step_m if max_step_m else np.inf, material=material,
-                selector=get_selector(closures), eta_from_closure=eta_from_closure)
+                selector=get_selector(closures), eta_from_closure=eta_from_closure, pb_fn=post_bend_impacts)
     gas = layout.gas
     if gas.pressure_at == "inlet":
         sol = _march(layout, gas.pressure_Pa, opts)
@@ -363,13 +380,16 @@ def _march(layout: Layout, P_in: float, o: dict) -> FlowSolution:
     s_list, seg_list, P_list, U_list = [], [], [], []
     bend_u, bend_K, bend_dp, bend_eta, seg_closure = {}, {}, {}, {}, {}
     P_cur, u_cur = P_in, u0
+    th_up = None   # deflection of the bend just upstream of a straight
 
     for g, seg in zip(cl.segments, layout.segments):
         if g.kind == "bend":
             P, U, sl, bend = _march_bend(layout, g, P_cur, u_cur, o, k)
             bend_u[g.index], bend_K[g.index], bend_dp[g.index], bend_eta[g.index] = bend
+            th_up = float(seg.deflection_deg)
         else:
-            P, U, sl, seg_closure[g.index] = _march_straight(g, P_cur, u_cur, o, k)
+            P, U, sl, seg_closure[g.index] = _march_straight(g, P_cur, u_cur, o, k, th_up)
+            th_up = None
         if np.any(P <= 0):
             raise _OutOfPressure(f"pressure falls to zero in segment {g.index}: the line is too long or the gas too fast for this outlet pressure")
         start = 0 if not s_list else 1  # the junction station belongs to the later segment
@@ -455,8 +475,9 @@ def _bend_velocity_ratios(g, u_cur: np.ndarray, ug_b: float, rho_b: float, o: di
     return eta
 
 
-def _march_straight(g, P_cur: float, u_cur: np.ndarray, o: dict, k: dict):
-    """One straight: its regime from the entry state, then the integration with the regime's closure.
+def _march_straight(g, P_cur: float, u_cur: np.ndarray, o: dict, k: dict, th_up: float | None = None):
+    """One straight: its regime from the entry state, then the integration with the regime's closure
+    (and, after a bend of deflection ``th_up``, the axial loss of its excess wall impacts).
     Returns P, U, stations and (regime, closure name)."""
     RT, mu, Gg, Gi, d, rho_p, phi, mat = k["RT"], k["mu"], k["Gg"], k["Gi"], k["d"], k["rho_p"], k["phi"], k["mat"]
     sin_t = float(g.t_start[2])
@@ -464,6 +485,10 @@ def _march_straight(g, P_cur: float, u_cur: np.ndarray, o: dict, k: dict):
     c = dict(RT=RT, mu=mu, Gg=Gg, Gi=Gi, d=d, rho_p=rho_p, phi=phi, n_void=k["n_void"], k_sf=k["k_sf"],
              fD=k["fD"], D=k["D"], seg=g.index, s0=g.s_start_m, regime=regime, selector=o["selector"],
              mu_w=mat.dem.friction_pw if mat is not None else 0.5)
+    c["post_bend"] = None
+    if th_up is not None and o.get("pb_fn") is not None and len(d):
+        u_g = Gg / (P_cur / RT)
+        c["post_bend"] = [np.asarray(x, float).tolist() for x in o["pb_fn"](np.asarray(d, float), u_g, th_up)]
     P, U, sl = _integrate_straight(P_cur, u_cur, g.length_m, sin_t, o, c)
     return P, U, sl, (regime, c["closure_name"])
 
@@ -560,9 +585,12 @@ def _straight_coefficients(sin_t: float, c: dict) -> dict:
     dr_k = [0.75 / (rho_p * x) for x in dl]  # drag per unit solids mass: 3/4 C_D rho |slip| slip / (rho_p d)
     # Kunii-Levenspiel explicit u_t (for Yang's vertical friction), pieces independent of rho_g
     kl = 2.335 - 1.744 * phi
+    # after a bend: N_inf exp(-s/lambda)/lambda excess impacts per metre, each taking dv (assumption 11)
+    pb = c.get("post_bend")
+    pb_k = None if pb is None else [(n / lam, 1.0 / lam, dv) for n, lam, dv in zip(*pb)]
     return dict(RT=RT, mu=mu, Gg=Gg, rho_p=rho_p, phi=phi, n_void=n_void, D=D, m=m, g_sin=g_sin, fwg=fwg,
                 k_ks=k_ks, k_y=k_y, yang=yang, hA=hA, hB=hB, hC=hC, hD=hD, Gi_rp=Gi_rp, dl=dl, re_k=re_k,
-                dr_k=dr_k, kl=kl)
+                dr_k=dr_k, kl=kl, pb_k=pb_k)
 
 
 def _straight_closure(sin_t: float, c: dict, k: dict):
@@ -592,6 +620,7 @@ def _straight_rhs(P0: float, k: dict, clo):
     g_sin, fwg, k_ks, k_y, yang, kl = k["g_sin"], k["fwg"], k["k_ks"], k["k_y"], k["yang"], k["kl"]
     hA, hB, hC, hD = k["hA"], k["hB"], k["hC"], k["hD"]
     Gi_rp, dl, re_k, dr_k = k["Gi_rp"], k["dl"], k["re_k"], k["dr_k"]
+    pb_k = k.get("pb_k")
     rng = range(m)
     u_floor = U_STALL_MPS
     P_min = 1e-3 * P0
@@ -634,6 +663,9 @@ def _straight_rhs(P0: float, k: dict, clo):
             else:
                 fdr = 0.0
             fw = k_ks * ui
+            if pb_k is not None:   # excess impacts per second x axial velocity taken by each
+                a_pb, il_pb, dv_pb = pb_k[i]
+                fw += a_pb * math.exp(-s * il_pb) * ui * min(dv_pb, ROLLING_SHARE * ui)
             if use_y or clo is not None:
                 ds_ = dl[i] * d_star_k
                 ut = ut_k / (18.0 / (ds_ * ds_) + kl / math.sqrt(ds_))

@@ -85,13 +85,35 @@ def map_threads(fn, items: list, threads: int | None = None) -> list:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def post_bend_impacts_of(mf: MachineFunctions):
+    """``flow1d.solve_flow``'s ``post_bend_impacts`` from the machine functions: N_inf and lambda of
+    their post-bend law and the sliding loss mu (1 + e) v_n of one excess impact, with the mean
+    normal velocity of the excess impacts' law (format 6; else the straight wall law's) and e, mu
+    the DEM contact law the file's CFD-DEM used (its envelope). None without a post-bend law or
+    contact law."""
+    if getattr(mf, "post_bend_laws", None) is None or not mf.has("straight", "wall"):
+        return None
+    m = (mf.envelope or {}).get("material") or {}
+    if not {"dem.restitution_pw", "dem.friction_pw"} <= set(m):
+        return None
+    e, mu = float(m["dem.restitution_pw"]), float(m["dem.friction_pw"])
+    law = mf.post_bend_velocity_law or mf.laws[("straight", "wall")].impact_velocity
+
+    def impacts(d_m, u_gas_mps, deflection_deg):
+        n_inf, lam = mf.post_bend(d_m, u_gas_mps, deflection_deg)
+        return n_inf, lam, mu * (1.0 + e) * law.mean(u_gas_mps, d_m, deflection_deg)
+    return impacts
+
+
 def solve_line_flow(layout: Layout, material: Material, mf: MachineFunctions, solids_friction_factor=None):
-    """The steady 1D flow of the layout, with the bend velocity ratio of the machine functions."""
+    """The steady 1D flow of the layout, with the bend velocity ratio of the machine functions and
+    the axial loss of their post-bend excess impacts (:func:`post_bend_impacts_of`)."""
     from . import flow1d
 
     vr = mf.velocity_ratio if mf.velocity_ratio_law is not None else None
     sff = material.solids_friction_factor if solids_friction_factor is None else solids_friction_factor
-    return flow1d.solve_flow(layout, material, bend_velocity_ratio=vr, solids_friction_factor=sff)
+    return flow1d.solve_flow(layout, material, bend_velocity_ratio=vr, solids_friction_factor=sff,
+                             post_bend_impacts=post_bend_impacts_of(mf))
 
 
 def line_regime(layout: Layout, material: Material, mf: MachineFunctions, solids_friction_factor=None):

@@ -128,6 +128,18 @@ class DistributionLaw:
     def values(self, u, d, th) -> dict[str, np.ndarray]:
         return {k: np.maximum(p(u, d, th), 1e-300) for k, p in self.params.items()}
 
+    def mean(self, u, d, th) -> np.ndarray:
+        """Mean of an impact-velocity law: lognormal median exp(sigma^2/2), Weibull scale
+        Gamma(1 + 1/k), gamma shape x scale."""
+        p = self.values(u, d, th)
+        if self.family == "lognormal":
+            return p["median_mps"] * np.exp(0.5 * p["sigma_ln"] ** 2)
+        if self.family == "weibull":
+            from scipy import special
+
+            return p["scale_mps"] * special.gamma(1.0 + 1.0 / p["shape"])
+        return p["shape"] * p["scale_mps"]
+
 
 @dataclass(frozen=True)
 class CollisionLaws:

@@ -93,8 +93,11 @@ def test_post_bend_particle_laws_are_fitted_apart(tmp_path):
     truth["post_bend_particle"] = {"family": "lognormal",
                                    "params": {"median_mps": (0.15, 1.0, 0.0, 0.0), "sigma_ln": (0.8, 0.0, 0.0, 0.0)},
                                    "rate_per_s": (2.0, 1.0, 0.0, -0.5)}
+    # logging from 0.8 s, once the line has filled (as the CFD-DEM logs do): the pp rates follow the
+    # local solids fraction, which is lower in the downstream straight while it fills
     logs = [write_case(tmp_path / f"c{i}", SyntheticCase(name=f"c{i}", u_gas_mps=u, deflection_deg=th,
-                                                         particles_per_class=600, truth=truth), seed=40 + i)
+                                                         particles_per_class=600, truth=truth, feed_time_s=3.0,
+                                                         log_start_s=0.8), seed=40 + i)
             for i, (u, th) in enumerate([(15.0, 45.0), (30.0, 45.0), (15.0, 135.0), (30.0, 135.0)])]
     doc = fit_logs(logs, options=FitOptions(n_boot=100, seed=2, deterministic=True, post_bend_particle=True),
                    warn=lambda m: None)

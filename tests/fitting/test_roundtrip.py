@@ -27,6 +27,20 @@ def _threshold(fitted, case, sk, ck, d_lo):
     raise AssertionError(f"no fitted group {case} {sk} {ck} {d_lo}")
 
 
+def _solids_fraction_ratio(log, sk):
+    """The solids fraction of this segment kind's segments over the line mean, from residence.parquet
+    and the layout's lengths: particle volume x residence per metre (independent of the fitting code)."""
+    meta = json.loads(pq.read_schema(log).metadata[b"attrition"])
+    t0, t1 = meta["t_log_start_s"], meta["t_log_end_s"]
+    lengths = np.array([g["length_m"] if g["kind"] == "straight" else g["radius_m"] * np.radians(g["deflection_deg"])
+                        for g in meta["case"]["layout"]["segments"]])
+    res = pd.read_parquet(log.with_name("residence.parquet"))
+    dur = (res.t_exit_s.fillna(t1).clip(upper=t1) - res.t_enter_s.clip(lower=t0)).clip(lower=0.0)
+    vol = np.bincount(res.segment_index, weights=res.d_m ** 3 * dur, minlength=lengths.size)
+    segs = np.unique(res.segment_index[res.segment_kind == sk])
+    return (vol[segs].sum() / lengths[segs].sum()) / (vol.sum() / lengths.sum())
+
+
 def _observed(log, edges, sk, ck, thresholds):
     """Per class: impacts above the threshold (both particles for pp), residence time and the
     normal velocities, straight from the Parquet files (independent of the fitting code)."""
@@ -58,8 +72,11 @@ def test_predictor_reproduces_counts_and_mean_impact_velocity(fitted, mf, synthe
         thr = [_threshold(fitted, case, sk, ck, edges[k]) for k in range(len(edges) - 1)]
         u, rows = _observed(log, edges, sk, ck, thr)
         for k, (n_obs, exposure_s, v, d) in enumerate(rows):
-            # counts: rate * residence time; a pp contact counts for both particles (var = 2 n)
+            # counts: rate * residence time; a pp contact counts for both particles (var = 2 n); pp
+            # rates at the reference solids fraction (all cases at 0.004), times the local one's share
             n_pred = float(mf.collision_rate_per_s(sk, ck, d, u)) * exposure_s
+            if ck == "particle":
+                n_pred *= _solids_fraction_ratio(log, sk)
             var = n_obs * (2.0 if ck == "particle" else 1.0)
             assert abs(n_pred - n_obs) < 4.0 * np.sqrt(var), (log, k, n_pred, n_obs)
             # mean normal impact velocity: predictor sampler vs log

@@ -321,3 +321,63 @@ def test_line_that_runs_out_of_pressure_is_a_regime_error():
         solve_flow(lay, MATERIAL)
     assert isinstance(exc.value, RegimeError)
     assert "raise the inlet pressure" in str(exc.value)
+
+
+# --------------------------------------------------------------------------- after a bend (assumption 11)
+def test_post_bend_impacts_take_their_momentum_from_the_gas():
+    """Momentum balance of the post-bend loss: N_inf impacts per particle, each taking dv of its axial
+    velocity, in a straight long enough for the particles to regain their speed. The wall took
+    m_s N_inf dv per second, which the gas resupplies through drag, so 10 m after the bend, where the
+    particles have their speed back (within 0.03 m/s), the extra pressure drop is m_s N_inf dv / A
+    within 3 % (further on the lower pressure speeds gas and particles up, a second-order 5 %
+    more over 25 m). Three decay lengths after the bend the particles are slower by part of N dv."""
+    n_inf, lam, dv = 4.0, 0.3, 0.5
+    lay = make_layout([straight(3.0), bend(90.0, 1.5), straight(25.0)], u=25.0, P=2.0e5, m_s=0.3)
+
+    def impacts(d_m, u_gas_mps, deflection_deg):
+        assert deflection_deg == 90.0
+        n = np.full(np.shape(d_m), n_inf)
+        return n, np.full_like(n, lam), np.full_like(n, dv)
+    plain = solve_flow(lay, MATERIAL, rtol=1e-8)
+    lossy = solve_flow(lay, MATERIAL, rtol=1e-8, post_bend_impacts=impacts)
+    s_exit = lay.centreline().s_edges_m[2]
+    at = [int(np.argmin(np.abs(f.s_m - (s_exit + 10.0)))) for f in (plain, lossy)]
+    extra_Pa = plain.P_Pa[at[0]] - lossy.P_Pa[at[1]]
+    assert extra_Pa == pytest.approx(0.3 * n_inf * dv / lay.pipe.area_m2, rel=0.03)
+    assert lossy.pressure_drop_Pa - plain.pressure_drop_Pa == pytest.approx(extra_Pa, rel=0.08)
+    s = np.array([s_exit + 3 * lam, s_exit + 24.9])
+    d = np.full(2, 0.01)
+    slow = plain.particle_velocity(d, s) - lossy.particle_velocity(d, s)
+    assert 0.25 * n_inf * dv < slow[0] < n_inf * dv    # lost, and partly won back by the drag within 3 lambda
+    assert abs(slow[1]) < 0.02 * n_inf * dv             # regained at the end
+
+
+def test_post_bend_loss_gives_the_cfd_dem_axial_speed_after_a_bend(repo):
+    """With the shipped machine functions' post-bend impacts (N_inf, lambda, the excess impacts' mean
+    normal velocity; e and mu the DEM's), the 1D mean axial speed over the first metre after the
+    fitting cases' bends (R/D 1, 30 and 90 deg, 20 and 35 m/s, 8 bar) is the CFD-DEM's
+    (correlations.post_bend.particle.axial_speed_mps: length / residence per passage) within 15 %;
+    without the loss it is 12-80 % too fast (the 1D particles re-accelerate as if nothing hit them)."""
+    import tomllib
+
+    from predictor.forecast import post_bend_impacts_of
+    from predictor.machine_functions import load_machine_functions
+
+    mf = load_machine_functions(repo / "data/machine_functions/gangue_elbow.json")
+    mat = load_material(repo / "data/materials/gangue.toml")
+    fn = post_bend_impacts_of(mf)
+    assert fn is not None
+    for u, th in ((20.0, 90.0), (20.0, 30.0), (35.0, 90.0), (35.0, 30.0)):
+        lay = make_layout([straight(1.0, 0.0), bend(th, 1.0), straight(1.0)], u=u, P=801325.0, at="outlet",
+                          m_s=0.2, edges=(0.005, 0.007, 0.009), fractions=(0.5, 0.5))
+        lay = replace(lay, solids=replace(lay.solids, feed_velocity_ratio=0.5))
+        s = lay.centreline().s_edges_m[2] + np.linspace(0.0, 1.0, 201)
+        for d in (0.006, 0.008):
+            want = float(mf.post_bend_axial_speed_mps(np.array([d]), u, th)[0])
+            got = []
+            for kw in ({}, {"post_bend_impacts": fn}):
+                fl = solve_flow(lay, mat, bend_velocity_ratio=mf.velocity_ratio,
+                                solids_friction_factor=mat.solids_friction_factor, **kw)
+                got.append(1.0 / np.trapezoid(1.0 / fl.particle_velocity(np.full(s.size, d), s), s))
+            assert got[1] == pytest.approx(want, rel=0.15), (u, th, d)
+            assert got[0] > 1.1 * want, (u, th, d)

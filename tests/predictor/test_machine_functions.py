@@ -133,11 +133,8 @@ def test_shipped_waiting_laws_reproduce_the_count_rates(repo):
     the CFD-DEM count rate (impacts / residence) of the groups it was fitted on, within the scatter
     of the power-law fit: renewal laws fitted on short, non-stationary passages gave 0.4-6 x that
     count and are replaced by Poisson at the count rate."""
-    import json
-
     path = repo / "data/machine_functions/gangue_elbow.json"
     mf = load_machine_functions(path)
-    phi = {c["case"]: c["solids_fraction_mean"] for c in json.loads(path.read_text())["cases"]}
     ratios = []
     for g in mf.groups:
         sk, ck = g["segment_kind"], g["collision_kind"]
@@ -145,8 +142,9 @@ def test_shipped_waiting_laws_reproduce_the_count_rates(repo):
             continue
         th = g.get("deflection_deg") or 90.0
         rate = float(mf.collision_rate_per_s(sk, ck, g["d_rep_m"], g["u_gas_mps"], th))
-        # pp laws are at the reference solids fraction: the count at the case's own scales linearly
-        count = g["rate_per_s"] * (mf.reference_solids_fraction / phi[g["case"]] if ck == "particle" else 1.0)
+        # pp laws are at the reference solids fraction: the count at the group's own local one (its
+        # segments') scales linearly
+        count = g["rate_per_s"] * (mf.reference_solids_fraction / g["solids_fraction_local"] if ck == "particle" else 1.0)
         ratios.append(rate / count)
     assert len(ratios) >= 20
     assert 0.6 < min(ratios) and max(ratios) < 1.5, (min(ratios), max(ratios))
