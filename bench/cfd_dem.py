@@ -813,10 +813,13 @@ def _predictor_class_stats(layout_table: dict, mf_path: Path, lo: float, hi: flo
     return out
 
 
-def compare_on_layout(cfg: dict, tables, duration: float, quick: bool, plain_fit: bool = True) -> dict:
+def compare_on_layout(cfg: dict, tables, duration: float, quick: bool, plain_fit: bool = True,
+                      keep_dir: Path | None = None) -> dict:
     """Run one CFD-DEM case of a layout no fit used and the predictor on the same layout (at the
     mass flow the CFD-DEM inserted), per size class. ``tables(cfg, mass_flow_kgps, duration)`` gives
-    the (layout, case) tables. Returns the class rows and the costs (see :func:`bench_unseen_layout`)."""
+    the (layout, case) tables. Returns the class rows and the costs (see :func:`bench_unseen_layout`).
+    ``keep_dir``: the CFD-DEM run is kept there (``run/``, with the predictor's ``pred_layout.toml``:
+    bench.segments compares them segment by segment)."""
     import tomli_w
 
     edges = cfg["edges_m"]
@@ -834,6 +837,10 @@ def compare_on_layout(cfg: dict, tables, duration: float, quick: bool, plain_fit
         gas_meta = json.loads((work / "run" / "gas_summary.json").read_text())
         mf_path, mf_source = _machine_functions_file(work)
         pred_layout, _ = tables(cfg, cfg["feed_fraction"] * cfg["solids_mass_flow_kgps"], duration)
+        if keep_dir is not None:
+            Path(keep_dir).mkdir(parents=True, exist_ok=False)
+            shutil.copytree(work / "run", Path(keep_dir) / "run")
+            (Path(keep_dir) / "pred_layout.toml").write_text(tomli_w.dumps(pred_layout))
         n_particles, seeds = (2000, [0, 1]) if quick else (10000, [0, 1, 2, 3, 4])
         t = time.perf_counter()
         _predictor_class_stats(pred_layout, mf_path, edges[0], edges[1], 100, [0])  # warm-up (imports, JIT)

@@ -18,6 +18,7 @@ The CFD-DEM is the reference, and no layout here is used by any fit or calibrati
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from .cfd_dem import REPO, SWEEP_CONFIG, _predictor_class_stats, _sweep_case_tables, compare_on_layout
 
@@ -133,10 +134,12 @@ def rerun_predictor(ref: dict, quick: bool = False) -> dict:
                 "note": "CFD-DEM rows kept from this run; predictor rerun"}}
 
 
-def bench_generalization(quick: bool = False, only: list[str] | None = None, reuse_cfd_dem: bool = False) -> dict:
+def bench_generalization(quick: bool = False, only: list[str] | None = None, reuse_cfd_dem: bool = False,
+                         keep_runs: str | None = None) -> dict:
     """Every layout of :data:`LAYOUTS` (or those named in ``only``): CFD-DEM, predictor, errors.
     ``reuse_cfd_dem``: the CFD-DEM statistics of the stored result, the predictor rerun
-    (:func:`rerun_predictor`)."""
+    (:func:`rerun_predictor`). ``keep_runs``: a new folder where each layout's CFD-DEM run is kept
+    (``<name>/run``, ``<name>/pred_layout.toml``; for bench.segments)."""
     import json
 
     import yaml
@@ -151,7 +154,8 @@ def bench_generalization(quick: bool = False, only: list[str] | None = None, reu
         if only and name not in only:
             continue
         cfg = _config(base, overrides)
-        res = compare_on_layout(cfg, _tables_of(name, title, segments), duration, quick, plain_fit=False)
+        keep = None if keep_runs is None else Path(keep_runs) / name
+        res = compare_on_layout(cfg, _tables_of(name, title, segments), duration, quick, plain_fit=False, keep_dir=keep)
         layouts.append({"name": name, "layout": title, "u_gas_mps": U_MPS, "overrides": overrides,
                         "relative_errors": _errors(res["classes"]), **res})
     return {"comparison": "generalization (layouts no fit used; CFD-DEM the reference)", "quick": quick,

@@ -63,20 +63,10 @@ def table(doc: dict) -> str:
     return "\n".join(lines)
 
 
-def sheet(doc: dict, out: str | Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    groups = doc["groups"]
-    if not groups:
-        raise InputError("machine functions", "groups", 0, "no fitted group to draw")
-    n = len(groups)
-    ncol = 2 * min(3, n)
+def _panels(doc: dict, groups: list) -> list:
+    """The correlation panels of the sheet: (title, parameter, law, records, value getter, by deflection)."""
     kinds = [(sk, ck) for sk in ("straight", "entry", "bend", "post_bend") for ck in ("wall", "particle")
              if isinstance(doc.get("correlations", {}).get(sk, {}).get(ck), dict)]
-    # correlation panels: (title, parameter, law, records, value getter, by deflection)
     panels = []
     for sk, ck in kinds:
         corr = doc["correlations"][sk][ck]
@@ -98,6 +88,21 @@ def sheet(doc: dict, out: str | Path) -> None:
                            [r for r in recs if "excess_vn_mean_mps" in r],
                            lambda g, fam=fam, name=name: float(moment_params(fam, g["excess_vn_mean_mps"],
                                                                              g["excess_vn_var_mps2"])[name]), True))
+    return panels
+
+
+def sheet(doc: dict, out: str | Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = doc["groups"]
+    if not groups:
+        raise InputError("machine functions", "groups", 0, "no fitted group to draw")
+    n = len(groups)
+    ncol = 2 * min(3, n)
+    panels = _panels(doc, groups)
     corr_rows = math.ceil(len(panels) / ncol)
     nrow = corr_rows + math.ceil(n / (ncol // 2))
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False)

@@ -576,15 +576,7 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
         if sk == "straight" and s.has("developed_from_m"):
             developed_from = s.number("developed_from_m", lo=0.0, hi=1e4, lo_open=True, unit="m")
         if sk == "straight" and s.has("post_bend"):
-            pb = s.sub("post_bend")
-            post_bend = (_power_law(pb.sub("impacts_per_passage")), _power_law(pb.sub("decay_length_m")))
-            if pb.has("fitted_length_m"):
-                pb_len = tuple(pb.numbers("fitted_length_m", lo=0.0, hi=1e4, min_len=2, unit="m")[:2])
-            if pb.has("n_records"):
-                pb.used.add("n_records")
-            if pb.has("impact_velocity"):
-                pb_vel = _distribution(pb.sub("impact_velocity"), IMPACT_FAMILIES)
-            pb.reject_unknown()
+            post_bend, pb_len, pb_vel = _parse_post_bend(s.sub("post_bend"))
         s.reject_unknown()
     corr.reject_unknown()
     if not laws:
@@ -603,6 +595,19 @@ def parse_machine_functions(data: dict, source: str = "<machine functions>") -> 
     return MachineFunctions(tuple(edges), fitted, ref_alpha, laws, cpp, vr, prov, groups, source, post_bend, pb_len,
                             lengths.get(("straight", "wall")), lengths.get(("post_bend", "particle")), pb_speed,
                             max(rough, default=0.0), developed_from, envelope, max(rel, default=0.0), pb_vel)
+
+
+def _parse_post_bend(pb: Fields) -> tuple:
+    """correlations.straight.post_bend: (N_inf, lambda) power laws, the fitted straight lengths and
+    the excess impacts' velocity law (format 6), each None when absent."""
+    laws = (_power_law(pb.sub("impacts_per_passage")), _power_law(pb.sub("decay_length_m")))
+    length = tuple(pb.numbers("fitted_length_m", lo=0.0, hi=1e4, min_len=2, unit="m")[:2]) \
+        if pb.has("fitted_length_m") else None
+    if pb.has("n_records"):
+        pb.used.add("n_records")
+    vel = _distribution(pb.sub("impact_velocity"), IMPACT_FAMILIES) if pb.has("impact_velocity") else None
+    pb.reject_unknown()
+    return laws, length, vel
 
 
 def _check_post_bend_family(file: str, laws: dict, pb_vel: DistributionLaw | None) -> None:

@@ -550,6 +550,9 @@ def main(argv=None) -> int:
     ap.add_argument("--reuse-cfd-dem", action="store_true",
                     help="generalization: keep the CFD-DEM statistics of bench/results/generalization.json and rerun "
                          "only the predictor (after a predictor or machine-function change; the CFD-DEM inputs unchanged)")
+    ap.add_argument("--keep-runs", default=None, metavar="DIR",
+                    help="generalization: keep each layout's CFD-DEM run in DIR/<layout> (a new folder; for "
+                         "python -m bench.segments DIR)")
     ap.add_argument("--only", default=None, help="comma-separated parts: predictor,fitting,gas,cfd_dem,cfd_dem_resolution,predictor_vs_cfd_dem,straight_development,closure,interpolation,generalization,bend_model,charts")
     a = ap.parse_args(argv)
     out, docs = Path(a.out), Path(a.docs)
@@ -583,7 +586,8 @@ def main(argv=None) -> int:
         parts["interpolation"] = lambda: bench_interpolation(quick=a.quick)
         from bench.generalization import bench_generalization
 
-        parts["generalization"] = lambda: bench_generalization(quick=a.quick, reuse_cfd_dem=a.reuse_cfd_dem)
+        parts["generalization"] = lambda: bench_generalization(quick=a.quick, reuse_cfd_dem=a.reuse_cfd_dem,
+                                                               keep_runs=a.keep_runs)
         from bench.bend_model import bench_bend_model
 
         parts["bend_model"] = lambda: bench_bend_model(quick=a.quick)   # after generalization: its reference
