@@ -8,7 +8,8 @@ is the particle-wall contact law (normal restitution, Coulomb friction, the wall
 This module follows that chain for sampled entry states (after Huber & Sommerfeld 1998 for the
 rebound with a rough wall, and the hard-sphere impact with friction of Crowe, Sommerfeld & Tsuji,
 "Multiphase flows with droplets and particles", 1998, ch. 7) and returns the mixture of the one
-energetic primary impact and the weaker secondary ones, per passage, with the exit speed.
+energetic primary impact and the weaker secondary ones, per passage, with the exit speed and the
+passage time.
 
 Model (all lengths in the bend plane; the pipe's circular cross-section enters through the
 out-of-plane offset z of each particle):
@@ -71,6 +72,7 @@ class BendPassages:
     vn_mps: np.ndarray                # (m,) normal velocity of every impact, m/s
     primary: np.ndarray               # (m,) True for the first impact of its passage
     exit_speed_ratio: np.ndarray      # (n,) exit over entry speed
+    passage_time_s: np.ndarray | None = None   # (n,) time from the entry plane to the exit plane
 
     @property
     def mean_impacts(self) -> float:
@@ -193,7 +195,8 @@ def bend_passages(rng: np.random.Generator, n: int, *, v_entry_mps, d_m: float, 
     th = np.radians(deflection_deg)
     p, u = _entry_states(rng, n, a, R, psi_rms_rad)
     v0 = np.broadcast_to(np.asarray(v_entry_mps, float), (n,)).copy()
-    v, count, v_exit = v0.copy(), np.zeros(n, np.int64), np.zeros(n)
+    v, count, v_exit, T = v0.copy(), np.zeros(n, np.int64), np.zeros(n), np.zeros(n)
+    n_exit = np.array([-np.sin(th), np.cos(th), 0.0])   # normal of the exit plane phi = theta
     vn_all, prim_all = [], []
     live = np.arange(n)
     step = a / 8.0
@@ -206,6 +209,8 @@ def bend_passages(rng: np.random.Generator, n: int, *, v_entry_mps, d_m: float, 
         phi = np.arctan2(h[:, 1], h[:, 0])
         gone = ~np.isfinite(t) | (phi >= th) | (phi < -1e-9)
         v_exit[live[gone]] = v[live[gone]]
+        T[live[gone]] += _flight_to_exit_m(p[live[gone]], u[live[gone]], n_exit) / v[live[gone]]
+        T[live[~gone]] += t[~gone] / v[live[~gone]]
         live, h, phi = live[~gone], h[~gone], phi[~gone]
         nv = _wall_normal(h, R, a)
         alpha = np.arcsin(np.clip(-np.sum(u[live] * nv, axis=1), 0.0, 1.0))   # incidence angle to the wall
@@ -218,11 +223,27 @@ def bend_passages(rng: np.random.Generator, n: int, *, v_entry_mps, d_m: float, 
         # pressed onto a smooth wall: slides to the exit; a rough wall tilts every contact anew
         slide = ~hit & (contact.roughness_deg <= 0.0) & (contact.roughness_relative <= 0.0)
         v_exit[live[slide]] = v[live[slide]] * np.exp(-contact.friction * np.maximum(th - phi[slide], 0.0))
+        T[live[slide]] += _slide_time_s(h[slide], v[live[slide]], np.maximum(th - phi[slide], 0.0), contact.friction)
         live, h = live[~slide], h[~slide]
         p[live], u[live], v[live] = h + 1e-9 * a * nt[~slide], u2[~slide], v2[~slide]
     v_exit[live] = v[live]
     return BendPassages(count, np.concatenate(vn_all) if vn_all else np.zeros(0),
-                        np.concatenate(prim_all) if prim_all else np.zeros(0, bool), v_exit / v0)
+                        np.concatenate(prim_all) if prim_all else np.zeros(0, bool), v_exit / v0, T)
+
+
+def _flight_to_exit_m(p, u, n_exit):
+    """Straight flight from p along u to the exit plane (n_exit . x = 0; 0 if moving away from it)."""
+    un = u @ n_exit
+    return np.where(un > 1e-12, np.clip(-(p @ n_exit) / np.maximum(un, 1e-12), 0.0, None), 0.0)
+
+
+def _slide_time_s(h, v, dphi, mu):
+    """Time to slide the rest dphi of the bend on the outer wall at radius |h_xy| with the speed
+    falling as v exp(-mu phi): R_o (exp(mu dphi) - 1) / (mu v) (R_o dphi / v without friction)."""
+    R_o = np.hypot(h[:, 0], h[:, 1])
+    if mu <= 0.0:
+        return R_o * dphi / v
+    return R_o * np.expm1(mu * dphi) / (mu * v)
 
 
 def transverse_angle_rms_rad(wall_rate_per_s, u_particle_mps, D_m: float, d_m: float) -> float:
@@ -259,6 +280,9 @@ class BendImpactStats:
     primary_fraction: float       # share of the impacts that are first impacts
     exit_speed_ratio: float
     v_censor_mps: float
+    # median time from the entry to the exit plane (the chain has no drag, so a few particles it
+    # slows to a crawl make a tail the gas would carry away: the median, not the mean)
+    passage_time_median_s: float = float("nan")
 
 
 def bend_impact_stats(d_m: float, *, v_entry_mps: float, D_m: float, radius_over_D: float,
@@ -281,4 +305,5 @@ def bend_impact_stats(d_m: float, *, v_entry_mps: float, D_m: float, radius_over
     vn = res.vn_mps
     return BendImpactStats(d_m, res.mean_impacts, float(vn.mean()) if vn.size else 0.0,
                            float(vn.var()) if vn.size > 1 else 0.0,
-                           float(res.primary.mean()) if vn.size else 0.0, float(res.exit_speed_ratio.mean()), v_c)
+                           float(res.primary.mean()) if vn.size else 0.0, float(res.exit_speed_ratio.mean()), v_c,
+                           float(np.median(res.passage_time_s)))

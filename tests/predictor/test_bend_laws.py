@@ -16,10 +16,10 @@ REPO = Path(__file__).resolve().parents[2]
 MF = REPO / "data" / "machine_functions" / "gangue_elbow.json"
 
 
-def _layout(rd: float, theta: float = 90.0):
+def _layout(rd: float, theta: float = 90.0, u_mps: float = 25.0):
     t = {"format_version": 1, "name": "elbow", "material": str(REPO / "data" / "materials" / "gangue.toml"),
          "pipe": {"diameter_m": 0.05, "roughness_m": 1e-6},
-         "gas": {"superficial_velocity_mps": 25.0, "pressure_Pa": 801325.0, "pressure_at": "outlet",
+         "gas": {"superficial_velocity_mps": u_mps, "pressure_Pa": 801325.0, "pressure_at": "outlet",
                  "temperature_K": 293.15},
          "solids": {"mass_flow_kgps": 0.2, "feed_velocity_ratio": 0.5,
                     "psd": {"edges_m": [0.005, 0.007, 0.009], "mass_fractions": [0.5, 0.5]}},
@@ -124,3 +124,33 @@ def test_bend_particle_laws_scale_with_the_chains_rebound_velocity():
                                    mf.collision_rate_per_s("bend", "particle", centres, 25.0, 90.0) * ratio, rtol=1e-9)
         got[rd] = v_new / v_old
     assert np.all(got[3.0] < 0.9) and np.all(got[5.0] < got[3.0])
+
+
+def test_chain_passage_time_is_the_cfd_dem_bend_residence():
+    """The rebound chain's median passage time through the fitting cases' bends (R/D 1, 30 and 90 deg,
+    20 and 35 m/s, at the 1D entry speed of the forecast's flow) against the CFD-DEM's mean bend
+    residence per passage (the shipped file's bend wall groups: residence / passages): within 20 %
+    (measured 0-16 %), where the 1D flow's own bend residence (the profile u_in eta^(phi/theta)) is
+    short of it by at least a fifth in the 90 deg bends: the lead of docs/generalization_by_segment.md."""
+    from predictor.bend_laws import contact_of
+    from predictor.bend_model import bend_impact_stats
+    from predictor.forecast import solve_line_flow
+
+    mf = load_machine_functions(MF)
+    contact, props = contact_of(mf)
+    for g in mf.groups:
+        if (g["segment_kind"], g["collision_kind"]) != ("bend", "wall"):
+            continue
+        u, th, d = g["u_gas_mps"], g["deflection_deg"], g["d_rep_m"]
+        lay = _layout(1.0, th, u)
+        flow = solve_line_flow(lay, load_material(REPO / "data" / "materials" / "gangue.toml"), mf)
+        s0, s1 = lay.centreline().s_edges_m[1:3]
+        v0 = float(flow.particle_velocity(np.array([d]), np.array([s0]))[0])
+        st = bend_impact_stats(d, v_entry_mps=v0, D_m=0.05, radius_over_D=1.0, deflection_deg=th, contact=contact,
+                               psi_rms_rad=0.02, material=props, n=3000, seed=1)
+        cfd = g["residence_time_s"] / g["n_passages"]
+        s = np.linspace(s0, s1, 201)
+        one_d = np.trapezoid(1.0 / flow.particle_velocity(np.full(s.size, d), s), s)
+        assert st.passage_time_median_s == pytest.approx(cfd, rel=0.2), (g["case"], d)
+        if th == 90.0:
+            assert one_d < 0.8 * cfd, (g["case"], d, one_d, cfd)
