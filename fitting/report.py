@@ -91,6 +91,59 @@ def _panels(doc: dict, groups: list) -> list:
     return panels
 
 
+def _draw_correlation(ax, title: str, name: str, law: dict, gs: list, get, deflected: bool) -> None:
+    """One correlation panel: the groups' values against the gas velocity per size (and deflection), and the law."""
+    series = sorted({(g["d_lo_m"], g.get("deflection_deg") or 90.0) for g in gs})
+    for i_s, (d_lo, th) in enumerate(series):
+        pts = sorted((g["u_gas_mps"], get(g), g["d_rep_m"]) for g in gs
+                     if g["d_lo_m"] == d_lo and (g.get("deflection_deg") or 90.0) == th)
+        u = np.array([p_[0] for p_ in pts])
+        col = f"C{i_s % 10}"
+        ax.plot(u, [p_[1] for p_ in pts], "o", color=col, ms=3,
+                label=f"d={d_lo * 1e3:.3g}mm" + (f" {th:g}deg" if deflected else ""))
+        uu = np.linspace(u.min() * 0.9, u.max() * 1.1, 20)
+        ax.plot(uu, law["coef"] * uu ** law["exp_u"] * (pts[0][2] / 1e-3) ** law["exp_d"]
+                * deflection_factor(law, th), "-", color=col, lw=0.8)
+    ax.set_title(f"{title}: {name}", fontsize=7)
+    ax.text(0.02, 0.98, f"{law['coef']:.3g} u^{law['exp_u']:.2f} (d/mm)^{law['exp_d']:.2f} "
+            f"(th/90)^({law['exp_theta']:.2f}" + (f" {law['exp_theta2']:+.2f} ln(th/90)" if "exp_theta2" in law else "")
+            + f")\nR2 = {law.get('r2', float('nan')):.3f}",
+            transform=ax.transAxes, fontsize=5, va="top")
+    ax.set_xlabel("u_gas (m/s)", fontsize=7)
+    ax.set_ylabel(name, fontsize=7)
+    ax.tick_params(labelsize=6)
+    ax.legend(fontsize=5, loc="lower right")
+
+
+def _draw_group(ah, aq, g: dict) -> None:
+    """One group's panels: the impact-velocity histogram with the fitted pdf, and its Q-Q plot."""
+    iv = g["impact_velocity"]
+    dist = frozen(iv["family"], iv["params"])
+    h = iv["histogram"]
+    edges = np.asarray(h["edges_mps"])
+    counts = np.asarray(h["counts"], float)
+    width = np.diff(edges)
+    total = counts.sum() + h.get("n_above", 0)
+    ah.bar(edges[:-1], counts / (total * width), width=width, align="edge", color="0.75", edgecolor="0.5")
+    xs = np.linspace(max(edges[0], 1e-9), edges[-1], 200)
+    ah.plot(xs, dist.pdf(xs), "C3-", lw=1.5, label=f"{iv['family']} KS={iv['ks']:.3f}")
+    ah.set_title(_label(g), fontsize=7)
+    ah.set_xlabel("v_n (m/s)", fontsize=7)
+    ah.set_ylabel("pdf (s/m)", fontsize=7)
+    ah.legend(fontsize=6)
+    ah.tick_params(labelsize=6)
+    q = iv["quantiles_mps"]
+    theo = dist.ppf(np.asarray(q["p"]))
+    emp = np.asarray(q["v"])
+    aq.plot(theo, emp, "o", ms=2)
+    lim = [0.0, float(max(theo.max(), emp.max()))]
+    aq.plot(lim, lim, "k--", lw=0.8)
+    aq.set_title(f"Q-Q n={g['n_samples']}", fontsize=7)
+    aq.set_xlabel("fitted quantile (m/s)", fontsize=7)
+    aq.set_ylabel("empirical quantile (m/s)", fontsize=7)
+    aq.tick_params(labelsize=6)
+
+
 def sheet(doc: dict, out: str | Path) -> None:
     import matplotlib
 
@@ -109,61 +162,16 @@ def sheet(doc: dict, out: str | Path) -> None:
     for ax in axes.flat:
         ax.set_visible(False)
     for k, (title, name, law, gs, get, deflected) in enumerate(panels):
-        ax = axes[k // ncol, k % ncol]
-        if law is None or not gs:
-            continue
-        ax.set_visible(True)
-        series = sorted({(g["d_lo_m"], g.get("deflection_deg") or 90.0) for g in gs})
-        for i_s, (d_lo, th) in enumerate(series):
-            pts = sorted((g["u_gas_mps"], get(g), g["d_rep_m"]) for g in gs
-                         if g["d_lo_m"] == d_lo and (g.get("deflection_deg") or 90.0) == th)
-            u = np.array([p_[0] for p_ in pts])
-            col = f"C{i_s % 10}"
-            ax.plot(u, [p_[1] for p_ in pts], "o", color=col, ms=3,
-                    label=f"d={d_lo * 1e3:.3g}mm" + (f" {th:g}deg" if deflected else ""))
-            uu = np.linspace(u.min() * 0.9, u.max() * 1.1, 20)
-            ax.plot(uu, law["coef"] * uu ** law["exp_u"] * (pts[0][2] / 1e-3) ** law["exp_d"]
-                    * deflection_factor(law, th), "-", color=col, lw=0.8)
-        ax.set_title(f"{title}: {name}", fontsize=7)
-        ax.text(0.02, 0.98, f"{law['coef']:.3g} u^{law['exp_u']:.2f} (d/mm)^{law['exp_d']:.2f} "
-                f"(th/90)^({law['exp_theta']:.2f}" + (f" {law['exp_theta2']:+.2f} ln(th/90)" if "exp_theta2" in law else "")
-                + f")\nR2 = {law.get('r2', float('nan')):.3f}",
-                transform=ax.transAxes, fontsize=5, va="top")
-        ax.set_xlabel("u_gas (m/s)", fontsize=7)
-        ax.set_ylabel(name, fontsize=7)
-        ax.tick_params(labelsize=6)
-        ax.legend(fontsize=5, loc="lower right")
+        if law is not None and gs:
+            ax = axes[k // ncol, k % ncol]
+            ax.set_visible(True)
+            _draw_correlation(ax, title, name, law, gs, get, deflected)
     for i, g in enumerate(groups):
         r, c = divmod(i, ncol // 2)
-        r += corr_rows
-        ah, aq = axes[r, 2 * c], axes[r, 2 * c + 1]
+        ah, aq = axes[r + corr_rows, 2 * c], axes[r + corr_rows, 2 * c + 1]
         ah.set_visible(True)
         aq.set_visible(True)
-        iv = g["impact_velocity"]
-        dist = frozen(iv["family"], iv["params"])
-        h = iv["histogram"]
-        edges = np.asarray(h["edges_mps"])
-        counts = np.asarray(h["counts"], float)
-        width = np.diff(edges)
-        total = counts.sum() + h.get("n_above", 0)
-        ah.bar(edges[:-1], counts / (total * width), width=width, align="edge", color="0.75", edgecolor="0.5")
-        xs = np.linspace(max(edges[0], 1e-9), edges[-1], 200)
-        ah.plot(xs, dist.pdf(xs), "C3-", lw=1.5, label=f"{iv['family']} KS={iv['ks']:.3f}")
-        ah.set_title(_label(g), fontsize=7)
-        ah.set_xlabel("v_n (m/s)", fontsize=7)
-        ah.set_ylabel("pdf (s/m)", fontsize=7)
-        ah.legend(fontsize=6)
-        ah.tick_params(labelsize=6)
-        q = iv["quantiles_mps"]
-        theo = dist.ppf(np.asarray(q["p"]))
-        emp = np.asarray(q["v"])
-        aq.plot(theo, emp, "o", ms=2)
-        lim = [0.0, float(max(theo.max(), emp.max()))]
-        aq.plot(lim, lim, "k--", lw=0.8)
-        aq.set_title(f"Q-Q n={g['n_samples']}", fontsize=7)
-        aq.set_xlabel("fitted quantile (m/s)", fontsize=7)
-        aq.set_ylabel("empirical quantile (m/s)", fontsize=7)
-        aq.tick_params(labelsize=6)
+        _draw_group(ah, aq, g)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
