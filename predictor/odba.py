@@ -1308,9 +1308,10 @@ def _collide(run: _Run, seg: _Segment, a, wall, from_cpp, se, te, chunk: _Chunk)
     iw = np.flatnonzero(wall)
     ip = np.flatnonzero(~wall)
     if iw.size:
-        v[iw] = seg.laws.velocity(rng, "wall", d[iw], pop.cache[a[iw]], ug[iw])
-        if seg.pb_vel and from_cpp is not None and from_cpp[iw].any():
-            ix = iw[from_cpp[iw]]       # the post-bend excess impacts: their own law
+        ex = from_cpp[iw] if seg.pb_vel else np.zeros(iw.size, bool)   # post-bend excess impacts: their own law
+        own, ix = iw[~ex], iw[ex]
+        v[own] = seg.laws.velocity(rng, "wall", d[own], pop.cache[a[own]], ug[own])
+        if ix.size:
             v[ix] = seg.laws.velocity_excess(rng, pop.cache[a[ix]])
     if ip.size:
         v[ip] = seg.laws.velocity(rng, "particle", d[ip], pop.cache[a[ip]], ug[ip])
